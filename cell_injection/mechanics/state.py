@@ -1,0 +1,192 @@
+"""Result objects of the membrane solvers.
+
+Solvers work in the dimensionless problem (lengths / r0, tensions / (C1 h), pressure / (C1 h / r0),
+force / (C1 h r0), stresses / C1) and return a :class:`DimensionlessSolution`.  A solution at any C1
+(and so at any injection speed) is a rescaling: :meth:`DimensionlessSolution.to_si` costs no solve.
+A failed solve is a solution with ``converged = False``, a :class:`SolveStatus` and a message;
+its numbers are NaN only where nothing meaningful exists, and ``converged`` says so.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field, replace
+from typing import Optional
+
+import numpy as np
+
+
+class SolveStatus(enum.Enum):
+    CONVERGED = "converged"
+    MAX_ITERATIONS = "max_iterations"        # Newton or continuation did not meet the tolerance
+    OUT_OF_REACH = "out_of_reach"            # the requested deformation is beyond the model's reach
+    NO_SOLUTION = "no_solution"              # the formulation has no equilibrium there
+    CONTACT_VIOLATED = "contact_violated"    # a solution exists only with penetration / tensile contact
+    SINGULAR = "singular"                    # a singular Jacobian or Hessian stopped the solve
+
+
+class Formulation(str, enum.Enum):
+    """Which mathematical problem produced a result."""
+
+    #: The paper's multipoint ODE problem: tangential departure at B, kink allowed at E.
+    PAPER = "paper"
+    #: Energy minimum of the plain membrane (compression allowed): kinks wherever the energy wants.
+    ENERGY = "energy"
+    #: Energy minimum with the tension-field (wrinkling) relaxation of the strain energy.
+    TENSION_FIELD = "tension-field"
+
+
+@dataclass(frozen=True)
+class WrinkleRegion:
+    """A stretch of the meridian with a compressive principal stress (where the membrane wrinkles)."""
+
+    direction: str            # "meridional" or "hoop"
+    psi_start_rad: float
+    psi_end_rad: float
+    rho_start: float          # dimensionless (or metres in an SI state)
+    rho_end: float
+    min_stress: float         # most compressive stress: / C1 in a dimensionless solution, Pa in SI
+
+
+@dataclass(frozen=True)
+class MeridianFields:
+    """Distributions along the meridian, ordered from the bottom pole A (psi = 0) to the top pole F."""
+
+    psi_rad: np.ndarray
+    rho: np.ndarray
+    eta: np.ndarray
+    stretch_m: np.ndarray
+    stretch_c: np.ndarray
+    tension_m: np.ndarray
+    tension_c: np.ndarray
+    stress_m: np.ndarray
+    stress_c: np.ndarray
+    region: np.ndarray        # "AB", "BE" (free membrane) or "EF" per sample
+
+
+@dataclass(frozen=True)
+class DimensionlessSolution:
+    formulation: str
+    converged: bool
+    status: SolveStatus
+    message: str
+    tip_ratio: float           # rho0 / r0
+    law: str                   # repr of the constitutive law
+    deformation: float         # d / r0
+    force: float               # F / (C1 h r0)
+    pressure: float            # P r0 / (C1 h)
+    psi_b: float
+    psi_c: float
+    psi_d: float
+    psi_e: float
+    contact_radius: float      # rho_B / r0
+    energy: float = float("nan")            # U / (C1 h r0^2)
+    residual: float = float("nan")          # final residual of the solver's own equations
+    volume_error: float = float("nan")      # (V - V0) / V0
+    force_balance_error: float = float("nan")  # |F_needle - F_substrate| / F
+    iterations: int = 0
+    solve_time_s: float = 0.0
+    fields: Optional[MeridianFields] = None
+    wrinkles: tuple = ()
+    diagnostics: dict = field(default_factory=dict)
+
+    def with_timing(self, seconds: float) -> "DimensionlessSolution":
+        return replace(self, solve_time_s=seconds)
+
+    def to_si(self, geometry, c1_Pa: float) -> "EquilibriumState":
+        return EquilibriumState.from_dimensionless(self, geometry, c1_Pa)
+
+
+def failure(formulation, status: SolveStatus, message: str, tip_ratio: float, law, **extra):
+    """A typed failure: ``converged`` is False and every number is NaN unless given."""
+    nan = float("nan")
+    base = dict(deformation=nan, force=nan, pressure=nan, psi_b=nan, psi_c=nan, psi_d=nan,
+                psi_e=nan, contact_radius=nan)
+    base.update(extra)
+    return DimensionlessSolution(formulation=str(getattr(formulation, "value", formulation)),
+                                 converged=False, status=status, message=message,
+                                 tip_ratio=tip_ratio, law=repr(law), **base)
+
+
+def find_wrinkles(psi, rho, stress_m, stress_c, *, threshold=-1e-9):
+    """Contiguous runs of the meridian where a principal stress is below ``threshold``."""
+    out = []
+    for direction, s in (("meridional", stress_m), ("hoop", stress_c)):
+        bad = np.asarray(s) < threshold
+        if not bad.any():
+            continue
+        idx = np.flatnonzero(bad)
+        splits = np.flatnonzero(np.diff(idx) > 1)
+        starts = np.r_[idx[0], idx[splits + 1]]
+        ends = np.r_[idx[splits], idx[-1]]
+        for i0, i1 in zip(starts, ends):
+            out.append(WrinkleRegion(direction, float(psi[i0]), float(psi[i1]),
+                                     float(rho[i0]), float(rho[i1]), float(np.min(s[i0:i1 + 1]))))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class EquilibriumState:
+    """One equilibrium state in SI units (what the CLI, the nodes and the analysis see)."""
+
+    formulation: str
+    converged: bool
+    status: str
+    message: str
+    c1_Pa: float
+    force_N: float
+    deformation_m: float
+    pressure_Pa: float
+    psi_b_rad: float
+    psi_c_rad: float
+    psi_d_rad: float
+    psi_e_rad: float
+    contact_radius_m: float
+    strain_energy_J: float
+    residual: float
+    volume_error: float
+    force_balance_error: float
+    solve_time_s: float
+    fields: Optional[MeridianFields]
+    wrinkles: tuple
+
+    @classmethod
+    def from_dimensionless(cls, sol: DimensionlessSolution, geometry, c1_Pa: float):
+        r0 = geometry.radius_m
+        t_scale = geometry.tension_scale_N_per_m(c1_Pa)
+        f = sol.fields
+        if f is not None:
+            f = MeridianFields(psi_rad=f.psi_rad, rho=f.rho * r0, eta=f.eta * r0,
+                               stretch_m=f.stretch_m, stretch_c=f.stretch_c,
+                               tension_m=f.tension_m * t_scale, tension_c=f.tension_c * t_scale,
+                               stress_m=f.stress_m * c1_Pa, stress_c=f.stress_c * c1_Pa,
+                               region=f.region)
+        wr = tuple(replace(w, rho_start=w.rho_start * r0, rho_end=w.rho_end * r0,
+                           min_stress=w.min_stress * c1_Pa) for w in sol.wrinkles)
+        return cls(formulation=sol.formulation, converged=sol.converged, status=sol.status.value,
+                   message=sol.message, c1_Pa=c1_Pa,
+                   force_N=sol.force * geometry.force_scale_N(c1_Pa),
+                   deformation_m=sol.deformation * r0,
+                   pressure_Pa=sol.pressure * geometry.pressure_scale_Pa(c1_Pa),
+                   psi_b_rad=sol.psi_b, psi_c_rad=sol.psi_c, psi_d_rad=sol.psi_d,
+                   psi_e_rad=sol.psi_e, contact_radius_m=sol.contact_radius * r0,
+                   strain_energy_J=sol.energy * t_scale * r0**2, residual=sol.residual,
+                   volume_error=sol.volume_error, force_balance_error=sol.force_balance_error,
+                   solve_time_s=sol.solve_time_s, fields=f, wrinkles=wr)
+
+    def summary(self) -> dict:
+        """Scalar results as a JSON-ready dict whose keys carry their units."""
+        return {
+            "formulation": self.formulation, "converged": self.converged, "status": self.status,
+            "message": self.message, "c1_Pa": self.c1_Pa, "force_N": self.force_N,
+            "deformation_m": self.deformation_m, "pressure_Pa": self.pressure_Pa,
+            "psi_b_rad": self.psi_b_rad, "psi_c_rad": self.psi_c_rad, "psi_d_rad": self.psi_d_rad,
+            "psi_e_rad": self.psi_e_rad, "contact_radius_m": self.contact_radius_m,
+            "strain_energy_J": self.strain_energy_J, "residual": self.residual,
+            "volume_error": self.volume_error, "force_balance_error": self.force_balance_error,
+            "solve_time_s": self.solve_time_s,
+            "wrinkles": [{"direction": w.direction, "psi_start_rad": w.psi_start_rad,
+                          "psi_end_rad": w.psi_end_rad, "rho_start_m": w.rho_start,
+                          "rho_end_m": w.rho_end, "min_stress_Pa": w.min_stress}
+                         for w in self.wrinkles],
+        }
