@@ -1,0 +1,163 @@
+"""The supervisor's parameter table: every threshold, speed and limit in one place.
+
+One declarative table (name, default, unit, bounds, description) drives validation here, the
+ROS parameter declarations of the supervisor node, ``config/supervisor.yaml`` and the MCAP
+metadata of a log.  Names carry their SI unit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Mapping
+
+from ..errors import ParameterError
+from ..validation import finite
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """One row of a parameter table."""
+
+    name: str
+    default: object
+    unit: str
+    description: str
+    lo: float = -math.inf
+    hi: float = math.inf
+    choices: tuple = ()
+
+    @property
+    def kind(self) -> type:
+        return type(self.default)
+
+    def validate(self, value):
+        """Return ``value`` converted to the row's type, or raise ParameterError."""
+        if self.choices:
+            if not isinstance(value, str) or value not in self.choices:
+                raise ParameterError(self.name, value, self.unit,
+                                     f"must be one of {', '.join(map(repr, self.choices))}")
+            return value
+        if isinstance(self.default, bool):
+            if not isinstance(value, bool):
+                raise ParameterError(self.name, value, self.unit, "must be true or false")
+            return value
+        if isinstance(self.default, int):
+            if isinstance(value, bool) or not float(finite(self.name, value, self.unit)).is_integer():
+                raise ParameterError(self.name, value, self.unit, "must be an integer")
+            x = int(value)
+        else:
+            x = finite(self.name, value, self.unit)
+        if not self.lo <= x <= self.hi:
+            raise ParameterError(self.name, value, self.unit,
+                                 f"must lie in [{self.lo:g}, {self.hi:g}]")
+        return x
+
+
+_P = ParameterSpec
+
+#: Every parameter of the injection supervisor.  The stage frame pierces towards -z.
+SUPERVISOR_PARAMETERS: tuple = (
+    # --- where the cell is ------------------------------------------------------------------
+    _P("expected_cell_top_z_m", 0.0, "m",
+       "z of the top of the cell as expected from the set-up (the fast approach stops above it)",
+       -0.1, 0.1),
+    _P("standoff_m", 100e-6, "m",
+       "height above the expected cell top where the fast approach ends and the slow one starts",
+       1e-6, 10e-3),
+    _P("search_depth_m", 300e-6, "m",
+       "how far below the expected cell top the slow approach looks for contact before giving up",
+       0.0, 10e-3),
+    # --- approach -----------------------------------------------------------------------------
+    _P("approach_velocity_m_s", 2e-3, "m/s", "cruise speed of the fast approach", 1e-6, 0.05),
+    _P("approach_acceleration_m_s2", 20e-3, "m/s^2",
+       "acceleration of the fast approach and of the retract", 1e-6, 10.0),
+    _P("slow_approach_velocity_m_s", 0.1e-3, "m/s",
+       "speed of the slow approach towards the cell (sets how much the cell deforms before contact "
+       "is detected)", 1e-7, 0.05),
+    # --- contact detection from the force signal ------------------------------------------------
+    _P("baseline_min_samples", 50, "1",
+       "force samples needed during the approach before the baseline and noise are trusted", 2, 100000),
+    _P("contact_k_sigma", 5.0, "1",
+       "contact when the force rises above the baseline by this many noise standard deviations",
+       0.5, 1000.0),
+    _P("contact_force_floor_N", 1e-6, "N",
+       "smallest rise above the baseline that counts as contact (guards a noise-free signal)",
+       0.0, 1.0),
+    _P("contact_samples", 5, "1",
+       "consecutive samples above the contact threshold needed to declare contact", 1, 10000),
+    # --- pierce -----------------------------------------------------------------------------------
+    _P("pierce_mode", "velocity", "",
+       "the paper's two injection modes: constant velocity or constant acceleration",
+       choices=("velocity", "acceleration")),
+    _P("pierce_velocity_m_s", 1e-3, "m/s",
+       "commanded pierce velocity (velocity mode); the speed cap in acceleration mode", 1e-6, 0.05),
+    _P("pierce_acceleration_m_s2", 2e-3, "m/s^2",
+       "commanded pierce acceleration (acceleration mode)", 1e-6, 10.0),
+    _P("pierce_ramp_acceleration_m_s2", 1.0, "m/s^2",
+       "acceleration used to reach the pierce velocity in velocity mode", 1e-6, 100.0),
+    _P("max_pierce_depth_m", 350e-6, "m",
+       "pierce overrun: deformation below the detected contact at which the run aborts without a "
+       "puncture", 1e-6, 10e-3),
+    # --- puncture detection -----------------------------------------------------------------------
+    _P("puncture_drop_fraction", 0.5, "1",
+       "puncture when the force above the baseline falls below this fraction of its running peak",
+       0.01, 0.99),
+    _P("puncture_min_peak_N", 5e-6, "N",
+       "smallest force peak above the baseline that a drop can count as a puncture from", 0.0, 1.0),
+    _P("puncture_samples", 3, "1",
+       "consecutive samples below the drop threshold needed to declare a puncture", 1, 10000),
+    # --- retract --------------------------------------------------------------------------------
+    _P("retract_height_m", 1e-3, "m",
+       "the retract (normal or after an abort) goes to this height above the expected cell top",
+       1e-6, 0.03),
+    _P("retract_velocity_m_s", 2e-3, "m/s", "cruise speed of the retract", 1e-6, 0.05),
+    # --- safety ----------------------------------------------------------------------------------
+    _P("max_force_N", 5e-3, "N", "safety limit: abort and retract when the force exceeds it",
+       1e-9, 10.0),
+    _P("force_timeout_s", 0.1, "s",
+       "abort and retract when no force sample arrived for this long while near the cell",
+       1e-3, 60.0),
+    _P("move_response_timeout_s", 2.0, "s",
+       "abort when the stage has not accepted a move within this time", 1e-3, 60.0),
+)
+
+SUPERVISOR_PARAMETER_SPECS = {p.name: p for p in SUPERVISOR_PARAMETERS}
+
+
+class SupervisorParameters:
+    """Validated values of :data:`SUPERVISOR_PARAMETERS`, read as attributes."""
+
+    __slots__ = ("_values",)
+
+    def __init__(self, **overrides):
+        values = {}
+        for name, value in overrides.items():
+            if name not in SUPERVISOR_PARAMETER_SPECS:
+                raise ParameterError(name, value, "", "unknown supervisor parameter")
+            values[name] = SUPERVISOR_PARAMETER_SPECS[name].validate(value)
+        for p in SUPERVISOR_PARAMETERS:
+            values.setdefault(p.name, p.default)
+        object.__setattr__(self, "_values", values)
+
+    @classmethod
+    def from_dict(cls, values: Mapping) -> "SupervisorParameters":
+        return cls(**dict(values))
+
+    def replace(self, **changes) -> "SupervisorParameters":
+        return SupervisorParameters(**{**self._values, **changes})
+
+    def __getattr__(self, name):
+        try:
+            return self._values[name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+    def __setattr__(self, name, value):
+        raise AttributeError("SupervisorParameters is immutable; use replace()")
+
+    def as_dict(self) -> dict:
+        return dict(self._values)
+
+    def __repr__(self):
+        return f"SupervisorParameters({self._values!r})"

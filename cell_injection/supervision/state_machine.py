@@ -1,0 +1,438 @@
+"""The injection supervisor as a plain state machine: approach, contact, pierce, puncture, retract.
+
+Inputs are plain numbers (time, needle z, force samples, the stage's answers to moves); outputs
+are plain commands (:class:`MoveCommand`, :class:`StopCommand`).  Nothing here knows about ROS
+or about the cell model: the same object runs inside the simulated-time runner and behind the
+supervisor node.
+
+Sequence (stage frame: the needle pierces towards -z):
+
+- ``approach``: a fast trapezoidal move to ``standoff_m`` above the expected cell top, then a
+  slow constant-velocity move down.  The force baseline and its noise are estimated from the
+  samples of the approach.
+- ``contact``: the force rose above the baseline by ``contact_k_sigma`` noise deviations (at least
+  ``contact_force_floor_N``) for ``contact_samples`` consecutive samples.  The pierce move is
+  sent; the phase becomes ``pierce`` once the stage accepts it.
+- ``pierce``: constant velocity or constant acceleration (the paper's two modes) towards at most
+  ``max_pierce_depth_m`` below the contact.
+- ``punctured``: the force above the baseline fell below ``puncture_drop_fraction`` of its running
+  peak for ``puncture_samples`` samples (the membrane broke, the force collapses).  The needle is
+  stopped and a retract is sent; ``retract`` once accepted, ``done`` once it completes.
+- ``aborted``: any safety condition (force timeout, force above ``max_force_N``, a move rejected or
+  failed by the stage, no answer from the stage, pierce overrun, no contact within the search
+  depth).  The needle is stopped and retracted to the safe height.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+from typing import List, Optional, Tuple, Union
+
+from ..errors import ParameterError
+from ..validation import finite
+from .parameters import SupervisorParameters
+
+
+class Phase(enum.IntEnum):
+    """Values of SupervisorStatus.PHASE_* (msg_defs/msg/SupervisorStatus.msg)."""
+
+    IDLE = 0
+    APPROACH = 1
+    CONTACT = 2
+    PIERCE = 3
+    PUNCTURED = 4
+    RETRACT = 5
+    DONE = 6
+    ABORTED = 7
+
+    @property
+    def label(self) -> str:
+        return self.name.lower()
+
+
+class MoveProfile(enum.IntEnum):
+    """Values of MoveStage.Goal.PROFILE_* (msg_defs/action/MoveStage.action)."""
+
+    TRAPEZOID = 0
+    CONSTANT_VELOCITY = 1
+    CONSTANT_ACCELERATION = 2
+
+
+#: Phases in which the needle is heading for, or is inside, the cell: watched by every safety check.
+NEAR_CELL = frozenset({Phase.APPROACH, Phase.CONTACT, Phase.PIERCE, Phase.PUNCTURED})
+TERMINAL = frozenset({Phase.DONE, Phase.ABORTED})
+
+
+@dataclass(frozen=True)
+class MoveCommand:
+    """Ask the stage for one move (the fields of a MoveStage goal)."""
+
+    move_id: int
+    purpose: str                 # "approach_fast", "approach_slow", "pierce", "retract"
+    profile: MoveProfile
+    target_m: Tuple[float, float, float]
+    velocity_m_s: float
+    acceleration_m_s2: float
+    stop_at_target: bool = True
+
+
+@dataclass(frozen=True)
+class StopCommand:
+    """Stop the stage at once (the stage's ``~/stop`` service)."""
+
+    reason: str
+
+
+Command = Union[MoveCommand, StopCommand]
+
+
+@dataclass(frozen=True)
+class Transition:
+    time_s: float
+    from_phase: Phase
+    to_phase: Phase
+    reason: str
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something worth logging that is not a phase change (a move finished, a late answer...)."""
+
+    time_s: float
+    phase: Phase
+    message: str
+
+
+@dataclass(frozen=True)
+class SupervisorStatus:
+    """The fields of SupervisorStatus.msg (plus the baseline estimate)."""
+
+    time_s: float
+    phase: Phase
+    reason: str
+    contact_position_m: float
+    puncture_position_m: float
+    puncture_force_N: float
+    peak_force_N: float
+    baseline_force_N: float
+    noise_force_N: float
+
+    @property
+    def phase_name(self) -> str:
+        return self.phase.label
+
+
+class _RunningStats:
+    """Welford's running mean and variance (one pass, no cancellation)."""
+
+    def __init__(self):
+        self.n, self.mean, self._m2 = 0, 0.0, 0.0
+
+    def add(self, x: float):
+        self.n += 1
+        d = x - self.mean
+        self.mean += d / self.n
+        self._m2 += d * (x - self.mean)
+
+    @property
+    def std(self) -> float:
+        return math.sqrt(self._m2 / (self.n - 1)) if self.n > 1 else 0.0
+
+
+class InjectionSupervisor:
+    """Drive one injection.  Every ``on_*`` method returns the commands to execute, in order."""
+
+    def __init__(self, parameters: Optional[SupervisorParameters] = None, **overrides):
+        if parameters is None:
+            parameters = SupervisorParameters(**overrides)
+        elif overrides:
+            parameters = parameters.replace(**overrides)
+        self.p = parameters
+        self.phase = Phase.IDLE
+        self.reason = ""
+        self.transitions: List[Transition] = []
+        self.events: List[Event] = []
+        self._time = -math.inf
+        self._move_seq = 0
+        self._active: Optional[MoveCommand] = None
+        self._active_accepted = False
+        self._active_sent_s = 0.0
+        self._needle: Optional[Tuple[float, float, float]] = None   # x, y, z [m]
+        self._last_force_s = -math.inf
+        self._baseline = _RunningStats()
+        self._streak = 0
+        self._streak_z = math.nan
+        self._peak_rel = -math.inf           # running peak of force - baseline since contact [N]
+        self._peak_z = math.nan
+        self._drop_streak = 0
+        self.contact_position_m = math.nan
+        self.contact_time_s = math.nan
+        self.puncture_position_m = math.nan  # needle z at the force peak that preceded the drop
+        self.puncture_force_N = math.nan     # force at that peak
+        self.puncture_time_s = math.nan      # when the drop was detected
+        self.peak_force_N = 0.0
+        self.safe_retract_complete = False
+
+    # ------------------------------------------------------------------ state queries
+    @property
+    def baseline_force_N(self) -> float:
+        return self._baseline.mean if self._baseline.n else math.nan
+
+    @property
+    def noise_force_N(self) -> float:
+        return self._baseline.std if self._baseline.n > 1 else math.nan
+
+    @property
+    def contact_threshold_N(self) -> float:
+        """Force above which a sample counts towards contact (NaN until the baseline is trusted)."""
+        if self._baseline.n < self.p.baseline_min_samples:
+            return math.nan
+        return self._baseline.mean + max(self.p.contact_k_sigma * self._baseline.std,
+                                         self.p.contact_force_floor_N)
+
+    @property
+    def active_move(self) -> Optional[MoveCommand]:
+        return self._active
+
+    @property
+    def finished(self) -> bool:
+        return self.phase in TERMINAL
+
+    def status(self) -> SupervisorStatus:
+        return SupervisorStatus(time_s=self._time, phase=self.phase, reason=self.reason,
+                                contact_position_m=self.contact_position_m,
+                                puncture_position_m=self.puncture_position_m,
+                                puncture_force_N=self.puncture_force_N,
+                                peak_force_N=self.peak_force_N,
+                                baseline_force_N=self.baseline_force_N,
+                                noise_force_N=self.noise_force_N)
+
+    # ------------------------------------------------------------------ inputs
+    def start(self, time_s: float) -> List[Command]:
+        """Begin the run.  Only valid in ``idle``; raises RuntimeError otherwise."""
+        t = self._clock(time_s)
+        if self.phase is not Phase.IDLE:
+            raise RuntimeError(f"cannot start: supervisor is {self.phase.label}, not idle")
+        self._last_force_s = t       # the force timeout counts from the start
+        if self._needle is None:
+            return self._abort(t, "no needle state received before start")
+        self._enter(t, Phase.APPROACH, "start")
+        z = self._needle[2]
+        standoff_z = self.p.expected_cell_top_z_m + self.p.standoff_m
+        if z > standoff_z:
+            return [self._move(t, "approach_fast", MoveProfile.TRAPEZOID, standoff_z,
+                               self.p.approach_velocity_m_s, self.p.approach_acceleration_m_s2)]
+        self._event(t, "needle already below the standoff height: slow approach only")
+        return [self._slow_approach(t)]
+
+    def on_needle_state(self, time_s: float, z_m: float, vz_m_s: float = 0.0,
+                        az_m_s2: float = 0.0, x_m: float = 0.0, y_m: float = 0.0) -> List[Command]:
+        t = self._clock(time_s)
+        self._needle = (finite("x_m", x_m, "m"), finite("y_m", y_m, "m"), finite("z_m", z_m, "m"))
+        finite("vz_m_s", vz_m_s, "m/s")
+        finite("az_m_s2", az_m_s2, "m/s^2")
+        cmds = self._check_timeouts(t)
+        if cmds or self.phase not in (Phase.CONTACT, Phase.PIERCE):
+            return cmds
+        depth = self.contact_position_m - self._needle[2]
+        if depth > self.p.max_pierce_depth_m:
+            return self._abort(t, f"pierce overrun: {depth * 1e6:.1f} um below contact without "
+                                  f"puncture (max_pierce_depth_m = {self.p.max_pierce_depth_m:g} m)")
+        return []
+
+    def on_force(self, time_s: float, force_N: float) -> List[Command]:
+        t = self._clock(time_s)
+        f = finite("force_N", force_N, "N")
+        self._last_force_s = t
+        if self.phase not in NEAR_CELL:
+            return self._check_timeouts(t)
+        self.peak_force_N = max(self.peak_force_N, f)
+        if f > self.p.max_force_N:
+            return self._abort(t, f"force {f:.4g} N above the safety limit "
+                                  f"max_force_N = {self.p.max_force_N:g} N")
+        cmds = self._check_timeouts(t)
+        if cmds:
+            return cmds
+        if self.phase is Phase.APPROACH:
+            return self._approach_force(t, f)
+        if self.phase in (Phase.CONTACT, Phase.PIERCE):
+            return self._pierce_force(t, f)
+        return []
+
+    def on_move_accepted(self, time_s: float, move_id: int) -> List[Command]:
+        t = self._clock(time_s)
+        if not self._is_active(move_id):
+            return self._check_timeouts(t)
+        self._active_accepted = True
+        purpose = self._active.purpose
+        if purpose == "pierce" and self.phase is Phase.CONTACT:
+            mode = self.p.pierce_mode
+            self._enter(t, Phase.PIERCE, f"stage accepted the constant-{mode} pierce move")
+        elif purpose == "retract" and self.phase is Phase.PUNCTURED:
+            self._enter(t, Phase.RETRACT, "stage accepted the retract move")
+        return self._check_timeouts(t)
+
+    def on_move_rejected(self, time_s: float, move_id: int, message: str = "") -> List[Command]:
+        t = self._clock(time_s)
+        if not self._is_active(move_id):
+            return self._check_timeouts(t)
+        move = self._active
+        self._active = None
+        if self.phase is Phase.ABORTED:
+            self._event(t, f"stage rejected the safe retract: {message}")
+            return [StopCommand("safe retract rejected")]
+        return self._abort(t, f"stage rejected the {move.purpose} move: {message}".rstrip(": "))
+
+    def on_move_finished(self, time_s: float, move_id: int, success: bool,
+                         message: str = "") -> List[Command]:
+        t = self._clock(time_s)
+        if not self._is_active(move_id):
+            return self._check_timeouts(t)
+        move = self._active
+        self._active = None
+        if self.phase is Phase.ABORTED:
+            if success:
+                self.safe_retract_complete = True
+                self._event(t, "safe retract complete")
+                return []
+            self._event(t, f"safe retract failed: {message}")
+            return [StopCommand("safe retract failed")]
+        if not success:
+            return self._abort(t, f"stage failed the {move.purpose} move: {message}".rstrip(": "))
+        if move.purpose == "approach_fast":
+            self._event(t, "standoff reached: slow approach")
+            return [self._slow_approach(t)]
+        if move.purpose == "approach_slow":
+            return self._abort(t, f"no contact detected within search_depth_m = "
+                                  f"{self.p.search_depth_m:g} m below the expected cell top")
+        if move.purpose == "pierce":
+            return self._abort(t, f"pierce overrun: reached max_pierce_depth_m = "
+                                  f"{self.p.max_pierce_depth_m:g} m below contact without puncture")
+        if move.purpose == "retract":
+            self._enter(t, Phase.DONE, "retract complete")
+            return []
+        raise AssertionError(move.purpose)
+
+    def tick(self, time_s: float) -> List[Command]:
+        """Advance the clock with no new data (checks the timeouts)."""
+        return self._check_timeouts(self._clock(time_s))
+
+    # ------------------------------------------------------------------ internals
+    def _clock(self, time_s) -> float:
+        t = finite("time_s", time_s, "s")
+        if t < self._time:
+            raise ParameterError("time_s", time_s, "s",
+                                 f"must not go backwards (last input at {self._time:.9g} s)")
+        self._time = t
+        return t
+
+    def _enter(self, t: float, phase: Phase, reason: str):
+        self.transitions.append(Transition(t, self.phase, phase, reason))
+        self.phase, self.reason = phase, reason
+
+    def _event(self, t: float, message: str):
+        self.events.append(Event(t, self.phase, message))
+
+    def _is_active(self, move_id) -> bool:
+        """Answers about moves that were replaced are stale: logged, otherwise ignored."""
+        if self._active is not None and move_id == self._active.move_id:
+            return True
+        self._event(self._time, f"ignored a late answer about move {move_id}")
+        return False
+
+    def _move(self, t, purpose, profile, z, velocity, acceleration, stop_at_target=True):
+        self._move_seq += 1
+        x, y, _ = self._needle
+        self._active = MoveCommand(self._move_seq, purpose, profile, (x, y, float(z)),
+                                   float(velocity), float(acceleration), stop_at_target)
+        self._active_accepted = False
+        self._active_sent_s = t
+        return self._active
+
+    def _slow_approach(self, t) -> MoveCommand:
+        bottom = self.p.expected_cell_top_z_m - self.p.search_depth_m
+        return self._move(t, "approach_slow", MoveProfile.CONSTANT_VELOCITY, bottom,
+                          self.p.slow_approach_velocity_m_s, self.p.approach_acceleration_m_s2)
+
+    def _retract(self, t) -> MoveCommand:
+        return self._move(t, "retract", MoveProfile.TRAPEZOID,
+                          self.p.expected_cell_top_z_m + self.p.retract_height_m,
+                          self.p.retract_velocity_m_s, self.p.approach_acceleration_m_s2)
+
+    def _abort(self, t: float, reason: str) -> List[Command]:
+        if self.phase in TERMINAL:
+            self._event(t, f"after {self.phase.label}: {reason}")
+            return []
+        self._enter(t, Phase.ABORTED, reason)
+        cmds: List[Command] = [StopCommand(reason)]
+        self._active = None
+        if self._needle is None:
+            return cmds
+        if self._needle[2] >= self.p.expected_cell_top_z_m + self.p.retract_height_m:
+            # already at or above the safe height: a retract would move the needle down
+            self.safe_retract_complete = True
+            self._event(t, "needle already above the safe retract height: stopped only")
+            return cmds
+        cmds.append(self._retract(t))
+        return cmds
+
+    def _check_timeouts(self, t: float) -> List[Command]:
+        if self.phase in NEAR_CELL and t - self._last_force_s > self.p.force_timeout_s:
+            return self._abort(t, f"force signal timeout: no force sample for "
+                                  f"{t - self._last_force_s:.3f} s (force_timeout_s = "
+                                  f"{self.p.force_timeout_s:g} s)")
+        if (self.phase not in TERMINAL and self._active is not None and not self._active_accepted
+                and t - self._active_sent_s > self.p.move_response_timeout_s):
+            purpose = self._active.purpose
+            return self._abort(t, f"stage did not accept the {purpose} move within "
+                                  f"move_response_timeout_s = {self.p.move_response_timeout_s:g} s")
+        return []
+
+    def _approach_force(self, t: float, f: float) -> List[Command]:
+        threshold = self.contact_threshold_N
+        if not f > threshold:          # also while the baseline is not trusted yet (NaN)
+            self._baseline.add(f)
+            self._streak = 0
+            return []
+        self._streak += 1
+        if self._streak == 1:
+            self._streak_z = self._needle[2]
+        if self._streak < self.p.contact_samples:
+            return []
+        # contact is placed at the first sample of the run above the threshold
+        self.contact_position_m, self.contact_time_s = self._streak_z, t
+        self._enter(t, Phase.CONTACT,
+                    f"force {f:.4g} N above baseline {self._baseline.mean:.4g} N + threshold "
+                    f"{threshold - self._baseline.mean:.3g} N for {self._streak} samples")
+        self._peak_rel, self._peak_z, self._drop_streak = f - self._baseline.mean, self._needle[2], 0
+        self.puncture_force_N = math.nan
+        target = self.contact_position_m - self.p.max_pierce_depth_m
+        if self.p.pierce_mode == "velocity":
+            move = self._move(t, "pierce", MoveProfile.CONSTANT_VELOCITY, target,
+                              self.p.pierce_velocity_m_s, self.p.pierce_ramp_acceleration_m_s2)
+        else:
+            move = self._move(t, "pierce", MoveProfile.CONSTANT_ACCELERATION, target,
+                              self.p.pierce_velocity_m_s, self.p.pierce_acceleration_m_s2)
+        return [move]
+
+    def _pierce_force(self, t: float, f: float) -> List[Command]:
+        rel = f - self._baseline.mean
+        if rel > self._peak_rel:
+            self._peak_rel, self._peak_z, self._drop_streak = rel, self._needle[2], 0
+            return []
+        if (self.phase is Phase.PIERCE and self._peak_rel >= self.p.puncture_min_peak_N
+                and rel < self.p.puncture_drop_fraction * self._peak_rel):
+            self._drop_streak += 1
+        else:
+            self._drop_streak = 0
+        if self._drop_streak < self.p.puncture_samples:
+            return []
+        self.puncture_position_m = self._peak_z
+        self.puncture_force_N = self._peak_rel + self._baseline.mean
+        self.puncture_time_s = t
+        self._enter(t, Phase.PUNCTURED,
+                    f"force fell to {rel / self._peak_rel:.0%} of its peak "
+                    f"{self.puncture_force_N:.4g} N for {self._drop_streak} samples")
+        return [StopCommand("punctured"), self._retract(t)]

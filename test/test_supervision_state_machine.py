@@ -1,0 +1,457 @@
+"""Every transition and every abort of the injection supervisor, driven by plain inputs."""
+
+import math
+
+import numpy as np
+import pytest
+
+from cell_injection.errors import ParameterError
+from cell_injection.supervision.parameters import (SUPERVISOR_PARAMETERS, SupervisorParameters)
+from cell_injection.supervision.state_machine import (InjectionSupervisor, MoveCommand,
+                                                      MoveProfile, Phase, StopCommand)
+
+DT = 1e-3
+TOP = 0.0                 # expected cell top [m]
+START_Z = 2e-3            # the needle starts 2 mm above it
+NOISE = 0.2e-6            # force noise of the scripted sensor [N]
+
+
+def moves(cmds):
+    return [c for c in cmds if isinstance(c, MoveCommand)]
+
+
+def stops(cmds):
+    return [c for c in cmds if isinstance(c, StopCommand)]
+
+
+class Rig:
+    """A scripted rig: needle z and force are set by the test, time advances 1 ms per sample."""
+
+    def __init__(self, seed=0, **params):
+        params.setdefault("expected_cell_top_z_m", TOP)
+        self.sm = InjectionSupervisor(**params)
+        self.t, self.z = 0.0, START_Z
+        self.rng = np.random.default_rng(seed)
+        self.log = []
+        self.sm.on_needle_state(self.t, self.z)
+
+    def step(self, force_N, z=None, noise=NOISE):
+        self.t += DT
+        if z is not None:
+            self.z = z
+        cmds = self.sm.on_needle_state(self.t, self.z)
+        cmds += self.sm.on_force(self.t, force_N + noise * self.rng.standard_normal())
+        self.log += cmds
+        return cmds
+
+    def run_start(self):
+        cmds = self.sm.start(self.t)
+        self.log += cmds
+        return cmds
+
+    def accept(self, cmds):
+        """Accept every move in ``cmds`` as the stage would."""
+        out = []
+        for m in moves(cmds):
+            out += self.sm.on_move_accepted(self.t, m.move_id)
+        self.log += out
+        return out
+
+    def finish(self, move, success=True, message=""):
+        cmds = self.sm.on_move_finished(self.t, move.move_id, success, message)
+        self.log += cmds
+        return cmds
+
+    def to_slow_approach(self, baseline_samples=100):
+        """Start, reach the standoff, and collect a baseline: returns the slow-approach move."""
+        fast = moves(self.run_start())[0]
+        self.accept([fast])
+        for _ in range(baseline_samples // 2):
+            self.step(0.0)
+        self.z = TOP + self.sm.p.standoff_m
+        slow = moves(self.finish(fast))[0]
+        self.accept([slow])
+        for _ in range(baseline_samples - baseline_samples // 2):
+            self.step(0.0)
+        return slow
+
+    def to_contact(self):
+        self.to_slow_approach()
+        cmds = []
+        for _ in range(self.sm.p.contact_samples):
+            cmds += self.step(20e-6, z=self.z - 0.1e-6)
+        return moves(cmds)[0]
+
+    def to_pierce(self):
+        pierce = self.to_contact()
+        self.accept([pierce])
+        return pierce
+
+    def to_punctured(self, peak=200e-6):
+        pierce = self.to_pierce()
+        cmds = []
+        for f in np.linspace(30e-6, peak, 50):
+            cmds += self.step(f, z=self.z - 1e-6)
+        while self.sm.phase is Phase.PIERCE:
+            cmds += self.step(5e-6, z=self.z - 1e-6)
+        return pierce, cmds
+
+
+def assert_safe_abort(rig, cmds, *words):
+    sm = rig.sm
+    assert sm.phase is Phase.ABORTED
+    for w in words:
+        assert w in sm.reason
+    assert isinstance(cmds[0], StopCommand)
+    assert sm.transitions[-1].to_phase is Phase.ABORTED and sm.transitions[-1].reason == sm.reason
+    retract = moves(cmds)
+    safe_z = TOP + sm.p.retract_height_m
+    if rig.z >= safe_z:               # above the safe height already: stop, never move down
+        assert retract == [] and sm.safe_retract_complete
+    else:
+        assert len(retract) == 1 and retract[0].purpose == "retract"
+        assert retract[0].target_m[2] == pytest.approx(safe_z)
+        assert not sm.safe_retract_complete
+        # the safe retract completes, and nothing afterwards restarts the run
+        assert rig.finish(retract[0]) == []
+        assert sm.safe_retract_complete
+    assert rig.step(sm.p.max_force_N * 2) == []
+    assert sm.phase is Phase.ABORTED
+
+
+# ---------------------------------------------------------------- the parameter table
+def test_defaults_are_inside_their_own_bounds():
+    for p in SUPERVISOR_PARAMETERS:
+        assert p.validate(p.default) == p.default
+        assert p.description and (p.unit or p.choices or isinstance(p.default, str))
+    assert len({p.name for p in SUPERVISOR_PARAMETERS}) == len(SUPERVISOR_PARAMETERS)
+
+
+@pytest.mark.parametrize("name, value", [("max_force_N", -1.0), ("force_timeout_s", math.nan),
+                                         ("contact_samples", 2.5), ("pierce_mode", "jerk"),
+                                         ("standoff_m", 1.0), ("contact_k_sigma", "five")])
+def test_bad_parameter_names_the_parameter_and_its_unit(name, value):
+    with pytest.raises(ParameterError) as exc:
+        SupervisorParameters(**{name: value})
+    assert exc.value.name == name
+    spec = {p.name: p for p in SUPERVISOR_PARAMETERS}[name]
+    assert spec.unit in str(exc.value)
+
+
+def test_unknown_parameter_is_rejected():
+    with pytest.raises(ParameterError, match="unknown"):
+        InjectionSupervisor(max_force_mN=3.0)
+
+
+def test_parameters_are_immutable_and_replace_validates():
+    p = SupervisorParameters(max_force_N=1e-3)
+    with pytest.raises(AttributeError):
+        p.max_force_N = 2.0
+    assert p.replace(contact_samples=7).contact_samples == 7
+    with pytest.raises(ParameterError):
+        p.replace(contact_samples=0)
+    assert p.as_dict()["max_force_N"] == 1e-3
+
+
+# ---------------------------------------------------------------- normal transitions
+def test_start_goes_to_approach_with_a_fast_move_to_the_standoff():
+    rig = Rig()
+    assert rig.sm.phase is Phase.IDLE
+    cmds = rig.run_start()
+    assert rig.sm.phase is Phase.APPROACH and rig.sm.reason == "start"
+    (fast,) = moves(cmds)
+    assert fast.purpose == "approach_fast" and fast.profile is MoveProfile.TRAPEZOID
+    assert fast.target_m[2] == pytest.approx(TOP + rig.sm.p.standoff_m)
+    assert fast.velocity_m_s == rig.sm.p.approach_velocity_m_s
+    with pytest.raises(RuntimeError, match="not idle"):
+        rig.sm.start(rig.t)
+
+
+def test_standoff_reached_starts_the_slow_approach_below_the_expected_top():
+    rig = Rig()
+    slow = rig.to_slow_approach()
+    assert rig.sm.phase is Phase.APPROACH
+    assert slow.profile is MoveProfile.CONSTANT_VELOCITY
+    assert slow.velocity_m_s == rig.sm.p.slow_approach_velocity_m_s
+    assert slow.velocity_m_s < rig.sm.p.approach_velocity_m_s
+    assert slow.target_m[2] == pytest.approx(TOP - rig.sm.p.search_depth_m)
+
+
+def test_needle_already_below_the_standoff_skips_the_fast_approach():
+    rig = Rig()
+    rig.z = TOP + 10e-6
+    rig.sm.on_needle_state(rig.t, rig.z)
+    (move,) = moves(rig.run_start())
+    assert move.purpose == "approach_slow"
+
+
+def test_baseline_and_noise_are_estimated_during_the_approach():
+    rig = Rig(seed=3, contact_k_sigma=10.0)   # 10 sigma is above the force floor
+    rig.to_slow_approach(baseline_samples=2000)
+    assert abs(rig.sm.baseline_force_N) < 5 * NOISE / math.sqrt(2000)
+    assert rig.sm.noise_force_N == pytest.approx(NOISE, rel=0.1)
+    assert rig.sm.contact_threshold_N == pytest.approx(
+        rig.sm.baseline_force_N + rig.sm.p.contact_k_sigma * rig.sm.noise_force_N)
+
+
+def test_noise_free_signal_uses_the_force_floor():
+    rig = Rig()
+    rig.run_start()
+    for _ in range(100):
+        rig.step(3e-6, noise=0.0)
+    assert rig.sm.noise_force_N == 0.0
+    assert rig.sm.contact_threshold_N == pytest.approx(3e-6 + rig.sm.p.contact_force_floor_N)
+
+
+def test_contact_needs_m_consecutive_samples_above_threshold():
+    rig = Rig(contact_samples=4)
+    rig.to_slow_approach()
+    for _ in range(3):
+        rig.step(20e-6)
+    rig.step(0.0)                     # the run is broken: no contact
+    assert rig.sm.phase is Phase.APPROACH
+    z_first = rig.z - 1e-6
+    cmds = rig.step(20e-6, z=z_first)
+    for _ in range(3):
+        cmds += rig.step(20e-6, z=rig.z - 1e-6)
+    assert rig.sm.phase is Phase.CONTACT
+    assert rig.sm.contact_position_m == z_first
+    (pierce,) = moves(cmds)
+    assert pierce.purpose == "pierce" and pierce.profile is MoveProfile.CONSTANT_VELOCITY
+    assert pierce.velocity_m_s == rig.sm.p.pierce_velocity_m_s
+    assert pierce.target_m[2] == pytest.approx(z_first - rig.sm.p.max_pierce_depth_m)
+
+
+def test_no_contact_before_the_baseline_is_trusted():
+    rig = Rig(baseline_min_samples=200)
+    rig.run_start()
+    for _ in range(50):
+        rig.step(0.0)
+    for _ in range(20):
+        rig.step(50e-6)
+    assert rig.sm.phase is Phase.APPROACH
+
+
+def test_contact_during_the_fast_approach_is_detected_too():
+    rig = Rig()
+    rig.run_start()
+    for _ in range(100):
+        rig.step(0.0)
+    for _ in range(rig.sm.p.contact_samples):
+        rig.step(20e-6)
+    assert rig.sm.phase is Phase.CONTACT
+
+
+def test_pierce_begins_when_the_stage_accepts_the_move():
+    rig = Rig()
+    pierce = rig.to_contact()
+    assert rig.sm.phase is Phase.CONTACT
+    rig.accept([pierce])
+    assert rig.sm.phase is Phase.PIERCE and "velocity" in rig.sm.reason
+
+
+def test_acceleration_mode_sends_a_constant_acceleration_pierce():
+    rig = Rig(pierce_mode="acceleration", pierce_acceleration_m_s2=3e-3)
+    pierce = rig.to_contact()
+    assert pierce.profile is MoveProfile.CONSTANT_ACCELERATION
+    assert pierce.acceleration_m_s2 == 3e-3
+    rig.accept([pierce])
+    assert rig.sm.phase is Phase.PIERCE and "acceleration" in rig.sm.reason
+
+
+def test_puncture_detected_from_the_force_drop_then_retract_then_done():
+    rig = Rig()
+    pierce = rig.to_pierce()
+    zs, fs = [], np.linspace(30e-6, 300e-6, 80)
+    for f in fs:
+        rig.step(f, z=rig.z - 1e-6)
+        zs.append(rig.z)
+    assert rig.sm.phase is Phase.PIERCE       # a rising force never punctures
+    z_peak = rig.z
+    cmds = []
+    n = 0
+    while rig.sm.phase is Phase.PIERCE:
+        cmds += rig.step(10e-6, z=rig.z - 1e-6)
+        n += 1
+    assert n == rig.sm.p.puncture_samples
+    assert rig.sm.phase is Phase.PUNCTURED
+    assert rig.sm.puncture_position_m == pytest.approx(z_peak)
+    assert rig.sm.puncture_force_N == pytest.approx(300e-6, abs=5 * NOISE)
+    assert rig.sm.peak_force_N >= rig.sm.puncture_force_N
+    assert isinstance(cmds[0], StopCommand)
+    (retract,) = moves(cmds)
+    assert retract.purpose == "retract" and retract.target_m[2] > z_peak
+    # the pierce move's own end arrives late: it is stale and ignored
+    assert rig.finish(pierce, success=False, message="preempted") == []
+    assert rig.sm.phase is Phase.PUNCTURED
+    rig.accept([retract])
+    assert rig.sm.phase is Phase.RETRACT
+    rig.finish(retract)
+    assert rig.sm.phase is Phase.DONE
+    assert [tr.to_phase for tr in rig.sm.transitions] == [
+        Phase.APPROACH, Phase.CONTACT, Phase.PIERCE, Phase.PUNCTURED, Phase.RETRACT, Phase.DONE]
+    assert all(tr.reason for tr in rig.sm.transitions)
+
+
+def test_a_small_wobble_or_a_drop_before_a_real_peak_is_not_a_puncture():
+    rig = Rig(puncture_min_peak_N=100e-6)
+    rig.to_pierce()
+    for f in np.linspace(20e-6, 60e-6, 20):
+        rig.step(f)
+    for _ in range(10):               # below half the peak, but the peak is under the minimum
+        rig.step(10e-6)
+    assert rig.sm.phase is Phase.PIERCE
+    for f in np.linspace(60e-6, 200e-6, 20):
+        rig.step(f)
+    for _ in range(10):               # a 20 % dip is not a drop to 50 %
+        rig.step(160e-6)
+    assert rig.sm.phase is Phase.PIERCE
+
+
+def test_status_carries_the_message_fields():
+    rig = Rig()
+    rig.to_punctured()
+    st = rig.sm.status()
+    assert st.phase is Phase.PUNCTURED and st.phase_name == "punctured"
+    assert st.contact_position_m == rig.sm.contact_position_m
+    assert st.puncture_force_N == rig.sm.puncture_force_N
+    assert st.time_s == rig.t
+
+
+# ---------------------------------------------------------------- aborts
+def test_abort_on_force_timeout():
+    rig = Rig(force_timeout_s=0.05)
+    rig.to_pierce()
+    cmds = []
+    for _ in range(60):              # needle states keep coming, the force does not
+        rig.t += DT
+        cmds += rig.sm.on_needle_state(rig.t, rig.z)
+    assert_safe_abort(rig, cmds, "timeout")
+
+
+def test_force_timeout_counts_from_start_and_is_checked_by_tick():
+    rig = Rig(force_timeout_s=0.05)
+    rig.run_start()
+    assert rig.sm.tick(0.04) == []
+    cmds = rig.sm.tick(0.06)
+    rig.t = 0.06
+    assert_safe_abort(rig, cmds, "timeout")
+
+
+def test_no_force_timeout_while_retracting():
+    rig = Rig(force_timeout_s=0.05)
+    _, cmds = rig.to_punctured()
+    rig.accept(cmds)
+    assert rig.sm.phase is Phase.RETRACT
+    assert rig.sm.tick(rig.t + 1.0) == []
+    assert rig.sm.phase is Phase.RETRACT
+
+
+@pytest.mark.parametrize("stage", ["approach", "pierce"])
+def test_abort_on_force_above_the_safety_limit(stage):
+    rig = Rig(max_force_N=1e-3)
+    if stage == "approach":
+        rig.to_slow_approach()
+    else:
+        rig.to_pierce()
+    cmds = rig.step(1.5e-3, noise=0.0)
+    assert_safe_abort(rig, cmds, "safety limit")
+    assert rig.sm.peak_force_N == pytest.approx(1.5e-3)
+
+
+@pytest.mark.parametrize("which", ["approach_fast", "approach_slow", "pierce"])
+def test_abort_when_the_stage_rejects_a_move(which):
+    rig = Rig()
+    if which == "approach_fast":
+        move = moves(rig.run_start())[0]
+    elif which == "approach_slow":
+        fast = moves(rig.run_start())[0]
+        rig.accept([fast])
+        move = moves(rig.finish(fast))[0]
+    else:
+        move = rig.to_contact()
+    assert move.purpose == which
+    cmds = rig.sm.on_move_rejected(rig.t, move.move_id, "velocity above the stage limit")
+    assert_safe_abort(rig, cmds, "rejected", which, "velocity above the stage limit")
+
+
+def test_abort_when_the_stage_fails_a_move_midway():
+    rig = Rig()
+    pierce = rig.to_pierce()
+    cmds = rig.finish(pierce, success=False, message="range limit")
+    assert_safe_abort(rig, cmds, "failed", "pierce", "range limit")
+
+
+def test_abort_when_the_stage_never_answers():
+    rig = Rig(move_response_timeout_s=0.02)
+    rig.run_start()                  # the fast move is never accepted
+    cmds = []
+    for _ in range(30):
+        cmds += rig.step(0.0)
+    assert_safe_abort(rig, cmds, "did not accept", "approach_fast")
+
+
+def test_abort_on_pierce_overrun_from_the_needle_position():
+    rig = Rig(max_pierce_depth_m=50e-6)
+    rig.to_pierce()
+    cmds = []
+    for _ in range(100):             # the force keeps rising: no puncture
+        cmds += rig.step(30e-6 + 1e-6 * len(cmds), z=rig.z - 1e-6)
+        if rig.sm.phase is Phase.ABORTED:
+            break
+    depth = rig.sm.contact_position_m - rig.z
+    assert depth > 50e-6 and depth < 52e-6
+    assert_safe_abort(rig, cmds, "overrun")
+
+
+def test_abort_on_pierce_overrun_when_the_pierce_move_ends():
+    rig = Rig()
+    pierce = rig.to_pierce()
+    cmds = rig.finish(pierce)
+    assert_safe_abort(rig, cmds, "overrun")
+
+
+def test_abort_when_no_contact_within_the_search_depth():
+    rig = Rig()
+    slow = rig.to_slow_approach()
+    rig.z = slow.target_m[2]
+    cmds = rig.finish(slow)
+    assert_safe_abort(rig, cmds, "no contact")
+
+
+def test_start_without_a_needle_state_aborts_with_a_stop():
+    sm = InjectionSupervisor()
+    cmds = sm.start(0.0)
+    assert sm.phase is Phase.ABORTED and "needle state" in sm.reason
+    assert [type(c) for c in cmds] == [StopCommand]
+
+
+def test_failed_safe_retract_stops_and_stays_aborted():
+    rig = Rig()
+    rig.to_slow_approach()
+    cmds = rig.step(1.0, noise=0.0)
+    (retract,) = moves(cmds)
+    again = rig.sm.on_move_rejected(rig.t, retract.move_id, "out of range")
+    assert [type(c) for c in again] == [StopCommand]
+    assert rig.sm.phase is Phase.ABORTED and not rig.sm.safe_retract_complete
+
+
+# ---------------------------------------------------------------- input checks
+def test_time_must_not_go_backwards():
+    sm = InjectionSupervisor()
+    sm.on_needle_state(1.0, 0.0)
+    with pytest.raises(ParameterError) as exc:
+        sm.on_force(0.5, 0.0)
+    assert exc.value.name == "time_s" and exc.value.unit == "s"
+
+
+@pytest.mark.parametrize("kwargs", [dict(z_m=math.nan), dict(z_m=0.0, vz_m_s=math.inf)])
+def test_bad_needle_state_is_rejected(kwargs):
+    with pytest.raises(ParameterError):
+        InjectionSupervisor().on_needle_state(0.0, **kwargs)
+
+
+def test_bad_force_is_rejected():
+    with pytest.raises(ParameterError) as exc:
+        InjectionSupervisor().on_force(0.0, "lots")
+    assert exc.value.name == "force_N"
