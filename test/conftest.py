@@ -1,0 +1,83 @@
+"""Shared pytest fixtures.
+
+ROS fixtures (only usable where rclpy is installed; pure-layer tests never touch them):
+- ``ros_context``: a fresh ``rclpy.Context`` per test on this worker's own DDS domain.
+- ``spin``: a MultiThreadedExecutor spinning in a daemon thread; ``spin(node)`` adds a node and
+  returns it; nodes are destroyed and the executor shut down after the test.
+- ``node_process``: factory for :class:`rosutil.NodeProcess` (a node in a subprocess on the same
+  domain, loopback discovery); every started process is stopped (SIGINT, then SIGKILL) afterwards.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+import threading
+
+import pytest
+
+sys.path.insert(0, os.path.dirname(__file__))  # make test/rosutil.py importable from tests
+
+import rosutil  # noqa: E402
+
+# Every ROS process the tests start stays on the loopback interface and logs to a temp dir, also
+# when pytest is run directly instead of through tools/test.
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ.pop("ROS_LOCALHOST_ONLY", None)
+os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="cell_injection_roslog_"))
+os.environ.setdefault("MPLBACKEND", "Agg")
+if os.environ.get("VIRTUAL_ENV") and not os.environ.get("AMENT_PREFIX_PATH"):
+    os.environ["AMENT_PREFIX_PATH"] = os.environ["VIRTUAL_ENV"]
+
+
+@pytest.fixture
+def ros_domain_id() -> int:
+    return rosutil.domain_id()
+
+
+@pytest.fixture
+def ros_context(ros_domain_id):
+    rclpy = pytest.importorskip("rclpy")
+    ctx = rclpy.Context()                       # never the global context
+    rclpy.init(context=ctx, domain_id=ros_domain_id)
+    try:
+        yield ctx
+    finally:
+        ctx.try_shutdown()
+
+
+@pytest.fixture
+def spin(ros_context):
+    from rclpy.executors import MultiThreadedExecutor
+
+    ex = MultiThreadedExecutor(num_threads=4, context=ros_context)
+    nodes = []
+    th = threading.Thread(target=ex.spin, daemon=True)
+    th.start()
+
+    def add(node):
+        nodes.append(node)
+        ex.add_node(node)
+        return node
+
+    yield add
+    ex.shutdown(timeout_sec=2.0)
+    for n in nodes:
+        n.destroy_node()
+    th.join(timeout=2.0)
+    assert not th.is_alive(), "executor thread did not stop"
+
+
+@pytest.fixture
+def node_process(ros_domain_id):
+    started = []
+
+    def start(cmd, ros_args=(), env=None):
+        p = rosutil.NodeProcess(cmd, domain=ros_domain_id, ros_args=ros_args, env=env)
+        started.append(p)
+        return p.start()
+
+    yield start
+    for p in started:
+        p.stop()
