@@ -1,0 +1,331 @@
+"""Collocation solver of the paper's multipoint boundary-value problem (formulation "paper").
+
+The three regions of the meridian (substrate disc A-B, free membrane B-E, needle disc E-F) are
+mapped onto t in [0, 1] and solved together as one boundary-value problem by scipy's
+4th-order collocation (``solve_bvp``) with the turning-point angles psi_B, psi_E and the
+pressure P as unknown parameters.  This replaces the paper's nested single shooting
+(Algorithm 1), which is violently ill-conditioned (see :mod:`baseline`).
+
+State y = [u_A, lm_A | rho, eta, phi, lm, V | u_F, lm_F]; conditions (paper Eqs. (32)-(42)):
+
+- poles A and F regular: lm = u there (Eqs. 32, 40);
+- at B: rho, lm continuous (so both tensions are), eta = 0, tangential departure phi = 0
+  (Eq. 33: omega = lm), V = 0;
+- at E: rho = rho0 on both sides (Eq. 39), lm continuous (the frictionless edge transmits T_m),
+  eta = eta_needle = 2 - delta (Eq. 30), V = V0 (Eq. 42).  phi is free at E: the free membrane
+  may meet the needle edge at an angle (a kink carried by a line force of the edge).
+
+The undeformed sphere is a singular point (all tensions vanish), so a state is never started
+from it.  The first state is reached by continuation from an inflated sphere lightly touched by
+the needle (a regular problem with positive tensions), through a deeper deformation, then to
+the unstretched cell volume; further states are continued in delta from the nearest solved one.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.integrate import solve_bvp
+
+from ..errors import ParameterError
+from ..validation import in_range
+from .constitutive import MembraneLaw
+from .ode_equations import flat_rhs, free_rhs
+from .state import (DimensionlessSolution, Formulation, MeridianFields, SolveStatus, failure,
+                    find_wrinkles)
+
+V0 = 4.0 * np.pi / 3.0
+
+
+@dataclass
+class RawState:
+    """A converged collocation solution (kept for warm starts)."""
+
+    x: np.ndarray
+    y: np.ndarray
+    p: np.ndarray           # (P, psi_B, psi_E)
+    deformation: float      # 2 - eta_E
+    volume_ratio: float
+    sol: object             # scipy's dense output
+
+
+def _system(law, tip_ratio, needle_height=None, psi_b=None, volume_ratio=1.0):
+    """fun and bc for solve_bvp.  Exactly one of needle_height (delta given) or psi_b is set."""
+    fixed_psi_b = psi_b
+
+    def unpack(p):
+        if fixed_psi_b is None:
+            return p[0], p[1], p[2]
+        return p[0], fixed_psi_b, p[1]
+
+    def fun(t, y, p):
+        pressure, pb, pe = unpack(p)
+        d1 = flat_rhs(law, pb * t, y[0], y[1])
+        d2 = free_rhs(law, pb + (pe - pb) * t, y[2], y[3], y[4], y[5], pressure)
+        d3 = flat_rhs(law, (np.pi - pe) * t, y[7], y[8])
+        return np.vstack([pb * d1[0], pb * d1[1]] + [(pe - pb) * q for q in d2]
+                         + [(np.pi - pe) * d3[0], (np.pi - pe) * d3[1]])
+
+    def bc(ya, yb, p):
+        _, pb, pe = unpack(p)
+        res = [ya[1] - ya[0], ya[8] - ya[7],
+               ya[2] - yb[0] * np.sin(pb), ya[5] - yb[1], ya[3], ya[4], ya[6],
+               yb[2] - tip_ratio, yb[7] * np.sin(np.pi - pe) - tip_ratio, yb[8] - yb[5],
+               yb[6] - volume_ratio * V0]
+        if fixed_psi_b is None:
+            res.append(yb[3] - needle_height)
+        return np.array(res)
+
+    return fun, bc
+
+
+def _inflated_guess(law, tip_ratio, stretch=1.05, gap=0.02, n=300):
+    """An inflated sphere of radius ``stretch`` touched by substrate and needle (gap below 2L)."""
+    psb = np.sqrt(gap / stretch)
+    cap = max(tip_ratio, np.sqrt(gap * stretch))
+    pse = np.pi - np.arcsin(min(cap / stretch, 0.9))
+    t = np.linspace(0.0, 1.0, n)
+    psi = psb + (pse - psb) * t
+    rho = stretch * np.sin(psi)
+    eta = stretch * (np.cos(psb) - np.cos(psi))
+    vol = np.concatenate([[0.0], np.cumsum(np.pi * rho[:-1] ** 2 * np.diff(eta))])
+    one = np.full_like(t, stretch)
+    y = np.vstack([one, one, rho, eta, psi, one, vol, one, one])
+    p = np.array([law.equibiaxial_pressure(stretch), psb, pse])
+    return t, y, p
+
+
+class PaperSolver:
+    """Solves the paper's formulation for one cell (tip ratio rho0/r0 and constitutive law).
+
+    Keeps every converged state so that a new request is continued from the nearest one.
+    """
+
+    def __init__(self, tip_ratio: float, law: MembraneLaw, *, tol: float = 1e-6,
+                 max_nodes: int = 20000):
+        self.tip_ratio = in_range("tip_ratio", tip_ratio, 0.0, 1.0, "1", lo_open=True, hi_open=True)
+        if not isinstance(law, MembraneLaw):
+            raise ParameterError("law", law, "", "must be a MembraneLaw instance")
+        self.law = law
+        self.tol = tol
+        self.max_nodes = max_nodes
+        self._states: list[RawState] = []
+
+    # --- core -----------------------------------------------------------------------------
+    def _bvp(self, guess: RawState | tuple, *, needle_height=None, psi_b=None, volume_ratio=1.0,
+             tol=None):
+        fun, bc = _system(self.law, self.tip_ratio, needle_height, psi_b, volume_ratio)
+        if isinstance(guess, RawState):
+            x, y, p = guess.x, guess.y, guess.p
+        else:
+            x, y, p = guess
+        p = np.asarray(p, dtype=float)
+        if psi_b is not None:
+            p = np.array([p[0], p[2]])
+        with np.errstate(all="ignore"):
+            sol = solve_bvp(fun, bc, x, y, p=p, tol=tol or self.tol, max_nodes=self.max_nodes)
+        if sol.status != 0 or not np.all(np.isfinite(sol.y)):
+            return None, sol.message
+        pfull = sol.p if psi_b is None else np.array([sol.p[0], psi_b, sol.p[1]])
+        raw = RawState(sol.x, sol.y, pfull, 2.0 - sol.y[3, -1], volume_ratio, sol.sol)
+        ok, why = self._admissible(raw)
+        if not ok:
+            return None, why
+        return raw, "converged"
+
+    def _admissible(self, raw: RawState):
+        """Physical admissibility of a collocation solution (the formulation's own assumptions)."""
+        pressure, pb, pe = raw.p
+        if not (0.0 < pb < pe < np.pi):
+            return False, f"turning points out of order: psi_B = {pb:.4g}, psi_E = {pe:.4g} rad"
+        if pressure <= 0.0:
+            return False, f"non-positive pressure P = {pressure:.3g}: the disc contacts would pull"
+        if np.any(raw.y[[0, 1, 5, 7, 8]] <= 0.0) or np.any(raw.y[2] <= 0.0):
+            return False, "non-positive stretch or radius"
+        tm_b, _ = self.law.tensions(raw.y[5, 0], raw.y[2, 0] / np.sin(pb))
+        if tm_b <= 0.0:
+            return False, "meridional tension at B is not positive: tangential departure impossible"
+        eta = raw.y[3]
+        if np.any(eta[1:] < -1e-9):
+            return False, "the free membrane penetrates the substrate"
+        inside = (raw.y[2] < self.tip_ratio - 1e-9) & (eta > eta[-1] + 1e-9)
+        if np.any(inside):
+            return False, "the free membrane penetrates the needle"
+        return True, ""
+
+    def _first_state(self, anchor_deformation=0.3):
+        """Continuation from an inflated sphere to an unstretched cell at anchor_deformation."""
+        gap = 0.02
+        guess = _inflated_guess(self.law, self.tip_ratio, 1.05, gap)
+        raw, why = self._bvp(guess, needle_height=2 * 1.05 - gap, volume_ratio=1.05**3)
+        if raw is None:
+            return None, f"inflated start failed: {why}"
+        mid_ratio = 1.016
+        for vr in np.linspace(1.05**3, mid_ratio, 10)[1:]:
+            raw, why = self._bvp(raw, needle_height=2 * vr ** (1 / 3) - gap, volume_ratio=vr)
+            if raw is None:
+                return None, f"deflation failed at volume ratio {vr:.4f}: {why}"
+        top = 2 * mid_ratio ** (1 / 3)
+        for e in np.linspace(gap, anchor_deformation + (top - 2.0), 16)[1:]:
+            raw, why = self._bvp(raw, needle_height=top - e, volume_ratio=mid_ratio)
+            if raw is None:
+                return None, f"deepening failed at gap {e:.4f}: {why}"
+        h = raw.y[3, -1]
+        for vr in np.linspace(mid_ratio, 1.0, 9)[1:]:
+            raw, why = self._bvp(raw, needle_height=h, volume_ratio=vr)
+            if raw is None:
+                return None, f"relaxing to the unstretched volume failed at {vr:.4f}: {why}"
+        return raw, "converged"
+
+    def _nearest(self, deformation):
+        if not self._states:
+            raw, why = self._first_state()
+            if raw is None:
+                return None, why
+            self._states.append(raw)
+        return min(self._states, key=lambda s: abs(s.deformation - deformation)), ""
+
+    def continue_to(self, deformation: float, *, max_step: float = 0.05, min_step: float = 1e-4):
+        """Raw state at the given delta, continued from the nearest known state."""
+        start, why = self._nearest(deformation)
+        if start is None:
+            return None, why
+        current = start
+        step = max_step
+        while abs(current.deformation - deformation) > 1e-12:
+            gap = deformation - current.deformation
+            trial_d = current.deformation + np.clip(gap, -step, step)
+            raw, why = self._bvp(current, needle_height=2.0 - trial_d)
+            if raw is None:
+                step /= 2.0
+                if step < min_step:
+                    return None, (f"continuation stalled at delta = {current.deformation:.6g} "
+                                  f"towards {deformation:.6g}: {why}")
+                continue
+            current = raw
+            self._states.append(raw)
+            step = min(max_step, step * 1.5)
+        return current, "converged"
+
+    # --- public ---------------------------------------------------------------------------
+    def solve(self, deformation: float | None = None, *, psi_b: float | None = None,
+              fields: bool = True, samples: int = 201) -> DimensionlessSolution:
+        t0 = time.perf_counter()
+        if (deformation is None) == (psi_b is None):
+            raise ParameterError("deformation", deformation, "r0",
+                                 "give exactly one of deformation or psi_b")
+        if psi_b is not None:
+            psi_b = in_range("psi_b", psi_b, 0.0, np.pi / 2, "rad", lo_open=True, hi_open=True)
+            raw, why = self._solve_psi_b(psi_b)
+        else:
+            deformation = in_range("deformation", deformation, 0.0, 2.0, "r0", lo_open=True,
+                                   hi_open=True)
+            raw, why = self.continue_to(deformation)
+        if raw is None:
+            return failure(Formulation.PAPER, SolveStatus.NO_SOLUTION, why, self.tip_ratio,
+                           self.law, solve_time_s=time.perf_counter() - t0)
+        out = self.to_solution(raw, fields=fields, samples=samples)
+        return out.with_timing(time.perf_counter() - t0)
+
+    def _solve_psi_b(self, psi_b):
+        """psi_B prescribed: continue in delta to the nearest state, then free the needle height."""
+        if not self._states:
+            start, why = self._nearest(0.3)
+            if start is None:
+                return None, why
+        start = min(self._states, key=lambda s: abs(s.p[1] - psi_b))
+        current = start
+        step = 0.02
+        while abs(current.p[1] - psi_b) > 1e-12:
+            target = current.p[1] + np.clip(psi_b - current.p[1], -step, step)
+            raw, why = self._bvp(current, psi_b=target)
+            if raw is None:
+                step /= 2
+                if step < 1e-5:
+                    return None, f"no state of the paper's formulation with psi_B = {psi_b:.6g} rad " \
+                                 f"(continuation stalled at {current.p[1]:.6g}): {why}"
+                continue
+            current = raw
+            self._states.append(raw)
+            step = min(0.05, step * 1.5)
+        return current, "converged"
+
+    def to_solution(self, raw: RawState, *, fields=True, samples=201) -> DimensionlessSolution:
+        law = self.law
+        pressure, pb, pe = raw.p
+        yb, ye = raw.y[:, 0], raw.y[:, -1]
+        rho_b = yb[2]
+        force = pressure * np.pi * rho_b**2                                   # Eq. (31)
+        tm_e, _ = law.tensions(ye[5], ye[2] / np.sin(pe))
+        force_needle = pressure * np.pi * ye[2] ** 2 - 2 * np.pi * ye[2] * tm_e * np.sin(ye[4])
+        tm_b, tc_b = law.tensions(yb[5], yb[2] / np.sin(pb))
+        # turning points of the free membrane on the dense output
+        t = np.linspace(0.0, 1.0, 4001)
+        dense = raw.sol(t)
+        psi_free = pb + (pe - pb) * t
+        psi_c = float(np.interp(np.pi / 2, dense[4], psi_free)) if dense[4].max() > np.pi / 2 else np.nan
+        psi_d = float(psi_free[np.argmax(dense[3])])
+        # independent volume check: Simpson on the dense shape
+        from scipy.integrate import simpson
+
+        deta = np.gradient(dense[3], t)
+        vol = simpson(np.pi * dense[2] ** 2 * deta, x=t)
+        fobj = self._fields(raw, samples) if fields else None
+        wr = find_wrinkles(fobj.psi_rad, fobj.rho, fobj.stress_m, fobj.stress_c) if fields else ()
+        from scipy.interpolate import interp1d  # noqa: F401  (dense output already available)
+
+        return DimensionlessSolution(
+            formulation=Formulation.PAPER.value, converged=True, status=SolveStatus.CONVERGED,
+            message="converged", tip_ratio=self.tip_ratio, law=repr(law),
+            deformation=float(raw.deformation), force=float(force), pressure=float(pressure),
+            psi_b=float(pb), psi_c=psi_c, psi_d=psi_d, psi_e=float(pe),
+            contact_radius=float(rho_b), energy=float(self.strain_energy(raw)),
+            residual=float(np.max(np.abs(self._bc_residual(raw)))),
+            volume_error=float(vol / V0 - 1.0),
+            force_balance_error=float(abs(force_needle - force) / force),
+            fields=fobj, wrinkles=wr,
+            diagnostics={"tension_m_at_B": float(tm_b), "tension_c_at_B": float(tc_b),
+                         "stretch_A": float(raw.sol(0.0)[0]), "stretch_F": float(raw.sol(0.0)[7]),
+                         "phi_E_rad": float(ye[4]), "kink_angle_E_rad": float(ye[4] - np.pi),
+                         "crest_height": float(dense[3].max()), "needle_height": float(ye[3]),
+                         "force_needle": float(force_needle), "nodes": int(raw.x.size)})
+
+    def _bc_residual(self, raw):
+        _, bc = _system(self.law, self.tip_ratio, 2.0 - raw.deformation, None, raw.volume_ratio)
+        return bc(raw.y[:, 0], raw.y[:, -1], raw.p)
+
+    def _fields(self, raw, samples):
+        pressure, pb, pe = raw.p
+        n_disc = max(samples // 6, 8)
+        n_free = max(samples - 2 * n_disc, 16)
+        tA = np.linspace(0.0, 1.0, n_disc, endpoint=False)
+        tB = np.linspace(0.0, 1.0, n_free)
+        tF = np.linspace(1.0, 0.0, n_disc, endpoint=False)[::-1][::-1]  # from E side to F
+        tF = np.linspace(1.0, 0.0, n_disc + 1)[1:]
+        yA, yB, yF = raw.sol(tA), raw.sol(tB), raw.sol(tF)
+        psi = np.concatenate([pb * tA, pb + (pe - pb) * tB, np.pi - (np.pi - pe) * tF])
+        rho = np.concatenate([yA[0] * np.sin(pb * tA), yB[2], yF[7] * np.sin((np.pi - pe) * tF)])
+        eta = np.concatenate([np.zeros_like(tA), yB[3], np.full_like(tF, yB[3, -1])])
+        lm = np.concatenate([yA[1], yB[5], yF[8]])
+        lc = np.concatenate([yA[0], yB[2] / np.sin(psi[n_disc:n_disc + n_free]), yF[7]])
+        tm, tc = self.law.tensions(lm, lc)
+        sm, sc = self.law.stresses(lm, lc)
+        region = np.array(["AB"] * n_disc + ["BE"] * n_free + ["EF"] * n_disc)
+        return MeridianFields(psi, rho, eta, lm, lc, tm, tc, sm, sc, region)
+
+    def strain_energy(self, raw, n=4001):
+        """U / (C1 h r0^2): integral of w over the reference sphere, by Simpson per region."""
+        from scipy.integrate import simpson
+
+        pressure, pb, pe = raw.p
+        t = np.linspace(0.0, 1.0, n)
+        y = raw.sol(t)
+        total = 0.0
+        for psi, lm, lc, scale in (
+                (pb * t, y[1], y[0], pb),
+                (pb + (pe - pb) * t, y[5], y[2] / np.sin(pb + (pe - pb) * t), pe - pb),
+                (np.pi - (np.pi - pe) * t, y[8], y[7], np.pi - pe)):
+            total += scale * simpson(2 * np.pi * np.sin(psi) * self.law.w(lm, lc), x=t)
+        return total
