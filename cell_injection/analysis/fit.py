@@ -1,0 +1,260 @@
+"""C1 of one injection: least squares of the model force to the measured one between B and C.
+
+Model (paper Section 5.2 with the master curve of the mechanics layer)::
+
+    F_true(t) = C1 * s(t) * h r0 Phi((z_B - z(t)) / r0)     while in contact, before puncture
+    F_true(t) = F_post                                        after the membrane broke
+    F_meas(t) = LP[F_true](t) + b + noise                     (decay already undone, LP = sensor low-pass)
+
+``s(t)`` is 1 for a constant C1, or ``C1v(v(t)) / C1v(v_C)`` once the constant-velocity law is
+known (Eq. (27): C1 follows the instantaneous speed, so in an accelerated injection it grows during
+the pierce and the fitted C1 is the one at breakage, as the paper's C_{1v,2}).
+
+C1, F_post and b enter linearly (linear least squares for given B and C); the contact position z_B
+is found by a bounded 1-D search of the profile residual and the puncture sample by a scan.  The
+standard errors come from the Jacobian in (C1, z_B, F_post, b) and the residual variance, with
+the noise correlation of the low-pass taken into account (a sandwich covariance with the noise
+covariance sigma_w^2 H H^T of the filter H): ordinary least squares on low-passed noise would
+understate them by about sqrt(fs / (2 ENBW)), a factor 5 at 1 kHz and 20 Hz.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+import numpy as np
+from scipy import optimize
+
+from .chain import ForwardChain
+from .events import Events, detect_events
+from .run import Run, RunError
+
+_PHI_STEP = 1e-6
+
+
+@dataclass(frozen=True)
+class CellCurve:
+    """The cell as the fit needs it: geometry and the dimensionless master curve Phi(d / r0)."""
+
+    radius_m: float
+    thickness_m: float
+    tip_radius_m: float
+    alpha: float
+    phi: Callable                    # delta -> F / (C1 h r0), vectorised
+    max_delta: float = math.inf      # reach of the master curve
+    source: str = "CellModel"
+
+    def as_dict(self) -> dict:
+        return {"radius_m": self.radius_m, "thickness_m": self.thickness_m,
+                "tip_radius_m": self.tip_radius_m, "alpha": self.alpha,
+                "max_deformation_m": self.max_delta * self.radius_m, "master_curve": self.source}
+
+
+@dataclass
+class RunFit:
+    source: str
+    c1_Pa: float
+    c1_stderr_Pa: float
+    contact_position_m: float
+    contact_position_stderr_m: float
+    contact_time_s: float
+    puncture_index: int              # last sample before the membrane broke
+    puncture_time_s: float
+    puncture_force_N: float          # fitted true force at breakage (lag-free)
+    puncture_force_stderr_N: float
+    puncture_deformation_m: float
+    puncture_deformation_stderr_m: float
+    measured_peak_force_N: float
+    uncorrected_deformation_m: float
+    velocity_mm_s: float             # speed at breakage
+    acceleration_mm_s2: float        # median |a| while in contact
+    post_puncture_force_N: float
+    baseline_N: float
+    fit_residual_N: float            # rms residual in the fit window
+    noise_N: float                   # rms of the baseline noise
+    window: tuple                    # (first, last + 1) sample of the fit window
+    shape: str                       # "constant" or "C1v(v(t))"
+    events: Events
+    model_force_N: np.ndarray        # filtered model on the window (for figures)
+    true_model_force_N: np.ndarray   # unfiltered model on the window
+    warnings: list = field(default_factory=list)
+    truth: dict = field(default_factory=dict)
+
+
+class _Problem:
+    """The fit window of one run and the linear least squares for given (z_B, k_C)."""
+
+    def __init__(self, t, z, f, speed, cell: CellCurve, chain: ForwardChain, c1v):
+        self.t, self.z, self.f, self.speed = t, z, f, speed
+        self.cell, self.chain, self.c1v = cell, chain, c1v
+        self.n = f.size
+        self.ones = np.ones(self.n)
+
+    def shape(self, k_c):
+        if self.c1v is None:
+            return self.ones
+        ref = self.c1v(self.speed[k_c - 1])
+        return self.c1v(self.speed) / ref
+
+    def delta(self, z_b):
+        return np.clip((z_b - self.z) / self.cell.radius_m, 0.0, None)
+
+    def g(self, z_b, k_c):
+        """Unit-C1 true force [N/Pa] on the window."""
+        c = self.cell
+        g = c.thickness_m * c.radius_m * np.asarray(c.phi(self.delta(z_b)), dtype=float)
+        g = g * self.shape(k_c)
+        g[k_c:] = 0.0
+        return g
+
+    def dg(self, z_b, k_c):
+        c = self.cell
+        d = self.delta(z_b)
+        dphi = (np.asarray(c.phi(d + _PHI_STEP)) - np.asarray(c.phi(np.clip(d - _PHI_STEP, 0, None)))) / \
+            (d + _PHI_STEP - np.clip(d - _PHI_STEP, 0, None))
+        out = c.thickness_m * dphi * self.shape(k_c)
+        out[d <= 0] = 0.0
+        out[k_c:] = 0.0
+        return out
+
+    def columns(self, z_b, k_c):
+        step = np.zeros(self.n)
+        step[k_c:] = 1.0
+        return np.column_stack((self.chain.lowpass(self.g(z_b, k_c)), self.chain.lowpass(step), self.ones))
+
+    def solve(self, z_b, k_c):
+        X = self.columns(z_b, k_c)
+        scale = np.linalg.norm(X, axis=0)
+        scale[scale == 0] = 1.0
+        beta, *_ = np.linalg.lstsq(X / scale, self.f, rcond=None)
+        beta = beta / scale
+        r = self.f - X @ beta
+        return float(r @ r), beta, X, r
+
+
+def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callable] = None,
+            *, events: Optional[Events] = None) -> RunFit:
+    """Fit C1 (and B, C) of one run.  ``c1v(speed_m_s)`` gives the shape of C1 over the pierce."""
+    warnings = list(run.warnings) + list(chain.warnings)
+    t_all = run.time_s
+    f_all = chain.undo_decay(run.force_N)
+    fs = 1.0 / run.sample_period_s
+    lag = chain.delay_s
+    ev = events or detect_events(t_all, f_all, source=run.source, lag_s=lag)
+
+    lag_n = int(math.ceil(lag * fs))
+    pre = max(int(0.05 * fs), 10 * lag_n, 20)
+    i_b0 = int(np.searchsorted(t_all, ev.contact_time_s))
+    i0 = i_b0 - pre
+    if i0 < 0:
+        warnings.append("the record starts less than the fit lead-in before contact: the fit window is cut")
+        i0 = 0
+    i1 = min(ev.drop_index + max(5, 2 * lag_n), t_all.size)
+    sl = slice(i0, i1)
+    speed = np.abs(run.velocity_m_s[sl])
+    prob = _Problem(t_all[sl], run.tip_z_m[sl], f_all[sl], speed, cell, chain, c1v)
+
+    z = prob.z
+    k_peak = ev.peak_index - i0
+    z_b0 = float(np.interp(ev.contact_time_s, prob.t, z))
+    depth0 = max(z_b0 - float(z[k_peak]), 1e-12)
+    lo_k = max(k_peak - 3 * lag_n - 3, i_b0 - i0 + 2)
+    hi_k = min(ev.drop_index - i0 + 1, prob.n)
+    k_range = range(max(lo_k, 2), max(hi_k, lo_k + 1) + 1)
+
+    def best_zb(k_c, center, span):
+        grid = np.linspace(center - span, center + span, 21)
+        rss = [prob.solve(zb, k_c)[0] for zb in grid]
+        j = int(np.argmin(rss))
+        a, b = grid[max(j - 1, 0)], grid[min(j + 1, grid.size - 1)]
+        res = optimize.minimize_scalar(lambda zb: prob.solve(zb, k_c)[0], bounds=(a, b),
+                                       method="bounded", options={"xatol": 1e-6 * depth0})
+        return float(res.x)
+
+    def best_k(z_b):
+        rss = [prob.solve(z_b, k)[0] for k in k_range]
+        return k_range[int(np.argmin(rss))]
+
+    k_c = min(max(k_peak + 1, k_range.start), k_range.stop - 1)
+    z_b = best_zb(k_c, z_b0, 0.5 * depth0)
+    for _ in range(3):
+        k_new = best_k(z_b)
+        z_new = best_zb(k_new, z_b, 0.05 * depth0)
+        done = k_new == k_c and abs(z_new - z_b) < 1e-5 * depth0
+        k_c, z_b = k_new, z_new
+        if done:
+            break
+
+    rss, beta, X, r = prob.solve(z_b, k_c)
+    c1, f_post, b = (float(x) for x in beta)
+    if not c1 > 0:
+        raise RunError(run.source, f"the fit gives a non-positive C1 = {c1:.4g} Pa: the force record "
+                                   "does not look like an indentation")
+    # Jacobian in (C1, z_B, F_post, b) and the sandwich covariance
+    J = np.column_stack((X[:, 0], c1 * chain.lowpass(prob.dg(z_b, k_c)), X[:, 1], X[:, 2]))
+    p = J.shape[1]
+    dof = max(prob.n - p, 1)
+    s2_out = rss / dof
+    scale = np.linalg.norm(J, axis=0)
+    scale[scale == 0] = 1.0
+    Js = J / scale
+    try:
+        A_inv = np.linalg.inv(Js.T @ Js)
+    except np.linalg.LinAlgError:
+        raise RunError(run.source, "singular fit: contact point and C1 cannot be separated in this record") \
+            from None
+    if chain.has_lowpass:
+        extra = chain.memory_samples()
+        h = chain.impulse_response(extra + prob.n)
+        s2_w = s2_out / float(h @ h)
+        HtJ = np.column_stack([chain.lowpass_adjoint(Js[:, j], extra) for j in range(p)])
+        meat = s2_w * (HtJ.T @ HtJ)
+        cov_s = A_inv @ meat @ A_inv
+    else:
+        cov_s = s2_out * A_inv
+    cov = cov_s / np.outer(scale, scale)
+    se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+
+    # derived quantities at breakage (last sample before the drop)
+    kc1 = k_c - 1
+    g_true = prob.g(z_b, k_c)
+    dg = prob.dg(z_b, k_c)
+    f_punct = c1 * g_true[kc1]
+    grad = np.array([g_true[kc1], c1 * dg[kc1]])
+    f_punct_se = float(math.sqrt(max(grad @ cov[:2, :2] @ grad, 0.0)))
+    depth = z_b - float(z[kc1])
+    v_c = float(speed[kc1])
+    depth_se = float(math.hypot(se[1], v_c / fs / math.sqrt(12.0)))
+    in_contact = (z < z_b)
+    in_contact[k_c:] = False
+    acc = np.abs(run.acceleration_m_s2[sl][in_contact])
+    acc_mm = 1e3 * float(np.median(acc)) if acc.size else 0.0
+    rev = slice(None, None, -1)
+    t_b = float(np.interp(z_b, z[:k_c][rev], prob.t[:k_c][rev]))
+    if depth / cell.radius_m > cell.max_delta:
+        warnings.append(f"deformation at puncture {depth:.4g} m is beyond the master curve's reach "
+                        f"{cell.max_delta * cell.radius_m:.4g} m")
+    resid = float(math.sqrt(rss / prob.n))
+    if ev.noise_N > 0 and resid > 3.0 * ev.noise_N:
+        warnings.append(f"fit residual {resid:.3g} N is {resid / ev.noise_N:.1f} times the baseline noise: "
+                        "the model does not describe this run well")
+    truth = {}
+    if run.truth:
+        j = i0 + kc1
+        for key, name in (("c1_Pa", "true_c1_Pa"), ("true_force_N", "true_puncture_force_N"),
+                          ("deformation_m", "true_deformation_m")):
+            if key in run.truth:
+                truth[name] = float(np.asarray(run.truth[key])[j])
+    return RunFit(source=run.source, c1_Pa=c1, c1_stderr_Pa=float(se[0]), contact_position_m=z_b,
+                  contact_position_stderr_m=float(se[1]), contact_time_s=t_b, puncture_index=i0 + kc1,
+                  puncture_time_s=float(prob.t[kc1]), puncture_force_N=float(f_punct),
+                  puncture_force_stderr_N=f_punct_se, puncture_deformation_m=float(depth),
+                  puncture_deformation_stderr_m=depth_se, measured_peak_force_N=ev.peak_force_N,
+                  uncorrected_deformation_m=ev.uncorrected_deformation_m(t_all, run.tip_z_m),
+                  velocity_mm_s=1e3 * v_c, acceleration_mm_s2=acc_mm, post_puncture_force_N=f_post,
+                  baseline_N=b, fit_residual_N=resid, noise_N=ev.noise_N, window=(i0, i1),
+                  shape="constant" if c1v is None else "C1v(v(t))", events=ev,
+                  model_force_N=X @ beta, true_model_force_N=c1 * g_true + f_post * (np.arange(prob.n) >= k_c),
+                  warnings=warnings, truth=truth)
