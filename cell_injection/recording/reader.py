@@ -1,0 +1,292 @@
+"""Read an injection log (MCAP, ros2 profile) into numpy arrays, without ROS.
+
+The file is read sequentially (mcap's stream reader with CRC checks, mcap_ros2's CDR decoder),
+so a log whose writer was killed (no summary, no footer, a chunk cut in the middle) is read up to
+its last complete chunk: :attr:`InjectionLog.recovered` is then True and
+:attr:`InjectionLog.note` says what was lost.  Tracks are found by message type (the topic names
+are kept for reference).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Sequence
+
+import numpy as np
+from mcap.exceptions import InvalidMagic
+from mcap.records import Channel, DataEnd, Footer, Header, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap_ros2.decoder import DecoderFactory
+
+from ..errors import ParameterError
+
+NEEDLE_STATE = "cell_injection_msgs/msg/NeedleState"
+INJECTION_FORCE = "cell_injection_msgs/msg/InjectionForce"
+SUPERVISOR_STATUS = "cell_injection_msgs/msg/SupervisorStatus"
+
+#: Track name -> message type.  ``required`` of :func:`read_log` takes these names.
+TRACK_TYPES = {"needle_state": NEEDLE_STATE, "injection_force": INJECTION_FORCE,
+               "supervisor_status": SUPERVISOR_STATUS}
+
+
+class LogReadError(ParameterError):
+    """A log cannot be used; the message names the file and what is wrong or missing."""
+
+    def __init__(self, path, why: str):
+        super().__init__("log", str(path), "", why)
+
+
+@dataclass(frozen=True)
+class NeedleTrack:
+    topic: str
+    stamp_ns: np.ndarray          # header stamps [ns] (int64)
+    t_s: np.ndarray               # stamps relative to InjectionLog.t0_ns [s]
+    x_m: np.ndarray
+    y_m: np.ndarray
+    z_m: np.ndarray
+    velocity_z_m_s: np.ndarray
+    acceleration_z_m_s2: np.ndarray
+    motion: np.ndarray            # uint8, NeedleState.MOTION_*
+    move_id: np.ndarray           # uint32
+
+    def __len__(self):
+        return self.stamp_ns.size
+
+
+@dataclass(frozen=True)
+class ForceTrack:
+    topic: str
+    stamp_ns: np.ndarray
+    t_s: np.ndarray
+    force_N: np.ndarray               # calibrated, filtered
+    voltage_V: np.ndarray             # raw amplifier output
+    filtered_voltage_V: np.ndarray
+    true_force_N: np.ndarray          # simulation truth
+    deformation_m: np.ndarray
+    c1_Pa: np.ndarray
+    max_stress_Pa: np.ndarray
+    in_contact: np.ndarray            # bool
+    punctured: np.ndarray             # bool
+
+    def __len__(self):
+        return self.stamp_ns.size
+
+
+@dataclass(frozen=True)
+class StatusTrack:
+    topic: str
+    stamp_ns: np.ndarray
+    t_s: np.ndarray
+    phase: np.ndarray                 # uint8, SupervisorStatus.PHASE_*
+    phase_name: List[str]
+    reason: List[str]
+    contact_position_m: np.ndarray
+    puncture_position_m: np.ndarray
+    puncture_force_N: np.ndarray
+    peak_force_N: np.ndarray
+
+    def __len__(self):
+        return self.stamp_ns.size
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    topic: str
+    type_name: str
+    message_count: int
+
+
+@dataclass(frozen=True)
+class InjectionLog:
+    path: Path
+    metadata: Dict[str, Dict[str, str]]
+    topics: Dict[str, TopicInfo]
+    t0_ns: int                                  # earliest header stamp of the tracks
+    needle: Optional[NeedleTrack]
+    force: Optional[ForceTrack]
+    status: Optional[StatusTrack]
+    recovered: bool = False                     # the file was incomplete and read as far as possible
+    note: str = ""
+    message_count: int = 0
+    library: str = ""
+    other_messages: Dict[str, list] = field(default_factory=dict)   # topic -> decoded messages
+
+    def metadata_value(self, record: str, key: str, default: Any = None):
+        """A metadata value decoded back from its JSON text (strings stay strings)."""
+        rec = self.metadata.get(record)
+        if rec is None or key not in rec:
+            if default is not None:
+                return default
+            raise LogReadError(self.path, f"metadata {record}.{key} is missing"
+                               + ("" if rec is not None else f" (no {record!r} record)"))
+        text = rec[key]
+        try:
+            return json.loads(text)
+        except ValueError:
+            return text
+
+
+def read_log(path, required: Sequence[str] = ("needle_state", "injection_force")) -> InjectionLog:
+    """Read a log; ``required`` names the tracks that must be present (see :data:`TRACK_TYPES`)."""
+    for r in required:
+        if r not in TRACK_TYPES:
+            raise ParameterError("required", r, "", f"must be among {sorted(TRACK_TYPES)}")
+    p = Path(path)
+    if not p.is_file():
+        raise LogReadError(p, "no such file")
+    size = p.stat().st_size
+    if size == 0:
+        raise LogReadError(p, "the file is empty (0 bytes)")
+
+    schemas: Dict[int, Schema] = {}
+    channels: Dict[int, Channel] = {}
+    metadata: Dict[str, Dict[str, str]] = {}
+    raw: Dict[int, list] = {}                   # channel id -> [(log_time, data)]
+    header = None
+    complete, data_end_seen, error = False, False, None
+    with open(p, "rb") as f:
+        reader = StreamReader(f, validate_crcs=True)
+        records = reader.records
+        try:
+            for rec in records:
+                if isinstance(rec, Header):
+                    header = rec
+                elif isinstance(rec, Schema):
+                    schemas[rec.id] = rec
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = rec
+                elif isinstance(rec, Message):
+                    raw.setdefault(rec.channel_id, []).append((rec.log_time, rec.data))
+                elif isinstance(rec, Metadata):
+                    metadata[rec.name] = dict(rec.metadata)
+                elif isinstance(rec, DataEnd):
+                    data_end_seen = True
+                elif isinstance(rec, Footer):
+                    complete = True
+        except InvalidMagic as e:
+            if header is None:
+                raise LogReadError(p, "not an MCAP file (bad magic bytes)") from e
+            error = e                                 # the closing magic is damaged
+        except Exception as e:                        # noqa: BLE001 (any damage ends the readable part)
+            if header is None:
+                raise LogReadError(p, f"not a readable MCAP file ({type(e).__name__}: {e})") from e
+            error = e
+    if header is None:
+        raise LogReadError(p, "not an MCAP file (no header record)")
+
+    note = ""
+    if not complete:
+        where = ("in the summary section; every message chunk is intact" if data_end_seen
+                 else "in the data section; read up to the last complete chunk")
+        cause = f" ({type(error).__name__})" if error is not None else ""
+        note = f"the file is incomplete (no footer, {size} bytes), cut {where}{cause}"
+
+    decoders = DecoderFactory()
+    topics: Dict[str, TopicInfo] = {}
+    by_type: Dict[str, List[tuple]] = {}
+    other: Dict[str, list] = {}
+    n_total = 0
+    for cid, items in raw.items():
+        ch = channels.get(cid)
+        schema = schemas.get(ch.schema_id) if ch is not None else None
+        if ch is None or schema is None:
+            continue
+        dec = decoders.decoder_for(ch.message_encoding, schema)
+        if dec is None:
+            continue
+        msgs = []
+        for _, data in items:
+            try:
+                msgs.append(dec(data))
+            except Exception as e:                     # noqa: BLE001
+                raise LogReadError(p, f"a message on {ch.topic} cannot be decoded as {schema.name}: {e}") from e
+        n_total += len(msgs)
+        tname = _canonical(schema.name)
+        topics[ch.topic] = TopicInfo(ch.topic, tname, len(msgs))
+        by_type.setdefault(tname, []).append((ch.topic, msgs))
+        if tname not in TRACK_TYPES.values():
+            other[ch.topic] = msgs
+
+    if n_total == 0:
+        raise LogReadError(p, "the log holds no messages" + (f" ({note})" if note else ""))
+    missing = [r for r in required if TRACK_TYPES[r] not in by_type]
+    if missing:
+        present = ", ".join(f"{t.topic} ({t.type_name})" for t in topics.values()) or "none"
+        want = ", ".join(f"{r} ({TRACK_TYPES[r]})" for r in missing)
+        raise LogReadError(p, f"required topic missing: {want}; topics present: {present}"
+                           + (f" ({note})" if note else ""))
+
+    picked = {t: _pick(by_type, TRACK_TYPES[t], t) for t in TRACK_TYPES}
+    stamps = [np.array([_stamp_ns(m) for m in msgs], dtype=np.int64) for _, msgs in picked.values() if msgs]
+    t0 = int(min(s.min() for s in stamps if s.size)) if stamps else 0
+
+    return InjectionLog(
+        path=p, metadata=metadata, topics=topics, t0_ns=t0,
+        needle=_needle(*picked["needle_state"], t0) if picked["needle_state"][1] else None,
+        force=_force(*picked["injection_force"], t0) if picked["injection_force"][1] else None,
+        status=_status(*picked["supervisor_status"], t0) if picked["supervisor_status"][1] else None,
+        recovered=not complete, note=note, message_count=n_total, library=header.library,
+        other_messages=other)
+
+
+# --- helpers --------------------------------------------------------------------------------
+
+def _canonical(name: str) -> str:
+    parts = name.split("/")
+    return f"{parts[0]}/msg/{parts[-1]}" if len(parts) in (2, 3) else name
+
+
+def _pick(by_type, type_name, track):
+    """The channel of a type: the one named like the track if there are several."""
+    found = by_type.get(type_name, [])
+    if not found:
+        return "", []
+    for topic, msgs in found:
+        if topic.rstrip("/").split("/")[-1] == track:
+            return topic, msgs
+    return max(found, key=lambda tm: len(tm[1]))
+
+
+def _stamp_ns(m) -> int:
+    return int(m.header.stamp.sec) * 1_000_000_000 + int(m.header.stamp.nanosec)
+
+
+def _arr(msgs, get, dtype=float):
+    return np.array([get(m) for m in msgs], dtype=dtype)
+
+
+def _times(msgs, t0):
+    stamp = _arr(msgs, _stamp_ns, np.int64)
+    return stamp, (stamp - t0) * 1e-9
+
+
+def _needle(topic, msgs, t0) -> NeedleTrack:
+    stamp, t = _times(msgs, t0)
+    return NeedleTrack(
+        topic, stamp, t,
+        _arr(msgs, lambda m: m.position_m.x), _arr(msgs, lambda m: m.position_m.y),
+        _arr(msgs, lambda m: m.position_m.z), _arr(msgs, lambda m: m.velocity_m_s.z),
+        _arr(msgs, lambda m: m.acceleration_m_s2.z), _arr(msgs, lambda m: m.motion, np.uint8),
+        _arr(msgs, lambda m: m.move_id, np.uint32))
+
+
+def _force(topic, msgs, t0) -> ForceTrack:
+    stamp, t = _times(msgs, t0)
+    return ForceTrack(
+        topic, stamp, t,
+        _arr(msgs, lambda m: m.force_n), _arr(msgs, lambda m: m.voltage_v),
+        _arr(msgs, lambda m: m.filtered_voltage_v), _arr(msgs, lambda m: m.true_force_n),
+        _arr(msgs, lambda m: m.deformation_m), _arr(msgs, lambda m: m.c1_pa),
+        _arr(msgs, lambda m: m.max_stress_pa), _arr(msgs, lambda m: m.in_contact, bool),
+        _arr(msgs, lambda m: m.punctured, bool))
+
+
+def _status(topic, msgs, t0) -> StatusTrack:
+    stamp, t = _times(msgs, t0)
+    return StatusTrack(
+        topic, stamp, t,
+        _arr(msgs, lambda m: m.phase, np.uint8), [m.phase_name for m in msgs], [m.reason for m in msgs],
+        _arr(msgs, lambda m: m.contact_position_m), _arr(msgs, lambda m: m.puncture_position_m),
+        _arr(msgs, lambda m: m.puncture_force_n), _arr(msgs, lambda m: m.peak_force_n))

@@ -1,0 +1,310 @@
+"""MCAP log writer in the ros2 profile (ros2msg schemas, CDR messages), safe against crashes.
+
+Layout: one channel per topic; the parameters of every node as metadata records at the start
+(``cell``, ``needle``, ``rate_law``, ``sensor``, ``stage``, ``supervisor``); messages grouped in
+small chunks.  Crash safety: a chunk is written to the file, and the file flushed to the operating
+system, as soon as it is complete (and at the latest ``flush_interval_s`` of log time after its
+first message), so a SIGKILL loses at most the chunk in progress; the reader recovers the rest.
+The file is closed properly (with its summary and footer) on :meth:`McapLogWriter.close`, on leaving
+the context manager, at interpreter exit (atexit) and on SIGINT/SIGTERM once
+:func:`install_signal_handlers` has been called.
+
+Messages may be plain dicts (encoded by mcap_ros2 from the schema text; no ROS needed) or rclpy
+messages (serialised by rclpy itself; rclpy is imported only then).
+"""
+
+from __future__ import annotations
+
+import atexit
+import json
+import os
+import signal
+import threading
+from pathlib import Path
+from typing import Any, Callable, Dict, Mapping, Optional
+
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import CompressionType, Writer
+from mcap_ros2._dynamic import serialize_dynamic
+
+from ..errors import ParameterError
+from .schemas import full_type_name, ros2msg_schema
+
+#: The metadata records a complete log carries, one per node (see docs/architecture.md).
+METADATA_NAMES = ("cell", "needle", "rate_law", "sensor", "stage", "supervisor")
+
+#: 32 KiB: about 0.1 s of needle state + force at 1 kHz, the most a SIGKILL can lose.
+DEFAULT_CHUNK_SIZE = 32 * 1024
+
+LIBRARY = "cell_injection.recording"
+
+
+def metadata_record(params: Mapping[str, Any]) -> Dict[str, str]:
+    """A parameter dict as an MCAP metadata record (str -> str).
+
+    Strings stay as they are; everything else is JSON (numbers round-trip exactly, inf is
+    ``Infinity``, None ``null``); nested dicts are flattened with dotted keys.
+    """
+    out: Dict[str, str] = {}
+
+    def put(prefix, value):
+        if isinstance(value, Mapping):
+            for k, v in value.items():
+                put(f"{prefix}.{k}" if prefix else str(k), v)
+        elif isinstance(value, str):
+            out[prefix] = value
+        else:
+            if hasattr(value, "item") and callable(value.item):      # numpy scalar
+                value = value.item()
+            if hasattr(value, "value") and not isinstance(value, (int, float)):   # enums
+                value = value.value
+            try:
+                out[prefix] = json.dumps(value)
+            except TypeError:
+                out[prefix] = str(value)
+
+    if not isinstance(params, Mapping):
+        raise ParameterError("metadata", params, "", "each record must be a mapping of parameter names to values")
+    put("", params)
+    return out
+
+
+class _FlushingFile:
+    """Unbuffered file: every write the MCAP writer makes reaches the OS at once.
+
+    The writer only writes whole records (the header, metadata, finished chunks and their
+    indexes, the summary), so the file on disk always ends at a record boundary or inside the
+    record being written.
+    """
+
+    def __init__(self, path: Path, fsync: bool):
+        self._raw = open(path, "wb", buffering=0)
+        self._fsync = fsync
+        self._pos = 0
+
+    def write(self, data) -> int:
+        view = memoryview(data)
+        while view:
+            n = self._raw.write(view)
+            view = view[n:]
+        self._pos += len(data)
+        if self._fsync:
+            os.fsync(self._raw.fileno())
+        return len(data)
+
+    def tell(self) -> int:
+        return self._pos
+
+    def flush(self):
+        pass
+
+    def close(self):
+        self._raw.close()
+
+
+class McapLogWriter:
+    """Write one injection log.
+
+    ``metadata``: record name -> parameter dict (values converted with :func:`metadata_record`).
+    """
+
+    def __init__(self, path, metadata: Optional[Mapping[str, Mapping[str, Any]]] = None, *,
+                 chunk_size: int = DEFAULT_CHUNK_SIZE, flush_interval_s: float = 1.0,
+                 compression: str = "zstd", fsync: bool = False):
+        self.path = Path(path)
+        if not self.path.parent.is_dir():
+            raise ParameterError("path", str(path), "", "its directory does not exist")
+        if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 256:
+            raise ParameterError("chunk_size", chunk_size, "bytes", "must be an integer >= 256")
+        if not (isinstance(flush_interval_s, (int, float)) and flush_interval_s > 0):
+            raise ParameterError("flush_interval_s", flush_interval_s, "s", "must be > 0")
+        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+        if compression not in comp:
+            raise ParameterError("compression", compression, "", f"must be one of {sorted(comp)}")
+        records = {}
+        for name, params in (metadata or {}).items():
+            if not isinstance(name, str) or not name:
+                raise ParameterError("metadata", name, "", "record names must be non-empty strings")
+            records[name] = metadata_record(params)
+
+        self._lock = threading.RLock()
+        self._writing_thread: Optional[int] = None
+        self._deferred: list = []        # actions a signal handler postponed until a write ends
+        self._closed = False
+        self._file = _FlushingFile(self.path, fsync)
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=comp[compression])
+        self._writer.start(profile="ros2", library=LIBRARY)
+        self._schemas: Dict[str, int] = {}
+        self._encoders: Dict[str, Callable[[Any], bytes]] = {}
+        self._channels: Dict[str, tuple] = {}
+        self._flush_interval_ns = int(flush_interval_s * 1e9)
+        self._chunk_first_ns: Optional[int] = None
+        self._chunk_pos = self._file.tell()
+        self.message_count = 0
+        for name, record in records.items():
+            self._writer.add_metadata(name, record)
+        atexit.register(self.close)
+
+    # --- writing ---------------------------------------------------------------------------
+    def add_metadata(self, name: str, params: Mapping[str, Any]):
+        if not isinstance(name, str) or not name:
+            raise ParameterError("name", name, "", "must be a non-empty string")
+        record = metadata_record(params)
+        with self._lock:
+            self._check_open()
+            self._writer.add_metadata(name, record)
+
+    def write(self, topic: str, type_name: str, message, stamp_ns: int):
+        """Log one message.  ``message``: a dict of the type's fields or an rclpy message."""
+        if not isinstance(topic, str) or not topic:
+            raise ParameterError("topic", topic, "", "must be a non-empty string")
+        full = full_type_name(type_name)
+        try:
+            ok = not isinstance(stamp_ns, bool) and int(stamp_ns) == stamp_ns and stamp_ns >= 0
+        except (TypeError, ValueError, OverflowError):
+            ok = False
+        if not ok:
+            raise ParameterError("stamp_ns", stamp_ns, "ns", "must be a non-negative integer")
+        stamp_ns = int(stamp_ns)
+        with self._lock:
+            self._check_open()
+            self._writing_thread = threading.get_ident()
+            try:
+                channel_id, channel_type = self._channel(topic, full)
+                if channel_type != full:
+                    raise ParameterError("type_name", type_name, "",
+                                         f"topic {topic!r} already carries {channel_type}")
+                data = self._serialise(full, message)
+                self._writer.add_message(channel_id, log_time=stamp_ns, data=data,
+                                         publish_time=stamp_ns)
+                self.message_count += 1
+                self._after_add(stamp_ns)
+            finally:
+                self._writing_thread = None
+        while self._deferred:
+            self._deferred.pop(0)()
+
+    def flush(self):
+        """End the chunk in progress and hand it to the OS now."""
+        with self._lock:
+            if not self._closed:
+                self._writer.flush()
+                self._chunk_first_ns = None
+                self._chunk_pos = self._file.tell()
+
+    def close(self):
+        """Write the summary and footer and close the file.  Safe to call more than once."""
+        if self._closed:
+            return
+        if self.defer_if_writing(self.close):
+            return
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            try:
+                self._writer.finish()
+            finally:
+                self._file.close()
+                atexit.unregister(self.close)
+
+    def defer_if_writing(self, action: Callable[[], Any]) -> bool:
+        """Postpone ``action`` to the end of a write this thread is in the middle of.
+
+        A signal handler runs between two bytecodes of the main thread, possibly inside
+        :meth:`write`; closing the file there would cut a record in two.
+        """
+        if self._writing_thread == threading.get_ident():
+            self._deferred.append(action)
+            return True
+        return False
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+    # --- internals -------------------------------------------------------------------------
+    def _check_open(self):
+        if self._closed:
+            raise ParameterError("path", str(self.path), "", "the log is already closed")
+
+    def _channel(self, topic: str, full: str):
+        ch = self._channels.get(topic)
+        if ch is None:
+            if full not in self._schemas:
+                text = ros2msg_schema(full)
+                self._schemas[full] = self._writer.register_schema(full, SchemaEncoding.ROS2, text.encode())
+            channel_id = self._writer.register_channel(topic, MessageEncoding.CDR, self._schemas[full])
+            ch = self._channels[topic] = (channel_id, full)
+        return ch
+
+    def _serialise(self, full: str, message) -> bytes:
+        if isinstance(message, Mapping):
+            enc = self._encoders.get(full)
+            if enc is None:
+                enc = self._encoders[full] = serialize_dynamic(full, ros2msg_schema(full))[full]
+            try:
+                return enc(message)
+            except Exception as e:                                   # noqa: BLE001
+                raise ParameterError("message", type(message).__name__, "",
+                                     f"cannot be encoded as {full}: {e}") from e
+        if hasattr(type(message), "get_fields_and_field_types"):     # an rclpy message
+            from rclpy.serialization import serialize_message       # lazy: ROS only when used
+            return serialize_message(message)
+        raise ParameterError("message", type(message).__name__, "", "must be a dict or an rclpy message")
+
+    def _after_add(self, stamp_ns: int):
+        pos = self._file.tell()
+        if pos != self._chunk_pos:            # the writer has just written out a full chunk
+            self._chunk_pos = pos
+            self._chunk_first_ns = None
+            return
+        if self._chunk_first_ns is None:
+            self._chunk_first_ns = stamp_ns
+        elif stamp_ns - self._chunk_first_ns >= self._flush_interval_ns:
+            self.flush()
+
+
+def install_signal_handlers(*writers: McapLogWriter, signals=(signal.SIGINT, signal.SIGTERM)):
+    """Close the writers on SIGINT/SIGTERM, then pass the signal on.
+
+    The previous handler still runs afterwards (Python's default SIGINT handler raises
+    KeyboardInterrupt; a default SIGTERM terminates the process with the signal), so the program
+    behaves as before apart from the logs being closed.  Must be called from the main thread.
+    Returns a function that restores the previous handlers.
+    """
+    previous = {}
+
+    def handler(signum, frame):
+        for w in writers:
+            if w.defer_if_writing(lambda: handler(signum, None)):
+                return          # handled again, from the top, when that write has finished
+        for w in writers:
+            try:
+                w.close()
+            except Exception:                                        # noqa: BLE001
+                pass            # a broken log must not stop the signal from acting
+        prev = previous.get(signum, signal.SIG_DFL)
+        if callable(prev):
+            prev(signum, frame)
+        elif prev == signal.SIG_DFL:
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+        # SIG_IGN: the program ignored this signal before; keep ignoring it
+
+    for s in signals:
+        previous[s] = signal.getsignal(s)
+        signal.signal(s, handler)
+
+    def restore():
+        for s, h in previous.items():
+            signal.signal(s, h if h is not None else signal.SIG_DFL)
+
+    return restore
