@@ -38,6 +38,10 @@ class ParameterSpec:
                 raise ParameterError(self.name, value, self.unit,
                                      f"must be one of {', '.join(map(repr, self.choices))}")
             return value
+        if isinstance(self.default, str):
+            if not isinstance(value, str):
+                raise ParameterError(self.name, value, self.unit, "must be a string")
+            return value
         if isinstance(self.default, bool):
             if not isinstance(value, bool):
                 raise ParameterError(self.name, value, self.unit, "must be true or false")

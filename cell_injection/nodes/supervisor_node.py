@@ -1,0 +1,442 @@
+"""Supervisor node: a thin rclpy adapter over :class:`~cell_injection.supervision.state_machine.InjectionSupervisor`.
+
+- subscribes ``needle_state`` and ``injection_force`` (raw CDR, so the log holds the bytes exactly
+  as published; they are decoded once for the state machine);
+- drives the stage through the ``move_stage`` action and its ``/stage_node/stop`` service;
+- publishes ``supervisor_status`` on every phase change and at ``status_rate_hz``;
+- logs every topic it sees to one MCAP file per run (:class:`~cell_injection.recording.writer.McapLogWriter`)
+  with every node's parameters as metadata: its own, those of the peer nodes fetched through
+  their ``/<node>/list_parameters`` and ``/<node>/get_parameters`` services, and any records given
+  in ``extra_metadata_json``;
+- starts a run on ``~/start`` (std_srvs/Trigger) or by itself with ``autostart``.
+
+The state machine's clock is the monotonic clock (timeouts must not jump with the wall clock);
+log stamps and headers use the node's ROS clock.  Every parameter comes from one table
+(:data:`~cell_injection.supervision.parameters.SUPERVISOR_PARAMETERS` for the thresholds,
+:data:`NODE_PARAMETERS` for the node's own I/O), defaults in ``config/supervisor.yaml``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+import rclpy
+from action_msgs.msg import GoalStatus
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rcl_interfaces.srv import GetParameters, ListParameters
+from rclpy.action import ActionClient
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import parameter_value_to_python
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
+from std_srvs.srv import Trigger
+
+from cell_injection_msgs.action import MoveStage
+from cell_injection_msgs.msg import InjectionForce, NeedleState, SupervisorStatus
+
+from ..errors import ParameterError
+from ..recording.writer import McapLogWriter
+from ..supervision.parameters import (SUPERVISOR_PARAMETERS, ParameterSpec,
+                                      SupervisorParameters)
+from ..supervision.state_machine import InjectionSupervisor, MoveCommand, Phase, StopCommand
+
+NEEDLE_TYPE = "cell_injection_msgs/msg/NeedleState"
+FORCE_TYPE = "cell_injection_msgs/msg/InjectionForce"
+STATUS_TYPE = "cell_injection_msgs/msg/SupervisorStatus"
+
+_P = ParameterSpec
+
+#: The node's own parameters (I/O, not thresholds).
+NODE_PARAMETERS: tuple = (
+    _P("autostart", False, "", "start a run as soon as the needle state, the force and the stage "
+       "action server are all there"),
+    _P("log_dir", "injection_logs", "", "directory of the MCAP logs (created if missing)"),
+    _P("log_name", "", "", "file name of the next log (empty: injection_<UTC time>.mcap)"),
+    _P("log_tail_s", 0.3, "s", "keep logging this long after the run ends, then close the log",
+       0.0, 60.0),
+    _P("status_rate_hz", 10.0, "Hz", "rate of the periodic status (it is also sent on every "
+       "phase change)", 0.1, 1000.0),
+    _P("tick_rate_hz", 200.0, "Hz", "rate of the timeout checks", 1.0, 10000.0),
+    _P("stage_action", "move_stage", "", "name of the stage's MoveStage action"),
+    _P("stage_stop_service", "/stage_node/stop", "", "the stage's emergency-stop Trigger service"),
+    _P("peer_nodes", "stage_node,sensor_node,model_node", "",
+       "comma-separated nodes whose parameters go into the log's metadata (record name: the node "
+       "name without its _node suffix)"),
+    _P("peer_timeout_s", 2.0, "s", "how long to wait for a peer's parameters", 0.01, 60.0),
+    _P("extra_metadata_json", "", "", "JSON object of further metadata records "
+       "({record: {parameter: value}})"),
+    _P("best_effort_inputs", False, "", "subscribe to needle_state and injection_force best effort "
+       "(match a best-effort publisher)"),
+)
+
+ALL_PARAMETERS = SUPERVISOR_PARAMETERS + NODE_PARAMETERS
+_SPECS = {p.name: p for p in ALL_PARAMETERS}
+
+
+def _descriptor(spec: ParameterSpec) -> ParameterDescriptor:
+    d = ParameterDescriptor(description=f"{spec.description} [{spec.unit}]" if spec.unit
+                            else spec.description)
+    if spec.choices:
+        d.additional_constraints = "one of: " + ", ".join(spec.choices)
+    elif isinstance(spec.default, bool) or isinstance(spec.default, str):
+        pass
+    elif isinstance(spec.default, int):
+        if math.isfinite(spec.lo) and math.isfinite(spec.hi):
+            d.integer_range = [IntegerRange(from_value=int(spec.lo), to_value=int(spec.hi), step=1)]
+    elif math.isfinite(spec.lo) and math.isfinite(spec.hi):
+        d.floating_point_range = [FloatingPointRange(from_value=float(spec.lo),
+                                                     to_value=float(spec.hi), step=0.0)]
+    return d
+
+
+class _RawLogWriter(McapLogWriter):
+    """The recording writer, also taking already-serialised CDR bytes (raw subscriptions)."""
+
+    def _serialise(self, full, message):
+        if isinstance(message, (bytes, bytearray, memoryview)):
+            return bytes(message)
+        return super()._serialise(full, message)
+
+
+def status_message(status, stamp) -> SupervisorStatus:
+    msg = SupervisorStatus()
+    msg.header.stamp = stamp
+    msg.header.frame_id = "stage"
+    msg.phase = int(status.phase)
+    msg.phase_name = status.phase_name
+    msg.reason = status.reason
+    msg.contact_position_m = float(status.contact_position_m)
+    msg.puncture_position_m = float(status.puncture_position_m)
+    msg.puncture_force_n = float(status.puncture_force_N)
+    msg.peak_force_n = float(status.peak_force_N)
+    return msg
+
+
+class SupervisorNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("supervisor_node", **kwargs)
+        for spec in ALL_PARAMETERS:
+            self.declare_parameter(spec.name, spec.default, _descriptor(spec))
+        self._lock = threading.RLock()
+        self._values = {spec.name: spec.validate(self.get_parameter(spec.name).value)
+                        for spec in ALL_PARAMETERS}
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self.sm = InjectionSupervisor(self._supervisor_parameters())
+        self._n_transitions = 0
+        self._writer = None
+        self.log_path = None
+        self._end_time = None            # monotonic time the run ended
+        self._last_needle = None         # last NeedleState
+        self._last_force_t = -math.inf
+        self._command_queue = []
+        self._command_busy = False
+        self.run_count = 0
+
+        group = MutuallyExclusiveCallbackGroup()
+        qos = QoSProfile(depth=200)
+        if self._values["best_effort_inputs"]:
+            qos.reliability = ReliabilityPolicy.BEST_EFFORT
+        self.create_subscription(NeedleState, "needle_state", self._on_needle, qos, raw=True,
+                                 callback_group=group)
+        self.create_subscription(InjectionForce, "injection_force", self._on_force, qos, raw=True,
+                                 callback_group=group)
+        self._status_pub = self.create_publisher(SupervisorStatus, "supervisor_status", 50)
+        self._move = ActionClient(self, MoveStage, self._values["stage_action"], callback_group=group)
+        self._stop = self.create_client(Trigger, self._values["stage_stop_service"],
+                                        callback_group=group)
+        self.create_service(Trigger, "~/start", self._on_start, callback_group=group)
+        self._peers = {}
+        for name in [n.strip() for n in self._values["peer_nodes"].split(",") if n.strip()]:
+            self._peers[name] = (
+                self.create_client(ListParameters, f"/{name}/list_parameters", callback_group=group),
+                self.create_client(GetParameters, f"/{name}/get_parameters", callback_group=group))
+        self.create_timer(1.0 / self._values["tick_rate_hz"], self._on_tick, callback_group=group)
+        self.create_timer(1.0 / self._values["status_rate_hz"], self._publish_status,
+                          callback_group=group)
+
+    # ------------------------------------------------------------------ parameters
+    def _supervisor_parameters(self) -> SupervisorParameters:
+        return SupervisorParameters(**{p.name: self._values[p.name] for p in SUPERVISOR_PARAMETERS})
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        new = dict(self._values)
+        try:
+            for p in params:
+                if p.name not in _SPECS:
+                    continue          # e.g. use_sim_time
+                new[p.name] = _SPECS[p.name].validate(p.value)
+            SupervisorParameters(**{s.name: new[s.name] for s in SUPERVISOR_PARAMETERS})
+            if new["extra_metadata_json"]:
+                _parse_metadata_json(new["extra_metadata_json"])
+        except ParameterError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        with self._lock:
+            if self.sm.phase not in (Phase.IDLE, Phase.DONE, Phase.ABORTED):
+                return SetParametersResult(successful=False,
+                                           reason=f"a run is in progress ({self.sm.phase.label})")
+            self._values = new
+        return SetParametersResult(successful=True)
+
+    def parameters_dict(self) -> dict:
+        return dict(self._values)
+
+    # ------------------------------------------------------------------ run control
+    def _on_start(self, request, response):
+        ok, message = self.start_run()
+        response.success, response.message = ok, message
+        return response
+
+    def start_run(self):
+        """Start a run now; returns (success, message).  Never raises on a bad state."""
+        with self._lock:
+            if self.sm.phase not in (Phase.IDLE, Phase.DONE, Phase.ABORTED):
+                return False, f"a run is in progress ({self.sm.phase.label})"
+            if self._writer is not None:
+                return False, "the previous run's log is still being written"
+            now = time.monotonic()
+            if self._last_needle is None:
+                return False, "no needle_state received yet"
+            if now - self._last_force_t > self._values["force_timeout_s"]:
+                return False, "no recent injection_force sample"
+            if not self._move.server_is_ready():
+                return False, f"stage action {self._values['stage_action']!r} is not available"
+            try:
+                self._open_log()
+            except (ParameterError, OSError) as exc:
+                return False, f"cannot open the log: {exc}"
+            self.sm = InjectionSupervisor(self._supervisor_parameters())
+            self._n_transitions = 0
+            self._end_time = None
+            self.run_count += 1
+            self._feed_needle(now, self._last_needle)
+            self._execute(self.sm.start(now))
+            self._after_input()
+            self._fetch_peer_parameters()
+            return True, f"run {self.run_count} started, logging to {self.log_path}"
+
+    # ------------------------------------------------------------------ inputs
+    def _on_needle(self, data: bytes):
+        msg = deserialize_message(data, NeedleState)
+        with self._lock:
+            self._last_needle = msg
+            self._log("/needle_state", NEEDLE_TYPE, data)
+            if self.sm.phase is Phase.IDLE:
+                return
+            self._execute(self._feed_needle(time.monotonic(), msg))
+            self._after_input()
+
+    def _feed_needle(self, t, msg):
+        p, v, a = msg.position_m, msg.velocity_m_s, msg.acceleration_m_s2
+        return self.sm.on_needle_state(t, p.z, v.z, a.z, x_m=p.x, y_m=p.y)
+
+    def _on_force(self, data: bytes):
+        msg = deserialize_message(data, InjectionForce)
+        with self._lock:
+            self._last_force_t = time.monotonic()
+            self._log("/injection_force", FORCE_TYPE, data)
+            if self.sm.phase is Phase.IDLE:
+                return
+            self._execute(self.sm.on_force(self._last_force_t, msg.force_n))
+            self._after_input()
+
+    def _on_tick(self):
+        with self._lock:
+            now = time.monotonic()
+            if self.sm.phase is Phase.IDLE:
+                if (self._values["autostart"] and self.run_count == 0 and self._last_needle is not None
+                        and now - self._last_force_t <= self._values["force_timeout_s"]
+                        and self._move.server_is_ready()):
+                    ok, message = self.start_run()
+                    self.get_logger().info(message) if ok else None
+                return
+            self._execute(self.sm.tick(now))
+            self._after_input()
+            if self._end_time is not None and self._writer is not None:
+                waiting = self.sm.phase is Phase.ABORTED and not self.sm.safe_retract_complete
+                tail = self._values["log_tail_s"]
+                if now - self._end_time >= (tail if not waiting else max(tail, 10.0)):
+                    self._close_log()
+
+    def _after_input(self):
+        """Publish the status on every phase change; note the end of the run."""
+        if len(self.sm.transitions) != self._n_transitions:
+            for tr in self.sm.transitions[self._n_transitions:]:
+                level = self.get_logger().warning if tr.to_phase is Phase.ABORTED else self.get_logger().info
+                level(f"{tr.from_phase.label} -> {tr.to_phase.label}: {tr.reason}")
+            self._n_transitions = len(self.sm.transitions)
+            self._publish_status()
+        if self.sm.finished and self._end_time is None:
+            self._end_time = time.monotonic()
+
+    def _publish_status(self):
+        with self._lock:
+            msg = status_message(self.sm.status(), self.get_clock().now().to_msg())
+            data = serialize_message(msg)
+            self._status_pub.publish(data)
+            self._log("/supervisor_status", STATUS_TYPE, data)
+
+    # ------------------------------------------------------------------ commands to the stage
+    def _execute(self, cmds):
+        """Run commands in order; a stop must be answered before the next command is sent."""
+        self._command_queue.extend(cmds)
+        self._pump()
+
+    def _pump(self):
+        while self._command_queue and not self._command_busy:
+            cmd = self._command_queue.pop(0)
+            if isinstance(cmd, StopCommand):
+                if not self._stop.service_is_ready():
+                    self.get_logger().error("stage stop service is not available")
+                    continue
+                self._command_busy = True
+                fut = self._stop.call_async(Trigger.Request())
+                fut.add_done_callback(self._on_stop_done)
+            elif isinstance(cmd, MoveCommand):
+                self._send_move(cmd)
+
+    def _on_stop_done(self, fut):
+        with self._lock:
+            self._command_busy = False
+            res = fut.result() if not fut.cancelled() else None
+            if res is None or not res.success:
+                self.get_logger().error(f"stage stop failed: {getattr(res, 'message', 'no answer')}")
+            self._pump()
+
+    def _send_move(self, cmd: MoveCommand):
+        if not self._move.server_is_ready():
+            self._execute(self.sm.on_move_rejected(time.monotonic(), cmd.move_id,
+                                                   "stage action server not available"))
+            self._after_input()
+            return
+        goal = MoveStage.Goal()
+        goal.profile = int(cmd.profile)
+        goal.target_m.x, goal.target_m.y, goal.target_m.z = cmd.target_m
+        goal.velocity_m_s = cmd.velocity_m_s
+        goal.acceleration_m_s2 = cmd.acceleration_m_s2
+        goal.stop_at_target = cmd.stop_at_target
+        fut = self._move.send_goal_async(goal)
+        fut.add_done_callback(lambda f, mid=cmd.move_id: self._on_goal_response(mid, f))
+
+    def _on_goal_response(self, move_id, fut):
+        with self._lock:
+            handle = fut.result()
+            now = time.monotonic()
+            if handle is None or not handle.accepted:
+                self._execute(self.sm.on_move_rejected(now, move_id, "the stage rejected the goal"))
+            else:
+                self._execute(self.sm.on_move_accepted(now, move_id))
+                handle.get_result_async().add_done_callback(
+                    lambda f, mid=move_id: self._on_move_result(mid, f))
+            self._after_input()
+
+    def _on_move_result(self, move_id, fut):
+        with self._lock:
+            wrapped = fut.result()
+            res = wrapped.result
+            success = wrapped.status == GoalStatus.STATUS_SUCCEEDED and res.success
+            message = res.message or f"goal status {wrapped.status}"
+            self._execute(self.sm.on_move_finished(time.monotonic(), move_id, success, message))
+            self._after_input()
+
+    # ------------------------------------------------------------------ the log
+    def _open_log(self):
+        log_dir = Path(self._values["log_dir"]).expanduser()
+        log_dir.mkdir(parents=True, exist_ok=True)
+        name = self._values["log_name"] or datetime.now(timezone.utc).strftime(
+            "injection_%Y%m%dT%H%M%S_%fZ.mcap")
+        metadata = {"supervisor": self.parameters_dict()}
+        if self._values["extra_metadata_json"]:
+            metadata.update(_parse_metadata_json(self._values["extra_metadata_json"]))
+        self._writer = _RawLogWriter(log_dir / name, metadata)
+        self.log_path = str(log_dir / name)
+
+    def _log(self, topic, type_name, data):
+        if self._writer is None:
+            return
+        try:
+            self._writer.write(topic, type_name, data, self.get_clock().now().nanoseconds)
+        except ParameterError as exc:            # a closed log (signal) must not kill the node
+            self.get_logger().error(f"log write failed: {exc}")
+            self._writer = None
+
+    def _close_log(self):
+        with self._lock:
+            if self._writer is not None:
+                self._writer.close()
+                self.get_logger().info(f"log closed: {self.log_path}")
+            self._writer = None
+
+    def close(self):
+        """Close the current log (used on shutdown and by the signal handlers)."""
+        self._close_log()
+
+    def _fetch_peer_parameters(self):
+        writer = self._writer
+        deadline = time.monotonic() + self._values["peer_timeout_s"]
+        for node_name, (list_cli, get_cli) in self._peers.items():
+            record = node_name[:-5] if node_name.endswith("_node") else node_name
+            if not list_cli.service_is_ready() or not get_cli.service_is_ready():
+                self.get_logger().warning(f"parameters of {node_name} unavailable (no service)")
+                continue
+            fut = list_cli.call_async(ListParameters.Request())
+            fut.add_done_callback(lambda f, g=get_cli, r=record: self._on_param_names(f, g, r, writer, deadline))
+
+    def _on_param_names(self, fut, get_cli, record, writer, deadline):
+        res = fut.result()
+        if res is None or time.monotonic() > deadline:
+            return
+        names = list(res.result.names)
+        fut2 = get_cli.call_async(GetParameters.Request(names=names))
+        fut2.add_done_callback(lambda f: self._on_param_values(f, names, record, writer))
+
+    def _on_param_values(self, fut, names, record, writer):
+        res = fut.result()
+        if res is None:
+            return
+        values = {n: parameter_value_to_python(v) for n, v in zip(names, res.values)}
+        with self._lock:
+            if writer is self._writer and writer is not None and not writer.closed:
+                writer.add_metadata(record, values)
+
+    def destroy_node(self):
+        self._close_log()
+        return super().destroy_node()
+
+
+def _parse_metadata_json(text):
+    try:
+        records = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ParameterError("extra_metadata_json", text[:60], "", f"is not JSON: {exc}") from None
+    if not isinstance(records, dict) or not all(isinstance(v, dict) for v in records.values()):
+        raise ParameterError("extra_metadata_json", text[:60], "",
+                             "must be a JSON object of records {name: {parameter: value}}")
+    return records
+
+
+def main(args=None):
+    # rclpy's own SIGINT/SIGTERM handling shuts the context down and ends spin(); the finally
+    # block then closes the log (the writer's atexit hook is the last resort).  A SIGKILL leaves
+    # the log readable up to its last complete chunk.
+    rclpy.init(args=args)
+    node = SupervisorNode()
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
