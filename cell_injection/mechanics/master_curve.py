@@ -1,0 +1,181 @@
+"""Dimensionless master curves: F / (C1 h r0), P r0 / (C1 h) and sigma_max / C1 against d / r0.
+
+The dimensionless solution depends only on delta = d / r0, rho0 / r0 and the constitutive law;
+C1 (and so the injection speed, through the rate law) only rescales force, pressure, tensions and
+stresses.  One table per cell geometry therefore answers every (d, v, a) query without a solve.
+
+The table is interpolated by a cubic spline in (log delta, log value), which is exact for a
+power law and keeps the relative error uniform from small to large deformation.  Below the
+smallest tabulated deformation the curve continues as the power law of its first two points
+(the small-deformation limit F -> 0 as delta -> 0); above the largest one the model has no
+state, and a query there is an error.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from ..errors import ParameterError
+
+
+@dataclass(frozen=True)
+class _LogSpline:
+    x: np.ndarray          # log delta knots
+    c: np.ndarray          # (4, n-1) polynomial coefficients per interval (scipy layout)
+    slope0: float          # d log y / d log delta at the first knot (power-law extension)
+    y0: float              # log y at the first knot
+
+    @classmethod
+    def fit(cls, delta, values):
+        x = np.log(np.asarray(delta, float))
+        y = np.log(np.asarray(values, float))
+        spline = CubicSpline(x, y, bc_type="not-a-knot")
+        slope0 = float((y[1] - y[0]) / (x[1] - x[0]))
+        return cls(x, np.ascontiguousarray(spline.c), slope0, float(y[0]))
+
+    def scalar(self, delta: float) -> float:
+        if delta <= 0.0:
+            return 0.0
+        lx = math.log(delta)
+        x = self.x
+        if lx <= x[0]:
+            return math.exp(self.y0 + self.slope0 * (lx - x[0]))
+        i = min(bisect.bisect_right(x, lx) - 1, len(x) - 2)
+        t = lx - x[i]
+        c = self.c
+        return math.exp(((c[0, i] * t + c[1, i]) * t + c[2, i]) * t + c[3, i])
+
+    def vector(self, delta: np.ndarray) -> np.ndarray:
+        delta = np.asarray(delta, float)
+        out = np.zeros_like(delta)
+        pos = delta > 0.0
+        lx = np.log(delta[pos])
+        x, c = self.x, self.c
+        i = np.clip(np.searchsorted(x, lx, side="right") - 1, 0, len(x) - 2)
+        t = lx - x[i]
+        val = ((c[0, i] * t + c[1, i]) * t + c[2, i]) * t + c[3, i]
+        below = lx < x[0]
+        val[below] = self.y0 + self.slope0 * (lx[below] - x[0])
+        out[pos] = np.exp(val)
+        return out
+
+
+class MasterCurve:
+    """Interpolated dimensionless force, pressure and peak stress of one cell geometry."""
+
+    def __init__(self, delta, force, pressure, max_stress, *, formulation: str, tip_ratio: float,
+                 law: str, psi_b=None, build_time_s: float = float("nan"),
+                 solver_error: float = float("nan")):
+        delta = np.asarray(delta, float)
+        order = np.argsort(delta)
+        self.delta = delta[order]
+        self.force_table = np.asarray(force, float)[order]
+        self.pressure_table = np.asarray(pressure, float)[order]
+        self.max_stress_table = np.asarray(max_stress, float)[order]
+        self.psi_b_table = None if psi_b is None else np.asarray(psi_b, float)[order]
+        if self.delta.size < 4:
+            raise ParameterError("delta", self.delta.size, "points", "a master curve needs >= 4 states")
+        if np.any(np.diff(self.force_table) <= 0):
+            raise ParameterError("force", "table", "1", "force must increase with deformation")
+        self.formulation = formulation
+        self.tip_ratio = tip_ratio
+        self.law = law
+        self.build_time_s = build_time_s
+        self.solver_error = solver_error
+        self._f = _LogSpline.fit(self.delta, self.force_table)
+        self._p = _LogSpline.fit(self.delta, self.pressure_table)
+        self._s = _LogSpline.fit(self.delta, self.max_stress_table)
+        self.interpolation_error = self._estimate_interpolation_error()
+
+    @property
+    def delta_max(self) -> float:
+        return float(self.delta[-1])
+
+    @property
+    def delta_min(self) -> float:
+        return float(self.delta[0])
+
+    @property
+    def error_bound(self) -> float:
+        """Estimated relative error of a cached force against a direct solve of the same solver.
+
+        The discretisation error of the solver itself is ``solver_error`` (separate, because a
+        direct solve carries it too).
+        """
+        return self.interpolation_error
+
+    def _estimate_interpolation_error(self) -> float:
+        """Relative error of the spline, from the spline of every other knot (O(h^4) scaling)."""
+        if self.delta.size < 9:
+            return float("nan")
+        coarse = _LogSpline.fit(self.delta[::2], self.force_table[::2])
+        mid = self.delta[1:-1:2]
+        err = np.abs(coarse.vector(mid) / self.force_table[1:-1:2] - 1.0)
+        return float(err.max() / 16.0)
+
+    def _check(self, delta):
+        arr = np.asarray(delta, float)
+        if not np.all(np.isfinite(arr)):
+            raise ParameterError("deformation", delta, "r0", "must be finite")
+        if np.any(arr > self.delta_max * (1 + 1e-12)):
+            raise ParameterError("deformation", float(np.max(arr)), "r0",
+                                 f"beyond the model's reach (largest deformation with an "
+                                 f"equilibrium: {self.delta_max:.4g} r0, formulation "
+                                 f"{self.formulation!r})")
+        return arr
+
+    def _eval(self, spline, delta):
+        if np.ndim(delta) == 0:
+            d = float(delta)
+            if not math.isfinite(d) or d > self.delta_max * (1 + 1e-12):
+                self._check(d)
+            return spline.scalar(d)
+        return spline.vector(self._check(delta))
+
+    def force(self, delta):
+        """F / (C1 h r0) at delta = d / r0 (0 for delta <= 0)."""
+        return self._eval(self._f, delta)
+
+    def pressure(self, delta):
+        """P r0 / (C1 h)."""
+        return self._eval(self._p, delta)
+
+    def max_stress(self, delta):
+        """Largest principal membrane stress / C1."""
+        return self._eval(self._s, delta)
+
+    def deformation_at_stress(self, stress_ratio: float) -> float:
+        """delta at which the peak stress / C1 reaches stress_ratio (inf if never)."""
+        s = self.max_stress_table
+        if stress_ratio > s[-1]:
+            return math.inf
+        lo, hi = 0.0, self.delta_max
+        for _ in range(80):
+            mid = 0.5 * (lo + hi)
+            if self.max_stress(mid) < stress_ratio:
+                lo = mid
+            else:
+                hi = mid
+        return hi
+
+    def to_arrays(self) -> dict:
+        return {"delta": self.delta, "force": self.force_table, "pressure": self.pressure_table,
+                "max_stress": self.max_stress_table}
+
+    @classmethod
+    def from_solutions(cls, solutions, **kw) -> "MasterCurve":
+        ok = [s for s in solutions if s.converged]
+        if len(ok) < 4:
+            reasons = "; ".join(sorted({s.message for s in solutions if not s.converged}))[:400]
+            raise ParameterError("master_curve", len(ok), "states",
+                                 f"too few converged states to build a master curve ({reasons})")
+        peak = [max(float(np.max(s.fields.stress_m)), float(np.max(s.fields.stress_c)))
+                if s.fields is not None else float("nan") for s in ok]
+        return cls([s.deformation for s in ok], [s.force for s in ok], [s.pressure for s in ok],
+                    peak, psi_b=[s.psi_b for s in ok], formulation=ok[0].formulation,
+                    tip_ratio=ok[0].tip_ratio, law=ok[0].law, **kw)
