@@ -27,7 +27,8 @@ LOGGED_TYPES = (
     "cell_injection_msgs/msg/SupervisorStatus",
 )
 
-#: Standard definitions, verbatim from ROS 2 Jazzy's share/<pkg>/msg/<Type>.msg.
+#: Standard definitions, verbatim from ROS 2 Jazzy's share/<pkg>/msg/<Type>.msg (the \x20 keeps a
+#: trailing space of the original that editors would strip).
 BUNDLED_DEFINITIONS: Dict[str, str] = {
     "std_msgs/Header": """\
 # Standard metadata for higher-level stamped data types.
@@ -47,7 +48,7 @@ string frame_id
 # The seconds component, valid over all int32 values.
 int32 sec
 
-# The nanoseconds component, valid in the range [0, 1e9), to be added to the seconds component.
+# The nanoseconds component, valid in the range [0, 1e9), to be added to the seconds component.\x20
 # e.g.
 # The time -1.7 seconds is represented as {sec: -2, nanosec: 3e8}
 # The time 1.7 seconds is represented as {sec: 1, nanosec: 7e8}
@@ -64,7 +65,7 @@ float64 z
 
 # This is semantically different than a point.
 # A vector is always anchored at the origin.
-# When a transform is applied to a vector, only rotation is applied.
+# When a transform is applied to a vector, only the rotational component is applied.
 
 float64 x
 float64 y
