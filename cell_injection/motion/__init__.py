@@ -1,1 +1,34 @@
-"""motion layer."""
+"""Motion layer: kinematics of the XYZ micro-positioning stage (pure Python, no ROS).
+
+API (SI units; vectors are (x, y, z) in stage coordinates, the needle pierces towards -z)::
+
+    from cell_injection.motion import StageLimits, StageSimulator, Profile, Motion, MoveRejected
+
+    limits = StageLimits(lower_m=(0, 0, 0), upper_m=(0.03, 0.03, 0.03),   # travel per axis
+                         max_velocity_m_s=5e-3, max_acceleration_m_s2=5e-2,
+                         encoder_resolution_m=0.25e-6)                    # reported-position step
+    stage = StageSimulator(limits, position_m=(0.015, 0.015, 0.02))      # default: box centre
+    plan = stage.start_move(target_m, Profile.CONSTANT_VELOCITY,
+                            velocity_m_s=1e-4, acceleration_m_s2=1e-2, stop_at_target=True)
+    s = stage.step(1e-3)        # StageSample: time_s, position_m (encoder), true_position_m,
+                                # velocity_m_s, acceleration_m_s2, motion, move_id, moving
+    stage.stop()                # emergency brake at max_acceleration_m_s2
+    stage.sample(); stage.remaining_m(); stage.advance_to(t); stage.braking_distance_m()
+    plan.state(t) -> (position, velocity, acceleration, motion); plan.duration_s; plan.t_end_s
+
+- ``start_move`` raises :class:`MoveRejected` (a ``ParameterError`` naming the parameter and
+  unit) when the target is out of travel, velocity/acceleration exceed the limits, the profile is
+  infeasible (e.g. a constant-velocity move too short to reach its velocity), or the stage is
+  moving along another direction. A rejected move leaves the current motion untouched.
+- A new move while one runs replaces it, starting from the current velocity.
+- Kinematics are exact piecewise polynomials (:mod:`.profiles`): ``step`` only moves the clock,
+  so any step size gives the same states at the same times. ``Motion`` codes equal
+  ``NeedleState.MOTION_*``; ``Profile`` values equal ``MoveStage.Goal.PROFILE_*``.
+"""
+
+from .limits import AXES, MoveRejected, StageLimits
+from .profiles import Motion, MovePlan, Profile, Segment, plan_brake, plan_path
+from .stage import StageSample, StageSimulator
+
+__all__ = ["AXES", "Motion", "MovePlan", "MoveRejected", "Profile", "Segment", "StageLimits",
+           "StageSample", "StageSimulator", "plan_brake", "plan_path"]

@@ -1,0 +1,90 @@
+"""Travel, velocity and acceleration limits of the XYZ stage, and the error for a rejected move."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..validation import finite, positive
+
+AXES = ("x", "y", "z")
+
+
+class MoveRejected(ParameterError):
+    """A move that would break a stage limit (travel range, velocity, acceleration) or cannot be
+    executed as commanded. Carries the offending parameter, its value and unit, and why."""
+
+
+def vector3(name: str, value, unit: str = "m") -> np.ndarray:
+    """A finite 3-vector (x, y, z) as a float array; ParameterError naming the axis otherwise."""
+    try:
+        items = list(value)
+    except TypeError:
+        raise ParameterError(name, value, unit, "must be a sequence of 3 numbers (x, y, z)") from None
+    if len(items) != 3:
+        raise ParameterError(name, value, unit, "must have exactly 3 components (x, y, z)")
+    return np.array([finite(f"{name}[{ax}]", v, unit) for ax, v in zip(AXES, items)], dtype=float)
+
+
+@dataclass(frozen=True)
+class StageLimits:
+    """Limits of the stage. Defaults: 30 mm travel per axis, 5 mm/s, 50 mm/s^2, 0.25 um encoder.
+
+    ``lower_m``/``upper_m`` are the travel limits per axis; ``encoder_resolution_m`` is the step of
+    the reported position (it models the stage's positioning accuracy). Velocity and acceleration
+    limits apply to the magnitude of the vector along the straight path of a move, so no single
+    axis exceeds them either.
+    """
+
+    lower_m: tuple = (0.0, 0.0, 0.0)
+    upper_m: tuple = (0.03, 0.03, 0.03)
+    max_velocity_m_s: float = 5e-3
+    max_acceleration_m_s2: float = 5e-2
+    encoder_resolution_m: float = 0.25e-6
+
+    def __post_init__(self):
+        lo = vector3("lower_m", self.lower_m)
+        hi = vector3("upper_m", self.upper_m)
+        for i, ax in enumerate(AXES):
+            if not hi[i] > lo[i]:
+                raise ParameterError(f"upper_m[{ax}]", hi[i], "m", f"must exceed lower_m[{ax}] = {lo[i]:g} m")
+        object.__setattr__(self, "lower_m", tuple(lo))
+        object.__setattr__(self, "upper_m", tuple(hi))
+        object.__setattr__(self, "max_velocity_m_s", positive("max_velocity_m_s", self.max_velocity_m_s, "m/s"))
+        object.__setattr__(self, "max_acceleration_m_s2",
+                           positive("max_acceleration_m_s2", self.max_acceleration_m_s2, "m/s^2"))
+        object.__setattr__(self, "encoder_resolution_m",
+                           positive("encoder_resolution_m", self.encoder_resolution_m, "m"))
+
+    @classmethod
+    def symmetric(cls, travel_m: float = 0.03, **kw) -> "StageLimits":
+        """Travel [0, travel_m] on every axis."""
+        t = positive("travel_m", travel_m, "m")
+        return cls(lower_m=(0.0, 0.0, 0.0), upper_m=(t, t, t), **kw)
+
+    def check_position(self, name: str, position_m, error=MoveRejected) -> np.ndarray:
+        """Return the position as an array, or raise ``error`` naming the axis out of range."""
+        p = vector3(name, position_m)
+        for i, ax in enumerate(AXES):
+            if not self.lower_m[i] <= p[i] <= self.upper_m[i]:
+                raise error(f"{name}[{ax}]", float(p[i]), "m",
+                            f"outside the travel range [{self.lower_m[i]:g}, {self.upper_m[i]:g}] m")
+        return p
+
+    def quantise(self, position_m) -> np.ndarray:
+        """The position as the encoder reports it: rounded to the nearest encoder step."""
+        r = self.encoder_resolution_m
+        return np.round(np.asarray(position_m, dtype=float) / r) * r
+
+    def distance_to_boundary(self, start_m: np.ndarray, direction: np.ndarray) -> float:
+        """Path length from ``start_m`` along the unit vector ``direction`` to the travel box edge."""
+        lo, hi = np.asarray(self.lower_m), np.asarray(self.upper_m)
+        best = np.inf
+        for i in range(3):
+            if direction[i] > 0:
+                best = min(best, (hi[i] - start_m[i]) / direction[i])
+            elif direction[i] < 0:
+                best = min(best, (lo[i] - start_m[i]) / direction[i])
+        return max(0.0, float(best))

@@ -1,0 +1,182 @@
+"""The XYZ stage simulator: a fixed-step, deterministic clock over exact move plans."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..validation import positive
+from .limits import MoveRejected, StageLimits, vector3
+from .profiles import Motion, MovePlan, Profile, plan_brake, plan_path
+
+# A current velocity counts as "along the new path" if its sideways part is below this fraction.
+_PARALLEL_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class StageSample:
+    """The stage at ``time_s``. ``position_m`` is the encoder reading (quantised);
+    ``true_position_m`` the exact one. Vectors are (x, y, z) tuples in SI units."""
+
+    time_s: float
+    position_m: tuple
+    true_position_m: tuple
+    velocity_m_s: tuple
+    acceleration_m_s2: tuple
+    motion: Motion
+    move_id: int          # move being executed, or the last one (0: none yet)
+    moving: bool
+
+    @property
+    def speed_m_s(self) -> float:
+        return float(np.linalg.norm(self.velocity_m_s))
+
+
+class StageSimulator:
+    """See the package docstring (:mod:`cell_injection.motion`) for the API."""
+
+    def __init__(self, limits: StageLimits | None = None, position_m=None, time_s: float = 0.0):
+        self.limits = limits if limits is not None else StageLimits()
+        if position_m is None:  # the middle of the travel box
+            position_m = (np.asarray(self.limits.lower_m) + np.asarray(self.limits.upper_m)) / 2
+        p = self.limits.check_position("position_m", position_m, error=ParameterError)
+        self._t = float(time_s)
+        # fixed-step clock: t = base + n dt (no accumulated rounding from repeated additions)
+        self._t_base, self._dt, self._n = self._t, None, 0
+        self._rest = p                # position while idle
+        self._plan: MovePlan | None = None
+        self._next_id = 1
+        self._last_id = 0
+
+    # -- state ------------------------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        return self._t
+
+    @property
+    def moving(self) -> bool:
+        return self._plan is not None and self._t < self._plan.t_end_s
+
+    @property
+    def plan(self) -> MovePlan | None:
+        """The move being executed (None when idle)."""
+        return self._plan if self.moving else None
+
+    def _state(self):
+        if self._plan is None:
+            return self._rest.copy(), np.zeros(3), np.zeros(3), Motion.IDLE
+        return self._plan.state(self._t)
+
+    def sample(self) -> StageSample:
+        """The stage now, without advancing time."""
+        p, v, a, motion = self._state()
+        q = self.limits.quantise(p)
+        return StageSample(self._t, tuple(map(float, q)), tuple(map(float, p)), tuple(map(float, v)),
+                           tuple(map(float, a)), Motion(motion), self._last_id, self.moving)
+
+    def remaining_m(self) -> float:
+        """Path length left in the current move (0 when idle)."""
+        if not self.moving:
+            return 0.0
+        s = self._plan.path_state(self._t)[0]
+        return max(0.0, self._plan.length_m - s)
+
+    # -- commands ---------------------------------------------------------------------------
+    def step(self, dt_s: float) -> StageSample:
+        """Advance the clock by ``dt_s`` and return the sample at the new time."""
+        dt = positive("dt_s", dt_s, "s")
+        if dt != self._dt:
+            self._t_base, self._dt, self._n = self._t, dt, 0
+        self._n += 1
+        self._t = self._t_base + self._n * dt
+        self._settle()
+        return self.sample()
+
+    def advance_to(self, time_s: float) -> StageSample:
+        """Jump the clock to ``time_s`` (not before the current time)."""
+        if not time_s >= self._t:
+            raise ParameterError("time_s", time_s, "s", f"must not be before the current time {self._t:g} s")
+        self._t = float(time_s)
+        self._t_base, self._dt, self._n = self._t, None, 0
+        self._settle()
+        return self.sample()
+
+    def _settle(self):
+        if self._plan is not None and self._t >= self._plan.t_end_s:
+            self._rest = self._plan.target_m.copy()
+            self._plan = None
+
+    def start_move(self, target_m, profile=Profile.TRAPEZOID, velocity_m_s: float | None = None,
+                   acceleration_m_s2: float | None = None, stop_at_target: bool = True) -> MovePlan:
+        """Plan a straight move from the current state to ``target_m`` and start it now.
+
+        ``velocity_m_s`` and ``acceleration_m_s2`` default to the stage limits. A running move is
+        replaced (its current velocity is the start velocity of the new one, which must lie along
+        the new path). Raises MoveRejected (a ParameterError) when a limit would be broken; the
+        current motion is then left unchanged.
+        """
+        lim = self.limits
+        try:
+            profile = Profile(int(profile))
+        except (TypeError, ValueError):
+            raise MoveRejected("profile", profile, "",
+                               "must be 0 (trapezoid), 1 (constant velocity) or 2 (constant acceleration)") from None
+        v = lim.max_velocity_m_s if velocity_m_s is None else velocity_m_s
+        a = lim.max_acceleration_m_s2 if acceleration_m_s2 is None else acceleration_m_s2
+        v = positive("velocity_m_s", v, "m/s")
+        a = positive("acceleration_m_s2", a, "m/s^2")
+        if v > lim.max_velocity_m_s:
+            raise MoveRejected("velocity_m_s", v, "m/s", f"exceeds the stage limit {lim.max_velocity_m_s:g} m/s")
+        if a > lim.max_acceleration_m_s2:
+            raise MoveRejected("acceleration_m_s2", a, "m/s^2",
+                               f"exceeds the stage limit {lim.max_acceleration_m_s2:g} m/s^2")
+        target = lim.check_position("target_m", vector3("target_m", target_m))
+
+        p0, vel0, _, _ = self._state()
+        delta = target - p0
+        length = float(np.linalg.norm(delta))
+        direction = delta / length if length > 0 else np.zeros(3)
+        speed0 = float(np.linalg.norm(vel0))
+        v0 = float(vel0 @ direction) if length > 0 else 0.0
+        if speed0 > 0 and (length == 0 or np.linalg.norm(vel0 - v0 * direction) > _PARALLEL_TOL * speed0
+                           or v0 < 0):
+            raise MoveRejected("target_m", tuple(map(float, target)), "m",
+                               "the stage is moving along another direction; stop it first")
+        segs = plan_path(length, v0, v, a, profile=profile, stop_at_target=bool(stop_at_target))
+        brakes = bool(stop_at_target) or profile == Profile.TRAPEZOID
+        plan = MovePlan(self._next_id, profile, p0, direction, length, segs, self._t, target,
+                        hard_stop=not brakes)
+        self._next_id += 1
+        self._last_id = plan.move_id
+        self._rest, self._plan = p0, plan
+        self._settle()
+        return plan
+
+    def stop(self) -> MovePlan | None:
+        """Emergency stop: brake at the maximum deceleration along the current velocity.
+
+        Returns the braking plan (None if the stage was at rest). If the stage would run past the
+        end of travel while braking it stops there (limit switch).
+        """
+        p0, vel0, _, _ = self._state()
+        speed = float(np.linalg.norm(vel0))
+        if speed == 0.0:
+            if self._plan is not None:
+                self._rest, self._plan = p0, None
+            return None
+        direction = vel0 / speed
+        room = self.limits.distance_to_boundary(p0, direction)
+        segs = plan_brake(speed, self.limits.max_acceleration_m_s2, room)
+        length = segs[-1].s1_m
+        end = p0 + length * direction
+        plan = MovePlan(self._plan.move_id if self._plan else self._last_id, None, p0, direction, length,
+                        segs, self._t, end, hard_stop=length < speed * speed / (2 * self.limits.max_acceleration_m_s2))
+        self._rest, self._plan = p0, plan
+        return plan
+
+    def braking_distance_m(self, speed_m_s: float | None = None) -> float:
+        """Distance to rest at the maximum deceleration from ``speed_m_s`` (default: current)."""
+        s = self.sample().speed_m_s if speed_m_s is None else float(speed_m_s)
+        return s * s / (2 * self.limits.max_acceleration_m_s2)

@@ -1,0 +1,230 @@
+"""Stage kinematics against closed forms, limits, braking, encoder quantisation."""
+
+import math
+
+import numpy as np
+import pytest
+
+from cell_injection.errors import ParameterError
+from cell_injection.motion import Motion, MoveRejected, Profile, StageLimits, StageSimulator
+
+LIM = StageLimits()                    # 30 mm travel, 5 mm/s, 50 mm/s^2, 0.25 um
+START = (0.015, 0.015, 0.020)
+
+
+def stage(**kw):
+    return StageSimulator(StageLimits(**kw) if kw else LIM, position_m=START)
+
+
+def run_to_end(st, dt=1e-3, n_max=10_000_000):
+    samples = [st.sample()]
+    for _ in range(n_max):
+        if not st.moving:
+            break
+        samples.append(st.step(dt))
+    assert not st.moving
+    return samples
+
+
+def z_target(dz):
+    return (START[0], START[1], START[2] + dz)
+
+
+# --- closed forms -----------------------------------------------------------------------------
+def test_trapezoid_matches_closed_form():
+    v, a, L = 2e-3, 2e-2, 1e-3                 # cruise reached: L > v^2/a = 0.2 mm
+    st = stage()
+    plan = st.start_move(z_target(-L), Profile.TRAPEZOID, v, a)
+    t1 = v / a                                  # end of acceleration
+    T = L / v + v / a                           # classic trapezoid duration
+    assert plan.duration_s == pytest.approx(T, rel=1e-12)
+
+    def z_exact(t):                             # distance travelled along -z
+        if t < t1:
+            return 0.5 * a * t * t
+        if t < T - t1:
+            return 0.5 * a * t1 * t1 + v * (t - t1)
+        return L - 0.5 * a * (T - t) ** 2
+
+    for t in np.linspace(0, T, 37):
+        p, vel, acc, _ = plan.state(t)
+        assert START[2] - p[2] == pytest.approx(z_exact(t), abs=1e-15)
+        assert p[0] == START[0] and p[1] == START[1]
+    assert plan.state(0.5 * t1)[3] == Motion.RAMP
+    assert plan.state(T / 2)[3] == Motion.CONSTANT_VELOCITY and plan.state(T / 2)[1][2] == pytest.approx(-v)
+    assert plan.state(T - 0.5 * t1)[3] == Motion.STOPPING
+    assert plan.state(T - 0.5 * t1)[2][2] == pytest.approx(a)   # braking a downward motion: +z
+
+
+def test_short_trapezoid_becomes_a_triangle():
+    a, L = 5e-2, 1e-4                          # sqrt(a L) = 2.2 mm/s < 5 mm/s
+    plan = stage().start_move(z_target(L), Profile.TRAPEZOID, 5e-3, a)
+    assert plan.duration_s == pytest.approx(2 * math.sqrt(L / a), rel=1e-12)
+    peak = max(abs(plan.state(t)[1][2]) for t in np.linspace(0, plan.duration_s, 2001))
+    assert peak == pytest.approx(math.sqrt(a * L), rel=1e-3)
+    assert peak <= math.sqrt(a * L) * (1 + 1e-12)
+
+
+def test_constant_velocity_move_cruises_at_the_commanded_velocity():
+    v, a, L = 1e-4, 1e-2, 4e-5                 # the paper's slow injection speeds
+    st = stage()
+    plan = st.start_move(z_target(-L), Profile.CONSTANT_VELOCITY, v, a, stop_at_target=True)
+    assert plan.duration_s == pytest.approx(L / v + v / a, rel=1e-12)
+    cruise = [s for s in run_to_end(st, dt=1e-3) if s.motion == Motion.CONSTANT_VELOCITY]
+    assert len(cruise) > 300
+    assert all(s.velocity_m_s[2] == pytest.approx(-v, rel=1e-12) for s in cruise)
+    assert all(s.acceleration_m_s2 == (0.0, 0.0, 0.0) for s in cruise)
+    assert st.sample().true_position_m == pytest.approx(z_target(-L), abs=1e-15)
+
+
+def test_constant_velocity_without_braking_stops_hard_at_the_target():
+    v, a, L = 1e-3, 5e-2, 1e-3
+    st = stage()
+    plan = st.start_move(z_target(-L), Profile.CONSTANT_VELOCITY, v, a, stop_at_target=False)
+    ramp = v / a
+    assert plan.duration_s == pytest.approx(ramp + (L - 0.5 * a * ramp ** 2) / v, rel=1e-12)
+    just_before = plan.state(plan.t_end_s - 1e-6)
+    assert just_before[1][2] == pytest.approx(-v) and just_before[3] == Motion.CONSTANT_VELOCITY
+    end = st.advance_to(plan.t_end_s)
+    assert end.velocity_m_s == (0.0, 0.0, 0.0) and end.motion == Motion.IDLE
+    assert end.true_position_m[2] == pytest.approx(START[2] - L, abs=1e-15)
+
+
+def test_constant_acceleration_starts_from_the_current_velocity():
+    v1, a1, a2 = 1e-3, 5e-2, 1e-2
+    st = stage()
+    st.start_move(z_target(-5e-3), Profile.CONSTANT_VELOCITY, v1, a1, stop_at_target=False)
+    st.advance_to(0.1)                           # cruising at v1 after a 20 ms ramp
+    z0 = st.sample().true_position_m[2]
+    assert st.sample().velocity_m_s[2] == pytest.approx(-v1)
+    plan = st.start_move(z_target(-5e-3), Profile.CONSTANT_ACCELERATION, 4e-3, a2, stop_at_target=False)
+    for tau in (0.0, 0.05, 0.1, 0.2):
+        p, vel, acc, motion = plan.state(0.1 + tau)
+        assert motion == Motion.CONSTANT_ACCELERATION
+        assert vel[2] == pytest.approx(-(v1 + a2 * tau), rel=1e-12)
+        assert p[2] == pytest.approx(z0 - (v1 * tau + 0.5 * a2 * tau * tau), abs=1e-15)
+        assert acc[2] == pytest.approx(-a2)
+    # speed cap 4 mm/s reached after (4 - 1)/10 s = 0.3 s, then cruise
+    assert plan.state(0.1 + 0.35)[3] == Motion.CONSTANT_VELOCITY
+    assert plan.state(0.1 + 0.35)[1][2] == pytest.approx(-4e-3)
+
+
+def test_diagonal_move_follows_a_straight_line_and_respects_the_speed_limit():
+    st = stage()
+    target = (0.016, 0.014, 0.021)
+    plan = st.start_move(target, Profile.TRAPEZOID)
+    d = np.subtract(target, START)
+    for t in np.linspace(0, plan.duration_s, 51):
+        p, vel, _, _ = plan.state(t)
+        assert np.linalg.norm(np.cross(p - START, d)) < 1e-15      # on the segment
+        assert np.linalg.norm(vel) <= LIM.max_velocity_m_s * (1 + 1e-12)
+    assert st.advance_to(plan.t_end_s).true_position_m == pytest.approx(target, abs=1e-15)
+
+
+def test_states_do_not_depend_on_the_step_size():
+    def positions(dt, n):
+        st = stage()
+        st.start_move(z_target(-2e-4), Profile.TRAPEZOID, 1e-3, 1e-2)
+        return [st.step(dt).true_position_m[2] for _ in range(n)][-1]
+
+    # 0.1 s reached with 1000 steps of 0.1 ms and with 7 steps of 1/70 s
+    assert positions(1e-4, 1000) == pytest.approx(positions(1 / 70, 7), abs=1e-16)
+
+
+# --- limits -----------------------------------------------------------------------------------
+@pytest.mark.parametrize("kw, name, unit", [
+    (dict(velocity_m_s=6e-3), "velocity_m_s", "m/s"),
+    (dict(acceleration_m_s2=0.2), "acceleration_m_s2", "m/s^2"),
+    (dict(velocity_m_s=-1e-3), "velocity_m_s", "m/s"),
+    (dict(acceleration_m_s2=float("nan")), "acceleration_m_s2", "m/s^2"),
+    (dict(target_m=(0.015, 0.015, 0.031)), "target_m[z]", "m"),
+    (dict(target_m=(-1e-3, 0.015, 0.02)), "target_m[x]", "m"),
+    (dict(profile=7), "profile", ""),
+])
+def test_moves_breaking_limits_are_rejected_naming_parameter_and_unit(kw, name, unit):
+    st = stage()
+    args = dict(target_m=z_target(-1e-3), profile=Profile.TRAPEZOID, velocity_m_s=1e-3,
+                acceleration_m_s2=1e-2)
+    args.update(kw)
+    with pytest.raises(ParameterError) as err:
+        st.start_move(**args)
+    assert err.value.name == name and err.value.unit == unit
+    assert name in str(err.value)
+    assert not st.moving and st.sample().true_position_m == START
+
+
+def test_constant_velocity_too_short_to_reach_velocity_is_rejected():
+    with pytest.raises(MoveRejected) as err:
+        stage().start_move(z_target(-1e-5), Profile.CONSTANT_VELOCITY, 5e-3, 5e-2)  # needs 0.5 mm
+    assert err.value.name == "target_m" and "cruise velocity" in err.value.why
+
+
+def test_rejected_move_leaves_the_running_move_untouched():
+    st = stage()
+    plan = st.start_move(z_target(-1e-3), Profile.TRAPEZOID, 1e-3, 1e-2)
+    st.step(0.05)
+    with pytest.raises(MoveRejected):
+        st.start_move(z_target(-1e-3), Profile.TRAPEZOID, 1.0, 1e-2)
+    with pytest.raises(MoveRejected):                       # sideways while moving along z
+        st.start_move((0.016, 0.015, 0.02), Profile.TRAPEZOID, 1e-3, 1e-2)
+    assert st.plan is plan
+    assert st.step(0.05).true_position_m == pytest.approx(tuple(plan.state(0.1)[0]), abs=0)
+
+
+def test_limits_validate_themselves():
+    with pytest.raises(ParameterError, match="encoder_resolution_m"):
+        StageLimits(encoder_resolution_m=0.0)
+    with pytest.raises(ParameterError, match=r"upper_m\[y\]"):
+        StageLimits(upper_m=(0.03, -1.0, 0.03))
+    with pytest.raises(ParameterError, match=r"position_m\[z\]"):
+        StageSimulator(LIM, position_m=(0.01, 0.01, 0.5))
+    with pytest.raises(ParameterError, match="dt_s"):
+        stage().step(0.0)
+
+
+# --- braking ----------------------------------------------------------------------------------
+def test_emergency_stop_brakes_at_max_deceleration():
+    v = 4e-3
+    st = stage()
+    st.start_move(z_target(-0.01), Profile.CONSTANT_VELOCITY, v, 5e-2, stop_at_target=False)
+    st.advance_to(0.5)
+    z0 = st.sample().true_position_m[2]
+    assert st.sample().speed_m_s == pytest.approx(v)
+    expected = v * v / (2 * LIM.max_acceleration_m_s2)
+    assert st.braking_distance_m() == pytest.approx(expected)
+    plan = st.stop()
+    assert plan.duration_s == pytest.approx(v / LIM.max_acceleration_m_s2)
+    mid = st.step(plan.duration_s / 2)
+    assert mid.motion == Motion.STOPPING and mid.acceleration_m_s2[2] == pytest.approx(LIM.max_acceleration_m_s2)
+    end = st.advance_to(plan.t_end_s)
+    assert z0 - end.true_position_m[2] == pytest.approx(expected, rel=1e-12)
+    assert end.velocity_m_s == (0.0, 0.0, 0.0) and not st.moving
+    assert st.stop() is None                                 # at rest: nothing to do
+
+
+def test_emergency_stop_near_the_end_of_travel_stops_at_the_limit():
+    st = StageSimulator(LIM, position_m=(0.015, 0.015, 0.0012))
+    st.start_move((0.015, 0.015, 0.0), Profile.CONSTANT_VELOCITY, 5e-3, 5e-2, stop_at_target=False)
+    st.advance_to(0.27)            # ramp 0.25 mm in 0.1 s, then 0.85 mm: 0.1 mm above z = 0
+    assert st.sample().true_position_m[2] == pytest.approx(1e-4, abs=1e-12)
+    assert st.braking_distance_m() == pytest.approx(2.5e-4)     # more than the room left
+    plan = st.stop()
+    end = st.advance_to(plan.t_end_s)
+    assert end.true_position_m[2] == pytest.approx(0.0, abs=1e-12)
+    assert end.true_position_m[2] >= LIM.lower_m[2] - 1e-15 and end.velocity_m_s == (0.0, 0.0, 0.0)
+
+
+# --- encoder ----------------------------------------------------------------------------------
+def test_reported_position_is_quantised_to_the_encoder_resolution():
+    res = 0.25e-6
+    st = StageSimulator(LIM, position_m=(0.0, 0.0, 0.0))
+    plan = st.start_move((0.0, 0.0, 1e-5), Profile.TRAPEZOID, 1e-4, 1e-2)
+    for t in np.linspace(0, plan.duration_s, 97):
+        s = st.advance_to(t)
+        steps = s.position_m[2] / res
+        assert steps == pytest.approx(round(steps), abs=1e-6)
+        assert abs(s.position_m[2] - s.true_position_m[2]) <= res / 2 + 1e-18
+    st2 = StageSimulator(LIM, position_m=(0.0, 0.0, 1.1e-6))
+    assert st2.sample().position_m[2] == pytest.approx(1.0e-6, abs=1e-18)
+    coarse = StageSimulator(StageLimits(encoder_resolution_m=1e-6), position_m=(0.0, 0.0, 1.6e-6))
+    assert coarse.sample().position_m[2] == pytest.approx(2e-6, abs=1e-18)
