@@ -208,10 +208,11 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
     if chain.has_lowpass:
         extra = chain.memory_samples()
         h = chain.impulse_response(extra + prob.n)
-        s2_w = s2_out / float(h @ h)
         HtJ = np.column_stack([chain.lowpass_adjoint(Js[:, j], extra) for j in range(p)])
-        meat = s2_w * (HtJ.T @ HtJ)
-        cov_s = A_inv @ meat @ A_inv
+        meat1 = (HtJ.T @ HtJ) / float(h @ h)        # J^T Gamma J for unit marginal noise variance
+        # E[rss] = s2 (n - tr(P Gamma1)): correlated noise leaves fewer effective dof than n - p
+        s2 = rss / max(prob.n - float(np.trace(A_inv @ meat1)), 1.0)
+        cov_s = s2 * (A_inv @ meat1 @ A_inv)
     else:
         cov_s = s2_out * A_inv
     cov = cov_s / np.outer(scale, scale)
