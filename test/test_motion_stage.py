@@ -8,8 +8,8 @@ import pytest
 from cell_injection.errors import ParameterError
 from cell_injection.motion import Motion, MoveRejected, Profile, StageLimits, StageSimulator
 
-LIM = StageLimits()                    # 30 mm travel, 5 mm/s, 50 mm/s^2, 0.25 um
-START = (0.015, 0.015, 0.020)
+LIM = StageLimits()                    # +-15 mm travel, 5 mm/s, 50 mm/s^2, 0.25 um
+START = (0.0, 0.0, 0.005)
 
 
 def stage(**kw):
@@ -111,7 +111,7 @@ def test_constant_acceleration_starts_from_the_current_velocity():
 
 def test_diagonal_move_follows_a_straight_line_and_respects_the_speed_limit():
     st = stage()
-    target = (0.016, 0.014, 0.021)
+    target = (0.001, -0.001, 0.006)
     plan = st.start_move(target, Profile.TRAPEZOID)
     d = np.subtract(target, START)
     for t in np.linspace(0, plan.duration_s, 51):
@@ -137,8 +137,8 @@ def test_states_do_not_depend_on_the_step_size():
     (dict(acceleration_m_s2=0.2), "acceleration_m_s2", "m/s^2"),
     (dict(velocity_m_s=-1e-3), "velocity_m_s", "m/s"),
     (dict(acceleration_m_s2=float("nan")), "acceleration_m_s2", "m/s^2"),
-    (dict(target_m=(0.015, 0.015, 0.031)), "target_m[z]", "m"),
-    (dict(target_m=(-1e-3, 0.015, 0.02)), "target_m[x]", "m"),
+    (dict(target_m=(0.0, 0.0, 0.0151)), "target_m[z]", "m"),
+    (dict(target_m=(-0.016, 0.0, 0.005)), "target_m[x]", "m"),
     (dict(profile=7), "profile", ""),
 ])
 def test_moves_breaking_limits_are_rejected_naming_parameter_and_unit(kw, name, unit):
@@ -165,8 +165,8 @@ def test_rejected_move_leaves_the_running_move_untouched():
     st.step(0.05)
     with pytest.raises(MoveRejected):
         st.start_move(z_target(-1e-3), Profile.TRAPEZOID, 1.0, 1e-2)
-    with pytest.raises(MoveRejected):                       # sideways while moving along z
-        st.start_move((0.016, 0.015, 0.02), Profile.TRAPEZOID, 1e-3, 1e-2)
+    with pytest.raises(MoveRejected):
+        st.start_move((0.0, 0.0, 0.02), Profile.TRAPEZOID, 1e-3, 1e-2)   # out of travel
     assert st.plan is plan
     assert st.step(0.05).true_position_m == pytest.approx(tuple(plan.state(0.1)[0]), abs=0)
 
@@ -203,15 +203,34 @@ def test_emergency_stop_brakes_at_max_deceleration():
 
 
 def test_emergency_stop_near_the_end_of_travel_stops_at_the_limit():
-    st = StageSimulator(LIM, position_m=(0.015, 0.015, 0.0012))
-    st.start_move((0.015, 0.015, 0.0), Profile.CONSTANT_VELOCITY, 5e-3, 5e-2, stop_at_target=False)
-    st.advance_to(0.27)            # ramp 0.25 mm in 0.1 s, then 0.85 mm: 0.1 mm above z = 0
-    assert st.sample().true_position_m[2] == pytest.approx(1e-4, abs=1e-12)
+    bottom = LIM.lower_m[2]
+    st = StageSimulator(LIM, position_m=(0.0, 0.0, bottom + 0.0012))
+    st.start_move((0.0, 0.0, bottom), Profile.CONSTANT_VELOCITY, 5e-3, 5e-2, stop_at_target=False)
+    st.advance_to(0.27)            # ramp 0.25 mm in 0.1 s, then 0.85 mm: 0.1 mm above the end
+    assert st.sample().true_position_m[2] == pytest.approx(bottom + 1e-4, abs=1e-12)
     assert st.braking_distance_m() == pytest.approx(2.5e-4)     # more than the room left
     plan = st.stop()
     end = st.advance_to(plan.t_end_s)
-    assert end.true_position_m[2] == pytest.approx(0.0, abs=1e-12)
-    assert end.true_position_m[2] >= LIM.lower_m[2] - 1e-15 and end.velocity_m_s == (0.0, 0.0, 0.0)
+    assert end.true_position_m[2] == pytest.approx(bottom, abs=1e-12)
+    assert end.true_position_m[2] >= bottom - 1e-15 and end.velocity_m_s == (0.0, 0.0, 0.0)
+
+
+def test_reversing_move_brakes_to_rest_first_then_starts_from_the_rest_point():
+    v, a_max = 2e-3, LIM.max_acceleration_m_s2
+    st = stage()
+    st.start_move(z_target(-5e-3), Profile.CONSTANT_VELOCITY, v, a_max, stop_at_target=False)
+    st.advance_to(0.5)
+    z_brake_start = st.sample().true_position_m[2]
+    retract = z_target(1e-3)
+    plan = st.start_move(retract, Profile.TRAPEZOID, 1e-3, 1e-2)
+    t_rest = 0.5 + v / a_max
+    assert plan.t_start_s == pytest.approx(t_rest)
+    assert plan.start_m[2] == pytest.approx(z_brake_start - v * v / (2 * a_max), abs=1e-15)
+    mid_brake = st.advance_to(0.5 + v / a_max / 2)
+    assert mid_brake.motion == Motion.STOPPING and mid_brake.velocity_m_s[2] == pytest.approx(-v / 2)
+    assert st.moving and mid_brake.move_id == plan.move_id
+    end = st.advance_to(plan.t_end_s)
+    assert end.true_position_m == pytest.approx(retract, abs=1e-15) and not st.moving
 
 
 # --- encoder ----------------------------------------------------------------------------------

@@ -4,10 +4,10 @@ API (SI units; vectors are (x, y, z) in stage coordinates, the needle pierces to
 
     from cell_injection.motion import StageLimits, StageSimulator, Profile, Motion, MoveRejected
 
-    limits = StageLimits(lower_m=(0, 0, 0), upper_m=(0.03, 0.03, 0.03),   # travel per axis
+    limits = StageLimits(lower_m=(-0.015,) * 3, upper_m=(0.015,) * 3,    # travel per axis
                          max_velocity_m_s=5e-3, max_acceleration_m_s2=5e-2,
                          encoder_resolution_m=0.25e-6)                    # reported-position step
-    stage = StageSimulator(limits, position_m=(0.015, 0.015, 0.02))      # default: box centre
+    stage = StageSimulator(limits, position_m=(0.0, 0.0, 2e-3))          # default: box centre
     plan = stage.start_move(target_m, Profile.CONSTANT_VELOCITY,
                             velocity_m_s=1e-4, acceleration_m_s2=1e-2, stop_at_target=True)
     s = stage.step(1e-3)        # StageSample: time_s, position_m (encoder), true_position_m,
@@ -18,9 +18,11 @@ API (SI units; vectors are (x, y, z) in stage coordinates, the needle pierces to
 
 - ``start_move`` raises :class:`MoveRejected` (a ``ParameterError`` naming the parameter and
   unit) when the target is out of travel, velocity/acceleration exceed the limits, the profile is
-  infeasible (e.g. a constant-velocity move too short to reach its velocity), or the stage is
-  moving along another direction. A rejected move leaves the current motion untouched.
-- A new move while one runs replaces it, starting from the current velocity.
+  infeasible (e.g. a constant-velocity move too short to reach its velocity). A rejected move
+  leaves the current motion untouched.
+- A new move while one runs replaces it, starting from the current velocity; if the stage moves
+  along another direction (e.g. a retract right after a stop), it first brakes to rest at
+  ``max_acceleration_m_s2`` and the new move starts from the rest point.
 - Kinematics are exact piecewise polynomials (:mod:`.profiles`): ``step`` only moves the clock,
   so any step size gives the same states at the same times. ``Motion`` codes equal
   ``NeedleState.MOTION_*``; ``Profile`` values equal ``MoveStage.Goal.PROFILE_*``.

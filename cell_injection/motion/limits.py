@@ -30,7 +30,8 @@ def vector3(name: str, value, unit: str = "m") -> np.ndarray:
 
 @dataclass(frozen=True)
 class StageLimits:
-    """Limits of the stage. Defaults: 30 mm travel per axis, 5 mm/s, 50 mm/s^2, 0.25 um encoder.
+    """Limits of the stage. Defaults: 30 mm travel per axis (-15 mm to +15 mm, so the stage origin,
+    where the cell top is expected, lies mid-travel), 5 mm/s, 50 mm/s^2, 0.25 um encoder.
 
     ``lower_m``/``upper_m`` are the travel limits per axis; ``encoder_resolution_m`` is the step of
     the reported position (it models the stage's positioning accuracy). Velocity and acceleration
@@ -38,8 +39,8 @@ class StageLimits:
     axis exceeds them either.
     """
 
-    lower_m: tuple = (0.0, 0.0, 0.0)
-    upper_m: tuple = (0.03, 0.03, 0.03)
+    lower_m: tuple = (-0.015, -0.015, -0.015)
+    upper_m: tuple = (0.015, 0.015, 0.015)
     max_velocity_m_s: float = 5e-3
     max_acceleration_m_s2: float = 5e-2
     encoder_resolution_m: float = 0.25e-6
@@ -60,9 +61,9 @@ class StageLimits:
 
     @classmethod
     def symmetric(cls, travel_m: float = 0.03, **kw) -> "StageLimits":
-        """Travel [0, travel_m] on every axis."""
-        t = positive("travel_m", travel_m, "m")
-        return cls(lower_m=(0.0, 0.0, 0.0), upper_m=(t, t, t), **kw)
+        """Travel [-travel_m / 2, travel_m / 2] on every axis."""
+        h = positive("travel_m", travel_m, "m") / 2
+        return cls(lower_m=(-h, -h, -h), upper_m=(h, h, h), **kw)
 
     def check_position(self, name: str, position_m, error=MoveRejected) -> np.ndarray:
         """Return the position as an array, or raise ``error`` naming the axis out of range."""

@@ -47,6 +47,7 @@ class StageSimulator:
         self._t_base, self._dt, self._n = self._t, None, 0
         self._rest = p                # position while idle
         self._plan: MovePlan | None = None
+        self._pending: MovePlan | None = None   # a move that starts when the current braking ends
         self._next_id = 1
         self._last_id = 0
 
@@ -57,7 +58,7 @@ class StageSimulator:
 
     @property
     def moving(self) -> bool:
-        return self._plan is not None and self._t < self._plan.t_end_s
+        return self._plan is not None and (self._t < self._plan.t_end_s or self._pending is not None)
 
     @property
     def plan(self) -> MovePlan | None:
@@ -81,7 +82,8 @@ class StageSimulator:
         if not self.moving:
             return 0.0
         s = self._plan.path_state(self._t)[0]
-        return max(0.0, self._plan.length_m - s)
+        rest = self._pending.length_m if self._pending is not None else 0.0
+        return max(0.0, self._plan.length_m - s) + rest
 
     # -- commands ---------------------------------------------------------------------------
     def step(self, dt_s: float) -> StageSample:
@@ -104,9 +106,9 @@ class StageSimulator:
         return self.sample()
 
     def _settle(self):
-        if self._plan is not None and self._t >= self._plan.t_end_s:
+        while self._plan is not None and self._t >= self._plan.t_end_s:
             self._rest = self._plan.target_m.copy()
-            self._plan = None
+            self._plan, self._pending = self._pending, None
 
     def start_move(self, target_m, profile=Profile.TRAPEZOID, velocity_m_s: float | None = None,
                    acceleration_m_s2: float | None = None, stop_at_target: bool = True) -> MovePlan:
@@ -114,8 +116,9 @@ class StageSimulator:
 
         ``velocity_m_s`` and ``acceleration_m_s2`` default to the stage limits. A running move is
         replaced (its current velocity is the start velocity of the new one, which must lie along
-        the new path). Raises MoveRejected (a ParameterError) when a limit would be broken; the
-        current motion is then left unchanged.
+        the new path). If the stage moves along another direction it first brakes to rest at the
+        maximum deceleration and the new move starts from there. Raises MoveRejected (a
+        ParameterError) when a limit would be broken; the current motion is then left unchanged.
         """
         lim = self.limits
         try:
@@ -135,24 +138,52 @@ class StageSimulator:
         target = lim.check_position("target_m", vector3("target_m", target_m))
 
         p0, vel0, _, _ = self._state()
+        move_id = self._next_id
+        brake_first = None
+        t0 = self._t
+        if not self._along(p0, vel0, target):
+            brake_first = self._brake_plan(p0, vel0, move_id)
+            p0, vel0, t0 = brake_first.target_m, np.zeros(3), brake_first.t_end_s
         delta = target - p0
         length = float(np.linalg.norm(delta))
         direction = delta / length if length > 0 else np.zeros(3)
-        speed0 = float(np.linalg.norm(vel0))
         v0 = float(vel0 @ direction) if length > 0 else 0.0
-        if speed0 > 0 and (length == 0 or np.linalg.norm(vel0 - v0 * direction) > _PARALLEL_TOL * speed0
-                           or v0 < 0):
-            raise MoveRejected("target_m", tuple(map(float, target)), "m",
-                               "the stage is moving along another direction; stop it first")
         segs = plan_path(length, v0, v, a, profile=profile, stop_at_target=bool(stop_at_target))
         brakes = bool(stop_at_target) or profile == Profile.TRAPEZOID
-        plan = MovePlan(self._next_id, profile, p0, direction, length, segs, self._t, target,
-                        hard_stop=not brakes)
+        plan = MovePlan(move_id, profile, p0, direction, length, segs, t0, target, hard_stop=not brakes)
         self._next_id += 1
-        self._last_id = plan.move_id
-        self._rest, self._plan = p0, plan
+        self._last_id = move_id
+        cur_p = self._state()[0]
+        if brake_first is not None:
+            self._rest, self._plan, self._pending = cur_p, brake_first, plan
+        else:
+            self._rest, self._plan, self._pending = cur_p, plan, None
         self._settle()
         return plan
+
+    @staticmethod
+    def _along(p0, vel0, target) -> bool:
+        """True if the stage is at rest or moves straight towards ``target``."""
+        speed = float(np.linalg.norm(vel0))
+        if speed == 0.0:
+            return True
+        delta = target - p0
+        length = float(np.linalg.norm(delta))
+        if length == 0.0:
+            return False
+        u = delta / length
+        v0 = float(vel0 @ u)
+        return v0 > 0 and float(np.linalg.norm(vel0 - v0 * u)) <= _PARALLEL_TOL * speed
+
+    def _brake_plan(self, p0, vel0, move_id) -> MovePlan:
+        speed = float(np.linalg.norm(vel0))
+        direction = vel0 / speed
+        a_max = self.limits.max_acceleration_m_s2
+        room = self.limits.distance_to_boundary(p0, direction)
+        segs = plan_brake(speed, a_max, room)
+        length = segs[-1].s1_m
+        return MovePlan(move_id, None, p0, direction, length, segs, self._t, p0 + length * direction,
+                        hard_stop=length < speed * speed / (2 * a_max) * (1 - 1e-12))
 
     def stop(self) -> MovePlan | None:
         """Emergency stop: brake at the maximum deceleration along the current velocity.
@@ -161,18 +192,11 @@ class StageSimulator:
         end of travel while braking it stops there (limit switch).
         """
         p0, vel0, _, _ = self._state()
-        speed = float(np.linalg.norm(vel0))
-        if speed == 0.0:
-            if self._plan is not None:
-                self._rest, self._plan = p0, None
+        self._pending = None
+        if float(np.linalg.norm(vel0)) == 0.0:
+            self._rest, self._plan = p0, None
             return None
-        direction = vel0 / speed
-        room = self.limits.distance_to_boundary(p0, direction)
-        segs = plan_brake(speed, self.limits.max_acceleration_m_s2, room)
-        length = segs[-1].s1_m
-        end = p0 + length * direction
-        plan = MovePlan(self._plan.move_id if self._plan else self._last_id, None, p0, direction, length,
-                        segs, self._t, end, hard_stop=length < speed * speed / (2 * self.limits.max_acceleration_m_s2))
+        plan = self._brake_plan(p0, vel0, self._plan.move_id if self._plan else self._last_id)
         self._rest, self._plan = p0, plan
         return plan
 
