@@ -1,0 +1,123 @@
+"""``cell-injection analyze``: replay injection logs and identify the rate law (paper Section 5).
+
+    cell-injection analyze LOG.mcap [LOG2.mcap ...] [--csv FILE ...] [--json] [--plot-dir DIR]
+
+Per run: contact B, puncture C, C1 with its standard error, puncture force and deformation;
+for the campaign: k0..k2 and g0..g2 with 95 % intervals.  Progress goes to stderr; ``--json``
+prints the full report on stdout.  Exit status 0 if at least one run was analysed, 1 if none.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+from ..validation import in_range, non_negative, positive
+from .campaign import AnalysisOptions, analyze
+from .curves import CurveCache
+
+
+def add_parser(subparsers):
+    p = subparsers.add_parser("analyze", help="analyse injection logs: C1 per run, k and g of Eq. (27)",
+                              description=__doc__.split("\n\n")[0])
+    p.add_argument("logs", nargs="*", metavar="LOG.mcap", help="MCAP logs written by the supervisor")
+    p.add_argument("--csv", action="append", default=[], metavar="FILE",
+                   help="a CSV run: time, needle position and force columns with units in the header "
+                        "(e.g. time_s,position_um,force_mN); repeatable")
+    p.add_argument("--json", action="store_true", help="print the JSON report on stdout")
+    p.add_argument("--output", metavar="FILE", help="also write the JSON report to FILE")
+    p.add_argument("--plot-dir", metavar="DIR", help="write figures (PNG) into DIR")
+    g = p.add_argument_group("cell (override the log; needed for a CSV without metadata)")
+    g.add_argument("--radius-um", type=float, help="cell radius r0 [um]")
+    g.add_argument("--thickness-um", type=float, help="membrane thickness h [um]")
+    g.add_argument("--tip-radius-um", type=float, help="needle tip radius rho0 [um]")
+    g.add_argument("--alpha", type=float, help="Mooney-Rivlin C2/C1 (default 0.2 for CSV runs)")
+    g.add_argument("--formulation", choices=("paper", "energy", "tension-field"),
+                   help="mechanics formulation of the master curve")
+    f = p.add_argument_group("sensor chain (override the log)")
+    f.add_argument("--lowpass-cutoff-hz", type=float, help="low-pass cut-off of the force signal [Hz]")
+    f.add_argument("--lowpass-order", type=int, help="Butterworth order of the low-pass")
+    f.add_argument("--amplifier-tau-s", type=float,
+                   help="charge-amplifier time constant [s] ('inf' for a DC-coupled amplifier)")
+    i = p.add_argument_group("identification")
+    i.add_argument("--accel-threshold-mm-s2", type=float, default=0.05,
+                   help="runs with a larger |a| in contact are accelerated runs [mm/s^2]")
+    i.add_argument("--no-anchor", action="store_true",
+                   help="fit g0, g1, g2 freely instead of holding epsilon(0) = 1")
+    i.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(run=run)
+    return p
+
+
+def options_from_args(args) -> AnalysisOptions:
+    cell = {}
+    if args.radius_um is not None:
+        cell["radius_m"] = 1e-6 * positive("radius_um", args.radius_um, "um")
+    if args.thickness_um is not None:
+        cell["thickness_m"] = 1e-6 * positive("thickness_um", args.thickness_um, "um")
+    if args.tip_radius_um is not None:
+        cell["tip_radius_m"] = 1e-6 * positive("tip_radius_um", args.tip_radius_um, "um")
+    if args.alpha is not None:
+        cell["alpha"] = non_negative("alpha", args.alpha, "1")
+    if args.formulation is not None:
+        cell["formulation"] = args.formulation
+    chain = {}
+    if args.lowpass_cutoff_hz is not None:
+        chain["lowpass_cutoff_Hz"] = positive("lowpass_cutoff_hz", args.lowpass_cutoff_hz, "Hz")
+    if args.lowpass_order is not None:
+        chain["lowpass_order"] = int(in_range("lowpass_order", args.lowpass_order, 1, 8, "1"))
+    if args.amplifier_tau_s is not None:
+        tau = args.amplifier_tau_s
+        chain["amplifier_time_constant_s"] = math.inf if tau == math.inf else positive("amplifier_tau_s", tau, "s")
+    return AnalysisOptions(cell=cell, chain=chain,
+                           accel_threshold_mm_s2=non_negative("accel_threshold_mm_s2",
+                                                              args.accel_threshold_mm_s2, "mm/s^2"),
+                           anchor_zero=not args.no_anchor)
+
+
+def _summary(c, stream):
+    print(f"{'file':40s} {'kind':18s} {'C1 [kPa]':>16s} {'F_C [mN]':>9s} {'d_C [um]':>9s} "
+          f"{'v [mm/s]':>9s} {'a [mm/s2]':>9s}", file=stream)
+    for e in c.runs:
+        if e.status != "ok":
+            print(f"{e.source[-40:]:40s} ERROR {e.error}", file=stream)
+            continue
+        f = e.fit
+        print(f"{e.source[-40:]:40s} {e.kind:18s} {1e-3 * f.c1_Pa:8.2f} ± {1e-3 * f.c1_stderr_Pa:5.2f} "
+              f"{1e3 * f.puncture_force_N:9.4f} {1e6 * f.puncture_deformation_m:9.2f} "
+              f"{f.velocity_mm_s:9.3f} {f.acceleration_mm_s2:9.3f}", file=stream)
+    for fit in (c.k, c.g):
+        if fit.ok:
+            txt = ", ".join(f"{n} = {fit.values[n]:.4g} [{fit.ci95[n][0]:.4g}, {fit.ci95[n][1]:.4g}]"
+                            for n in fit.parameters)
+            print(f"{fit.name}: {txt}", file=stream)
+        else:
+            print(f"{fit.name}: {fit.status}: {fit.reason}", file=stream)
+
+
+def run(args) -> int:
+    from .loaders import load_csv, load_mcap
+    from .report import dumps
+
+    if not args.logs and not args.csv:
+        print("cell-injection analyze: error: give at least one LOG.mcap or --csv FILE", file=sys.stderr)
+        return 2
+    options = options_from_args(args)
+    loaders = [(p, (lambda p=p: load_mcap(p))) for p in args.logs]
+    loaders += [(p, (lambda p=p: load_csv(p))) for p in args.csv]
+    campaign = analyze(loaders, options, curves=CurveCache(), progress=None if args.quiet else sys.stderr)
+    text = dumps(campaign)
+    if args.output:
+        with open(args.output, "w") as fh:
+            fh.write(text + "\n")
+    if args.plot_dir:
+        from .figures import write_figures
+
+        paths = write_figures(campaign, args.plot_dir)
+        if not args.quiet:
+            print(f"{len(paths)} figures in {args.plot_dir}", file=sys.stderr)
+    if args.json:
+        print(text)
+    else:
+        _summary(campaign, sys.stdout)
+    return 0 if campaign.ok_runs else 1

@@ -1,0 +1,146 @@
+"""Figures of a campaign (matplotlib, Agg backend, PNG files).
+
+Per run: force against time with the detected phases (B, C, the fit window) and the filtered
+model; measured against model force-deformation.  Campaign: C1 against v with the fitted
+polynomial (paper Fig. 10a) and epsilon against a with its fit (Fig. 10b).
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from . import identify
+from .campaign import ACCELERATED, CONSTANT, Campaign
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _slug(source: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", Path(source).stem)[:80] or "run"
+
+
+def write_figures(c: Campaign, plot_dir) -> list:
+    plt = _plt()
+    out = Path(plot_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    used = set()
+    for e in c.ok_runs:
+        slug = _slug(e.source)
+        while slug in used:
+            slug += "_"
+        used.add(slug)
+        written += _run_figures(plt, e, out / slug)
+    written += _fig10a(plt, c, out / "c1_vs_velocity.png")
+    written += _fig10b(plt, c, out / "epsilon_vs_acceleration.png")
+    return written
+
+
+def _run_figures(plt, e, stem: Path):
+    run, f = e.run, e.fit
+    i0, i1 = f.window
+    t = run.time_s
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.plot(t, 1e3 * run.force_N, lw=0.8, color="0.5", label="measured (filtered)")
+    ax.plot(t[i0:i1], 1e3 * f.model_force_N, lw=1.2, color="C0", label="model through the low-pass")
+    ax.plot(t[i0:i1], 1e3 * f.true_model_force_N, lw=1.0, ls="--", color="C1", label="model (true force)")
+    ax.axvline(f.contact_time_s, color="C2", lw=1, label="B: contact")
+    ax.axvline(f.puncture_time_s, color="C3", lw=1, label="C: puncture")
+    ax.axvspan(t[i0], t[i1 - 1], color="C0", alpha=0.06, label="fit window")
+    for tp, name in run.phases:
+        ax.axvline(tp, color="0.8", lw=0.6, ls=":")
+        ax.text(tp, ax.get_ylim()[1], name, rotation=90, va="top", fontsize=6, color="0.4")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("force [mN]")
+    ax.set_title(f"{Path(e.source).name}: {e.kind}, C1 = {1e-3 * f.c1_Pa:.1f} ± {1e-3 * f.c1_stderr_Pa:.1f} kPa",
+                 fontsize=9)
+    ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    p1 = stem.with_name(stem.name + "_force_time.png")
+    fig.savefig(p1, dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(5, 4))
+    z = run.tip_z_m[i0:i1]
+    d = f.contact_position_m - z
+    k = f.puncture_index - i0 + 1
+    sel = slice(0, k)
+    ax.plot(1e6 * d[sel], 1e3 * run.force_N[i0:i1][sel], ".", ms=2, color="0.5", label="measured")
+    ax.plot(1e6 * d[sel], 1e3 * f.model_force_N[sel], color="C0", label="model through the low-pass")
+    ax.plot(1e6 * d[sel], 1e3 * f.true_model_force_N[sel], "--", color="C1", label="model (true force)")
+    ax.plot([1e6 * f.puncture_deformation_m], [1e3 * f.puncture_force_N], "o", color="C3", label="C")
+    ax.set_xlim(left=min(0.0, 1e6 * d[sel].min()))
+    ax.set_xlabel("deformation d [um]")
+    ax.set_ylabel("force [mN]")
+    ax.set_title(f"{Path(e.source).name}: v = {f.velocity_mm_s:.3g} mm/s, a = {f.acceleration_mm_s2:.3g} mm/s²",
+                 fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    p2 = stem.with_name(stem.name + "_force_deformation.png")
+    fig.savefig(p2, dpi=110)
+    plt.close(fig)
+    return [p1, p2]
+
+
+def _fig10a(plt, c, path):
+    cv = [e for e in c.ok_runs if e.kind == CONSTANT]
+    acc = [e for e in c.ok_runs if e.kind == ACCELERATED]
+    if not cv and not acc:
+        return []
+    fig, ax = plt.subplots(figsize=(5, 4))
+    for group, label, m in ((cv, "constant velocity (C1v,1)", "o"), (acc, "accelerated, at breakage (C1v,2)", "s")):
+        if group:
+            ax.errorbar([e.fit.velocity_mm_s for e in group], [1e-6 * e.fit.c1_Pa for e in group],
+                        yerr=[1.96e-6 * e.fit.c1_stderr_Pa for e in group], fmt=m, ms=4, capsize=2, label=label)
+    if c.k.ok:
+        vs = [e.fit.velocity_mm_s for e in c.ok_runs]
+        v = np.linspace(0.0, 1.05 * max(vs), 200)
+        y = identify.c1v_MPa(c.k, v)
+        s = identify.c1v_stderr_MPa(c.k, v)
+        k = c.k.values
+        ax.plot(v, y, color="C0", label=f"{k['k2']:.4f} v² + {k['k1']:.4f} v + {k['k0']:.4f}")
+        ax.fill_between(v, y - 1.96 * s, y + 1.96 * s, color="C0", alpha=0.15, label="95 % band")
+    else:
+        ax.text(0.05, 0.9, f"k: {c.k.status} ({c.k.reason})", transform=ax.transAxes, fontsize=7, wrap=True)
+    ax.set_xlabel("v [mm/s]")
+    ax.set_ylabel("C1 [MPa]")
+    ax.set_title("C1 against injection speed (paper Fig. 10a)", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return [path]
+
+
+def _fig10b(plt, c, path):
+    acc = [e for e in c.ok_runs if e.kind == ACCELERATED and np.isfinite(e.epsilon)]
+    if not acc:
+        return []
+    fig, ax = plt.subplots(figsize=(5, 4))
+    ax.errorbar([e.fit.acceleration_mm_s2 for e in acc], [e.epsilon for e in acc],
+                yerr=[1.96 * e.epsilon_stderr for e in acc], fmt="s", ms=4, capsize=2, label="runs")
+    if c.g.ok:
+        a = np.linspace(0.0, 1.05 * max(e.fit.acceleration_mm_s2 for e in acc), 200)
+        g = c.g.values
+        ax.plot(a, identify.epsilon_model(a, g["g0"], g["g1"], g["g2"]), color="C0",
+                label=f"{g['g0']:.4f} + 1/({g['g1']:.4f} + {g['g2']:.4f} a)")
+    else:
+        ax.text(0.05, 0.9, f"g: {c.g.status} ({c.g.reason})", transform=ax.transAxes, fontsize=7, wrap=True)
+    ax.set_xlabel("a [mm/s²]")
+    ax.set_ylabel("epsilon = C1v,2 / C1v,1")
+    ax.set_title("reduction coefficient against acceleration (paper Fig. 10b)", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return [path]
