@@ -1,0 +1,157 @@
+"""The model node's parameters: one table drives declaration, validation, defaults and docs.
+
+Pure Python (no ROS import), so the table and the model it builds can be tested without a ROS
+graph.  :mod:`cell_injection.nodes.model_node` declares one ROS parameter per row, checks every
+change with :func:`validate` and :func:`build_model`, and rejects a change that fails (keeping
+the old model).  ``config/model.yaml`` holds the same defaults (:func:`defaults_yaml` writes it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping
+
+from ..errors import ParameterError
+from ..mechanics.formulations import DEFAULT_FORMULATION, FORMULATIONS
+
+DOUBLE, INTEGER, STRING = "double", "integer", "string"
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    name: str
+    type: str
+    default: object
+    unit: str
+    description: str
+    lo: float | None = None          # inclusive bounds for numbers
+    hi: float | None = None
+    lo_open: bool = False
+    choices: tuple = ()              # allowed values for strings
+
+    @property
+    def constraints(self) -> str:
+        """Human-readable constraints (ROS ParameterDescriptor.additional_constraints)."""
+        if self.choices:
+            return "one of: " + ", ".join(self.choices)
+        if self.lo is not None and self.hi is not None:
+            lb = "(" if self.lo_open else "["
+            unit = f" {self.unit}" if self.unit and self.unit != "1" else ""
+            fmt = (lambda x: str(int(x))) if self.type == INTEGER else (lambda x: f"{x:g}")
+            return f"in {lb}{fmt(self.lo)}, {fmt(self.hi)}]{unit}"
+        return ""
+
+    def check(self, value):
+        """Return the value converted to the table's type, or raise ParameterError."""
+        if self.type == STRING:
+            if not isinstance(value, str):
+                raise ParameterError(self.name, value, self.unit, "must be a string")
+            if self.choices and value not in self.choices:
+                raise ParameterError(self.name, value, self.unit,
+                                     "must be one of " + ", ".join(repr(c) for c in self.choices))
+            return value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParameterError(self.name, value, self.unit, f"must be a {self.type}")
+        if self.type == INTEGER:
+            if isinstance(value, float) and not value.is_integer():
+                raise ParameterError(self.name, value, self.unit, "must be an integer")
+            value = int(value)
+        else:
+            value = float(value)
+            if value != value or value in (float("inf"), float("-inf")):
+                raise ParameterError(self.name, value, self.unit, "must be finite (not NaN or inf)")
+        bad_lo = self.lo is not None and (value <= self.lo if self.lo_open else value < self.lo)
+        bad_hi = self.hi is not None and value > self.hi
+        if bad_lo or bad_hi:
+            raise ParameterError(self.name, value, self.unit, "must lie " + self.constraints)
+        return value
+
+
+RATE_LAW_CHOICES = ("zebrafish", "simulation", "constant")
+LAW_CHOICES = ("mooney-rivlin", "neo-hookean")
+
+#: The zebrafish embryo of the paper's Section 5.2 (r0 = 500 um, h = 3 um, rho0 = 50 um, alpha = 0.2).
+PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec("cell_radius_um", DOUBLE, 500.0, "um", "radius r0 of the undeformed spherical cell",
+                  0.0, 1.0e5, lo_open=True),
+    ParameterSpec("membrane_thickness_um", DOUBLE, 3.0, "um", "membrane thickness h (< r0)",
+                  0.0, 1.0e4, lo_open=True),
+    ParameterSpec("tip_radius_um", DOUBLE, 50.0, "um", "radius rho0 of the flat needle tip (< r0)",
+                  0.0, 1.0e4, lo_open=True),
+    ParameterSpec("law", STRING, "mooney-rivlin", "", "membrane strain-energy law, Eq. (24)",
+                  choices=LAW_CHOICES),
+    ParameterSpec("alpha", DOUBLE, 0.2, "1", "C2 / C1 of the Mooney-Rivlin law (ignored for neo-hookean)",
+                  0.0, 10.0),
+    ParameterSpec("rate_law", STRING, "zebrafish", "",
+                  "C1(v, a) of Eq. (27): a preset of the paper, or 'constant' (c1_Pa, rate-independent)",
+                  choices=RATE_LAW_CHOICES),
+    ParameterSpec("c1_Pa", DOUBLE, 6.24e4, "Pa", "elastic coefficient C1 when rate_law is 'constant'",
+                  0.0, 1.0e10, lo_open=True),
+    ParameterSpec("formulation", STRING, DEFAULT_FORMULATION, "",
+                  "which mathematical problem is solved: the paper's ODEs or an energy minimum "
+                  "(plain, or with the tension-field relaxation where the membrane wrinkles)",
+                  choices=FORMULATIONS),
+    ParameterSpec("default_samples", INTEGER, 101, "1",
+                  "samples along the meridian when a request asks for 0", 16, 10001),
+    ParameterSpec("max_samples", INTEGER, 10001, "1",
+                  "largest sample count a request may ask for", 16, 1000001),
+    ParameterSpec("shape_cache_size", INTEGER, 256, "1",
+                  "solved states kept (LRU, keyed by the dimensionless request)", 1, 1000000),
+)
+
+SPECS = {p.name: p for p in PARAMETERS}
+MODEL_KEYS = ("cell_radius_um", "membrane_thickness_um", "tip_radius_um", "law", "alpha",
+              "rate_law", "c1_Pa", "formulation")
+
+
+def defaults() -> dict:
+    return {p.name: p.default for p in PARAMETERS}
+
+
+def validate(values: Mapping) -> dict:
+    """Check every value against the table; unknown names are refused.  Returns a typed copy."""
+    out = {}
+    for name, value in values.items():
+        spec = SPECS.get(name)
+        if spec is None:
+            raise ParameterError(name, value, "", "is not a parameter of the model node")
+        out[name] = spec.check(value)
+    return out
+
+
+def build_model(values: Mapping):  # -> CellModel
+    """The :class:`~cell_injection.mechanics.CellModel` the parameter values describe.
+
+    Raises ParameterError for a value out of the table's bounds and for inconsistent values
+    (a tip wider than the cell, a membrane thicker than the cell); the geometry and the
+    mechanics constructors raise those themselves.
+    """
+    from ..mechanics import CellModel
+    from ..mechanics.constitutive import MooneyRivlin, NeoHookean
+    from ..mechanics.geometry import CellGeometry
+    from ..mechanics.rate_law import RATE_LAW_PRESETS, ConstantRateLaw
+
+    v = defaults()
+    v.update(validate(values))
+    geometry = CellGeometry(radius_m=v["cell_radius_um"] * 1e-6,
+                            thickness_m=v["membrane_thickness_um"] * 1e-6,
+                            tip_radius_m=v["tip_radius_um"] * 1e-6)
+    law = NeoHookean() if v["law"] == "neo-hookean" else MooneyRivlin(alpha=v["alpha"])
+    if v["rate_law"] == "constant":
+        rate_law = ConstantRateLaw(v["c1_Pa"])
+    else:
+        rate_law = RATE_LAW_PRESETS[v["rate_law"]]
+    return CellModel(geometry, law, rate_law, v["formulation"])
+
+
+def defaults_yaml(node_name: str = "model_node") -> str:
+    """``config/model.yaml``: the ROS parameter file with every default, documented."""
+    lines = [f"# Parameters of the {node_name} (generated from cell_injection/nodes/model_parameters.py).",
+             f"{node_name}:", "  ros__parameters:"]
+    for p in PARAMETERS:
+        unit = f" [{p.unit}]" if p.unit and p.unit != "1" else ""
+        extra = f"; {p.constraints}" if p.constraints else ""
+        lines.append(f"    # {p.description}{unit}{extra}")
+        value = f'"{p.default}"' if p.type == STRING else repr(p.default)
+        lines.append(f"    {p.name}: {value}")
+    return "\n".join(lines) + "\n"

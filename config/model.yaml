@@ -1,0 +1,25 @@
+# Parameters of the model_node (generated from cell_injection/nodes/model_parameters.py).
+model_node:
+  ros__parameters:
+    # radius r0 of the undeformed spherical cell [um]; in (0, 100000] um
+    cell_radius_um: 500.0
+    # membrane thickness h (< r0) [um]; in (0, 10000] um
+    membrane_thickness_um: 3.0
+    # radius rho0 of the flat needle tip (< r0) [um]; in (0, 10000] um
+    tip_radius_um: 50.0
+    # membrane strain-energy law, Eq. (24); one of: mooney-rivlin, neo-hookean
+    law: "mooney-rivlin"
+    # C2 / C1 of the Mooney-Rivlin law (ignored for neo-hookean); in [0, 10]
+    alpha: 0.2
+    # C1(v, a) of Eq. (27): a preset of the paper, or 'constant' (c1_Pa, rate-independent); one of: zebrafish, simulation, constant
+    rate_law: "zebrafish"
+    # elastic coefficient C1 when rate_law is 'constant' [Pa]; in (0, 1e+10] Pa
+    c1_Pa: 62400.0
+    # which mathematical problem is solved: the paper's ODEs or an energy minimum (plain, or with the tension-field relaxation where the membrane wrinkles); one of: paper, energy, tension-field
+    formulation: "tension-field"
+    # samples along the meridian when a request asks for 0; in [16, 10001]
+    default_samples: 101
+    # largest sample count a request may ask for; in [16, 1000001]
+    max_samples: 10001
+    # solved states kept (LRU, keyed by the dimensionless request); in [1, 1000000]
+    shape_cache_size: 256

@@ -1,0 +1,137 @@
+"""The model node on a real ROS graph: predict_state in-process and across processes, bad
+requests, and parameter changes that must be rejected (keeping the old model) or applied.
+
+The node is the real adapter; its model is the stand-in of test/fake_cell_model.py (counted
+solves, no master-curve build), so these tests check the ROS side: message translation, the
+service staying up, parameter validation and rebuild, DDS across processes.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+pytest.importorskip("cell_injection_msgs")
+
+from rcl_interfaces.srv import SetParameters  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+
+from cell_injection_msgs.srv import PredictState  # noqa: E402
+from cell_injection.nodes.model_node import ModelNode  # noqa: E402
+from fake_cell_model import fake_model_factory  # noqa: E402
+from rosutil import wait_future  # noqa: E402
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+@pytest.fixture
+def model_node(ros_context, spin):
+    return spin(ModelNode(model_factory=fake_model_factory, context=ros_context))
+
+
+@pytest.fixture
+def call(ros_context, spin):
+    caller = spin(Node("predict_caller", context=ros_context))
+    cli = caller.create_client(PredictState, "predict_state")
+
+    def do(timeout_s=5.0, **fields):
+        assert cli.wait_for_service(timeout_sec=5.0), "predict_state not available"
+        return wait_future(cli.call_async(PredictState.Request(**fields)), timeout_s)
+
+    return do
+
+
+def test_force_only_request_comes_from_the_master_curve(model_node, call):
+    r = call(deformation_m=100e-6, velocity_m_s=1e-3)
+    assert r.success, r.message
+    assert r.from_cache and r.error_bound > 0
+    assert r.force_n > 0 and r.c1_pa > 0 and r.pressure_pa > 0
+    assert len(r.rho_m) == 0 and len(r.stress_m_pa) == 0
+    assert model_node.service.solves == 0
+
+
+def test_full_shape_request_fills_every_array_and_is_cached(model_node, call):
+    r = call(deformation_m=100e-6, velocity_m_s=1e-3, want_shape=True, want_stretches=True,
+             want_tensions=True, want_stresses=True, samples=40)
+    assert r.success, r.message
+    assert not r.from_cache and r.error_bound == 0.0
+    for name in ("psi_rad", "rho_m", "eta_m", "stretch_m", "stretch_c", "tension_m_n_per_m",
+                 "tension_c_n_per_m", "stress_m_pa", "stress_c_pa"):
+        assert len(getattr(r, name)) == 40, name
+    assert all(math.isfinite(x) for x in r.stress_m_pa)
+    assert max(max(r.stress_m_pa), max(r.stress_c_pa)) == pytest.approx(r.max_stress_pa)
+    faster = call(deformation_m=100e-6, velocity_m_s=3e-3, want_shape=True, samples=40)
+    assert faster.success and faster.from_cache and model_node.service.solves == 1
+    assert faster.force_n / r.force_n == pytest.approx(faster.c1_pa / r.c1_pa)
+    assert list(faster.rho_m) == list(r.rho_m)
+
+
+def test_bad_requests_are_refused_and_the_node_keeps_serving(model_node, call):
+    bad = [dict(deformation_m=math.nan), dict(deformation_m=-1e-6), dict(deformation_m=1.0),
+           dict(mode=9, deformation_m=1e-5), dict(deformation_m=1e-5, velocity_m_s=-1.0),
+           dict(mode=1, psi_b_rad=math.nan, want_shape=True)]
+    names = ["deformation_m", "deformation_m", "deformation_m", "mode", "velocity_m_s", "psi_b_rad"]
+    for fields, name in zip(bad, names):
+        r = call(**fields)
+        assert r.success is False and name in r.message, (fields, r.message)
+    good = call(deformation_m=50e-6)
+    assert good.success and good.force_n > 0
+
+
+def test_negative_radius_is_rejected_with_a_reason_and_the_old_model_kept(model_node, call):
+    before = call(deformation_m=100e-6)
+    res = model_node.set_parameters([Parameter("cell_radius_um", Parameter.Type.DOUBLE, -5.0)])
+    assert not res[0].successful
+    assert "cell_radius_um" in res[0].reason and "um" in res[0].reason
+    assert model_node.get_parameter("cell_radius_um").value == 500.0
+    after = call(deformation_m=100e-6)
+    assert after.success and after.force_n == before.force_n
+
+
+def test_inconsistent_geometry_is_rejected(model_node):
+    res = model_node.set_parameters([Parameter("tip_radius_um", Parameter.Type.DOUBLE, 600.0)])
+    assert not res[0].successful and "tip_radius_m" in res[0].reason and "radius" in res[0].reason
+    res = model_node.set_parameters([Parameter("rate_law", Parameter.Type.STRING, "fast")])
+    assert not res[0].successful and "rate_law" in res[0].reason
+
+
+def test_remote_parameter_change_is_validated_and_applied(ros_context, spin, model_node, call):
+    client = spin(Node("param_caller", context=ros_context)).create_client(
+        SetParameters, "/model_node/set_parameters")
+    assert client.wait_for_service(timeout_sec=5.0)
+
+    def set_remote(*params):
+        req = SetParameters.Request(parameters=[p.to_parameter_msg() for p in params])
+        return wait_future(client.call_async(req)).results
+
+    bad = set_remote(Parameter("membrane_thickness_um", Parameter.Type.DOUBLE, 0.0))
+    assert not bad[0].successful and "membrane_thickness_um" in bad[0].reason
+    ok = set_remote(Parameter("rate_law", Parameter.Type.STRING, "constant"),
+                    Parameter("c1_Pa", Parameter.Type.DOUBLE, 1.0e5))
+    assert all(r.successful for r in ok)
+    r = call(deformation_m=100e-6, velocity_m_s=2e-3)
+    assert r.success and r.c1_pa == 1.0e5          # the rebuilt model, rate-independent
+
+
+def test_cross_process_request_and_sigint_stop(node_process, ros_context, spin):
+    config = os.path.join(os.path.dirname(HERE), "config", "model.yaml")
+    proc = node_process([sys.executable, os.path.join(HERE, "fake_model_node.py")],
+                        ros_args=["--params-file", config, "-p", "rate_law:=constant",
+                                  "-p", "c1_Pa:=12345.0"])
+    caller = spin(Node("remote_caller", context=ros_context))
+    cli = caller.create_client(PredictState, "predict_state")
+    assert cli.wait_for_service(timeout_sec=15.0), "node in the subprocess not discovered"
+    r = wait_future(cli.call_async(PredictState.Request(deformation_m=100e-6, velocity_m_s=1e-3)))
+    assert r.success and r.from_cache and r.force_n > 0
+    assert r.c1_pa == 12345.0                       # the command-line override reached the model
+    bad = wait_future(cli.call_async(PredictState.Request(deformation_m=-1.0)))
+    assert not bad.success and "deformation_m" in bad.message
+    again = wait_future(cli.call_async(PredictState.Request(deformation_m=50e-6, want_shape=True)))
+    assert again.success and len(again.rho_m) > 0
+    assert proc.running()
+    assert proc.stop() == 0                         # SIGINT: a clean shutdown, exit code 0
