@@ -181,13 +181,18 @@ class PaperSolver:
 
     def _nearest(self, deformation):
         if not self._states:
-            raw, why = self._first_state()
+            # the formulation has no state at small delta (T_m at B vanishes there), so the
+            # first state is sought deep, where the tension at B is clearly positive
+            for anchor in (0.45, 0.6, 0.8):
+                raw, why = self._first_state(anchor)
+                if raw is not None:
+                    break
             if raw is None:
-                return None, why
+                return None, f"no first state of the paper's formulation found: {why}"
             self._states.append(raw)
         return min(self._states, key=lambda s: abs(s.deformation - deformation)), ""
 
-    def continue_to(self, deformation: float, *, max_step: float = 0.05, min_step: float = 1e-4):
+    def continue_to(self, deformation: float, *, max_step: float = 0.05, min_step: float = 2e-3):
         """Raw state at the given delta, continued from the nearest known state."""
         start, why = self._nearest(deformation)
         if start is None:
@@ -201,8 +206,11 @@ class PaperSolver:
             if raw is None:
                 step /= 2.0
                 if step < min_step:
+                    tm_b = self.to_solution(current, fields=False).diagnostics["tension_m_at_B"]
                     return None, (f"continuation stalled at delta = {current.deformation:.6g} "
-                                  f"towards {deformation:.6g}: {why}")
+                                  f"towards {deformation:.6g} (T_m at B has fallen to {tm_b:.3g} "
+                                  f"C1 h: the tangential departure of Eq. (33) needs a positive "
+                                  f"tension there): {why}")
                 continue
             current = raw
             self._states.append(raw)

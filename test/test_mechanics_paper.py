@@ -1,0 +1,96 @@
+"""The paper's formulation (collocation solver): conservation, balance, continuity, reach."""
+
+import numpy as np
+import pytest
+
+from cell_injection.errors import ParameterError
+from cell_injection.mechanics import MooneyRivlin
+from cell_injection.mechanics.ode_solver import PaperSolver
+from cell_injection.mechanics.state import SolveStatus
+
+DELTAS = (0.4, 0.5, 0.6)
+
+
+@pytest.fixture(scope="module")
+def solver():
+    return PaperSolver(0.08, MooneyRivlin(0.2))
+
+
+@pytest.fixture(scope="module")
+def states(solver):
+    out = [solver.solve(d) for d in DELTAS]
+    assert all(s.converged for s in out), [s.message for s in out]
+    return out
+
+
+def test_requested_deformation_and_volume(states):
+    for d, s in zip(DELTAS, states):
+        assert s.deformation == pytest.approx(d, abs=1e-9)
+        # volume from the shape by independent quadrature, not the solver's own V state
+        assert abs(s.volume_error) < 1e-5
+
+
+def test_global_force_balance(states):
+    # substrate reaction P pi rho_B^2 (Eq. 31) against the needle reaction computed at E from
+    # the membrane tension there: P pi rho0^2 - 2 pi rho0 T_m sin(phi_E)
+    for s in states:
+        assert s.force_balance_error < 1e-6
+        assert s.diagnostics["force_needle"] == pytest.approx(s.force, rel=1e-6)
+
+
+def test_tension_continuity_at_B_and_E(states):
+    for s in states:
+        f = s.fields
+        ab, be, ef = (np.flatnonzero(f.region == r) for r in ("AB", "BE", "EF"))
+        # the disc's last sample and the free membrane's first are a sample apart: compare the
+        # free membrane at B with the disc extrapolated to B
+        psi_b = s.psi_b
+        tm_disc = np.polyval(np.polyfit(f.psi_rad[ab[-4:]], f.tension_m[ab[-4:]], 3), psi_b)
+        assert tm_disc == pytest.approx(f.tension_m[be[0]], abs=1e-4)
+        tm_needle = np.polyval(np.polyfit(f.psi_rad[ef[:4]], f.tension_m[ef[:4]], 3), s.psi_e)
+        assert tm_needle == pytest.approx(f.tension_m[be[-1]], abs=1e-4)
+
+
+def test_force_and_pressure_increase_with_deformation(states):
+    f = [s.force for s in states]
+    p = [s.pressure for s in states]
+    assert all(np.diff(f) > 0) and all(np.diff(p) > 0)
+
+
+def test_shape_features_of_the_paper_formulation(states):
+    for s in states:
+        # the membrane rises into a crest above the needle face, then meets the edge with a kink
+        assert s.diagnostics["crest_height"] > s.diagnostics["needle_height"]
+        assert s.diagnostics["kink_angle_E_rad"] > 0.1
+        # contact angles in the order of Fig. 4
+        assert 0 < s.psi_b < s.psi_c < s.psi_d < s.psi_e < np.pi
+        # tangential departure at B with positive meridional tension (the paper's Eq. 33)
+        assert s.diagnostics["tension_m_at_B"] > 0
+        # the contact disc is compressed at its centre (stretch below 1): a wrinkling region
+        assert s.diagnostics["stretch_A"] < 1.0
+        assert any(w.direction == "meridional" or w.direction == "hoop" for w in s.wrinkles)
+
+
+def test_tension_at_B_vanishes_towards_the_reach(states):
+    # T_m(B) decreases as d decreases: the formulation ends where it reaches zero
+    tb = [s.diagnostics["tension_m_at_B"] for s in states]
+    assert tb[0] < tb[1] < tb[2]
+
+
+def test_below_the_reach_is_a_typed_failure(solver):
+    s = solver.solve(0.2, fields=False)
+    assert not s.converged
+    assert s.status is SolveStatus.NO_SOLUTION
+    assert "delta" in s.message
+    assert np.isnan(s.force)
+
+
+def test_bad_input(solver):
+    with pytest.raises(ParameterError, match="deformation"):
+        solver.solve(-0.1)
+    with pytest.raises(ParameterError, match="deformation"):
+        solver.solve(float("nan"))
+    with pytest.raises(ParameterError, match="psi_b"):
+        solver.solve(psi_b=2.0)
+    with pytest.raises(ParameterError, match="tip_ratio"):
+        PaperSolver(1.2, MooneyRivlin(0.2))
