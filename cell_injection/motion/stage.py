@@ -61,6 +61,11 @@ class StageSimulator:
         return self._plan is not None and (self._t < self._plan.t_end_s or self._pending is not None)
 
     @property
+    def move_id(self) -> int:
+        """Id of the last move started (0: none yet)."""
+        return self._last_id
+
+    @property
     def plan(self) -> MovePlan | None:
         """The move being executed (None when idle)."""
         return self._plan if self.moving else None
@@ -120,6 +125,24 @@ class StageSimulator:
         maximum deceleration and the new move starts from there. Raises MoveRejected (a
         ParameterError) when a limit would be broken; the current motion is then left unchanged.
         """
+        brake_first, plan = self._plan_move(target_m, profile, velocity_m_s, acceleration_m_s2,
+                                            stop_at_target)
+        self._next_id += 1
+        self._last_id = plan.move_id
+        cur_p = self._state()[0]
+        if brake_first is not None:
+            self._rest, self._plan, self._pending = cur_p, brake_first, plan
+        else:
+            self._rest, self._plan, self._pending = cur_p, plan, None
+        self._settle()
+        return plan
+
+    def check_move(self, target_m, profile=Profile.TRAPEZOID, velocity_m_s: float | None = None,
+                   acceleration_m_s2: float | None = None, stop_at_target: bool = True) -> MovePlan:
+        """The plan ``start_move`` would run now, without starting it (raises the same errors)."""
+        return self._plan_move(target_m, profile, velocity_m_s, acceleration_m_s2, stop_at_target)[1]
+
+    def _plan_move(self, target_m, profile, velocity_m_s, acceleration_m_s2, stop_at_target):
         lim = self.limits
         try:
             profile = Profile(int(profile))
@@ -150,16 +173,15 @@ class StageSimulator:
         v0 = float(vel0 @ direction) if length > 0 else 0.0
         segs = plan_path(length, v0, v, a, profile=profile, stop_at_target=bool(stop_at_target))
         brakes = bool(stop_at_target) or profile == Profile.TRAPEZOID
-        plan = MovePlan(move_id, profile, p0, direction, length, segs, t0, target, hard_stop=not brakes)
-        self._next_id += 1
-        self._last_id = move_id
-        cur_p = self._state()[0]
-        if brake_first is not None:
-            self._rest, self._plan, self._pending = cur_p, brake_first, plan
-        else:
-            self._rest, self._plan, self._pending = cur_p, plan, None
-        self._settle()
-        return plan
+        return brake_first, MovePlan(move_id, profile, p0, direction, length, segs, t0, target,
+                                     hard_stop=not brakes)
+
+    def set_limits(self, limits: StageLimits):
+        """Replace the limits (only at rest, and the current position must lie inside them)."""
+        if self.moving:
+            raise ParameterError("limits", limits, "", "cannot change the stage limits during a move")
+        limits.check_position("position_m", self._state()[0], error=ParameterError)
+        self.limits = limits
 
     @staticmethod
     def _along(p0, vel0, target) -> bool:

@@ -1,0 +1,264 @@
+"""ROS 2 adapter of the XYZ stage simulator (:mod:`cell_injection.motion`; no kinematics here).
+
+- publishes ``needle_state`` (cell_injection_msgs/NeedleState) at ``publish_rate_hz``: the encoder
+  position, velocity, acceleration, motion code and move id;
+- serves the ``move_stage`` action (cell_injection_msgs/MoveStage) with feedback at
+  ``feedback_rate_hz``. A goal that breaks a limit is rejected; the reason is logged and published
+  on ``~/move_rejected`` (std_msgs/String). A new goal replaces the running one (which is aborted
+  with "superseded"); a cancel brakes the stage to rest at the maximum deceleration;
+- serves ``~/stop`` (std_srvs/Trigger): emergency stop at the maximum deceleration; the running
+  goal is aborted.
+
+Parameters come from one table (:mod:`cell_injection.motion.parameters`, ``config/stage.yaml``);
+changes are validated and a bad one is refused with a reason (limits only change at rest).
+
+Run: ``stage_node [--ros-args --params-file config/stage.yaml -p max_velocity_m_s:=0.002]``
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from cell_injection_msgs.action import MoveStage
+from cell_injection_msgs.msg import NeedleState
+
+from ..errors import ParameterError
+from ..motion import StageSimulator
+from ..motion import parameters as params
+
+_ROS_TYPES = {params.DOUBLE: ParameterType.PARAMETER_DOUBLE,
+              params.DOUBLE_ARRAY: ParameterType.PARAMETER_DOUBLE_ARRAY,
+              params.STRING: ParameterType.PARAMETER_STRING}
+
+
+def _descriptor(spec) -> ParameterDescriptor:
+    unit = f" [{spec.unit}]" if spec.unit else ""
+    d = ParameterDescriptor(name=spec.name, type=_ROS_TYPES[spec.type], description=spec.description + unit,
+                            additional_constraints=spec.constraints, read_only=spec.read_only)
+    if spec.type == params.DOUBLE:
+        d.floating_point_range = [FloatingPointRange(from_value=spec.lo, to_value=spec.hi, step=0.0)]
+    return d
+
+
+def _point(p, xyz):
+    p.x, p.y, p.z = (float(c) for c in xyz)
+    return p
+
+
+class StageNode(Node):
+    """The motion stage: NeedleState publisher, MoveStage action server, emergency stop."""
+
+    def __init__(self, node_name: str = "stage_node", *, clock_s=time.monotonic, **kwargs):
+        super().__init__(node_name, **kwargs)
+        self._clock_s = clock_s          # the simulator's time base (seconds, monotonic)
+        for spec in params.STAGE_PARAMETERS:
+            self.declare_parameter(spec.name, spec.default, _descriptor(spec))
+        values = params.validate({s.name: self.get_parameter(s.name).value for s in params.STAGE_PARAMETERS})
+        limits = params.build_limits(values)       # a bad start-up configuration raises (main reports it)
+        self._values = values
+        self._lock = threading.RLock()
+        self._sim = StageSimulator(limits, position_m=values["initial_position_m"], time_s=clock_s())
+        self._stopped: dict[int, str] = {}          # move id -> why it was interrupted
+        self._pending_values: dict | None = None
+
+        self._timer_group = MutuallyExclusiveCallbackGroup()
+        self._state_pub = self.create_publisher(NeedleState, "needle_state", 10)
+        self._rejected_pub = self.create_publisher(String, "~/move_rejected", 10)
+        self._timer = self.create_timer(1.0 / values["publish_rate_hz"], self._publish_state,
+                                        callback_group=self._timer_group)
+        self._action = ActionServer(self, MoveStage, "move_stage", execute_callback=self._execute,
+                                    goal_callback=self._on_goal, cancel_callback=self._on_cancel,
+                                    callback_group=ReentrantCallbackGroup())
+        self.create_service(Trigger, "~/stop", self._on_stop, callback_group=MutuallyExclusiveCallbackGroup())
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._commit_parameters)
+        self.get_logger().info(f"stage ready at {tuple(values['initial_position_m'])} m; limits "
+                               f"{limits.max_velocity_m_s:g} m/s, {limits.max_acceleration_m_s2:g} m/s^2")
+
+    # --- state -------------------------------------------------------------------------------
+    def _now(self):
+        """Advance the simulator to the present and return its sample (hold the lock)."""
+        t = self._clock_s()
+        return self._sim.advance_to(max(t, self._sim.time_s))
+
+    def _publish_state(self):
+        with self._lock:
+            s = self._now()
+        msg = NeedleState()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = self._values["frame_id"]
+        _point(msg.position_m, s.position_m)
+        v, a = msg.velocity_m_s, msg.acceleration_m_s2
+        v.x, v.y, v.z = s.velocity_m_s
+        a.x, a.y, a.z = s.acceleration_m_s2
+        msg.motion = int(s.motion)
+        msg.move_id = int(s.move_id)
+        self._state_pub.publish(msg)
+
+    # --- MoveStage ---------------------------------------------------------------------------
+    @staticmethod
+    def _goal_args(goal):
+        t = goal.target_m
+        return dict(target_m=(t.x, t.y, t.z), profile=goal.profile, velocity_m_s=goal.velocity_m_s,
+                    acceleration_m_s2=goal.acceleration_m_s2, stop_at_target=goal.stop_at_target)
+
+    def _on_goal(self, goal) -> GoalResponse:
+        try:
+            with self._lock:
+                self._now()
+                self._sim.check_move(**self._goal_args(goal))
+        except ParameterError as exc:
+            reason = f"move rejected: {exc}"
+            self.get_logger().warning(reason)
+            self._rejected_pub.publish(String(data=reason))
+            return GoalResponse.REJECT
+        return GoalResponse.ACCEPT
+
+    def _on_cancel(self, _goal_handle) -> CancelResponse:
+        return CancelResponse.ACCEPT
+
+    def _result(self, success: bool, message: str, t_start: float):
+        with self._lock:
+            s = self._now()
+        res = MoveStage.Result(success=success, message=message, duration_s=max(0.0, s.time_s - t_start))
+        _point(res.final_position_m, s.position_m)
+        return res
+
+    def _execute(self, goal_handle):
+        args = self._goal_args(goal_handle.request)
+        with self._lock:
+            t_start = self._now().time_s
+            try:
+                plan = self._sim.start_move(**args)
+            except ParameterError as exc:       # the state changed since the goal was accepted
+                goal_handle.abort()
+                return self._result(False, f"move rejected: {exc}", t_start)
+            move_id, t_end = plan.move_id, plan.t_end_s
+        period = 1.0 / self._values["feedback_rate_hz"]
+        canceling = False
+        # bounded: the plan's own duration plus a margin (a stop or a cancel only shortens it)
+        for _ in range(int((t_end - t_start + 5.0) / period) + 2):
+            time.sleep(period)
+            with self._lock:
+                s = self._now()
+                superseded = self._sim.move_id != move_id
+                stopped = self._stopped.get(move_id)
+                if goal_handle.is_cancel_requested and not canceling and not superseded:
+                    canceling = True
+                    self._sim.stop()
+                remaining = self._sim.remaining_m()
+                moving = self._sim.moving
+            if superseded:
+                goal_handle.abort()
+                return self._result(False, f"superseded by move {self._sim.move_id}", t_start)
+            if not goal_handle.is_active:
+                break
+            fb = MoveStage.Feedback(speed_m_s=s.speed_m_s, remaining_m=remaining)
+            _point(fb.position_m, s.position_m)
+            goal_handle.publish_feedback(fb)
+            if not moving:
+                break
+        with self._lock:
+            self._stopped.pop(move_id, None)
+            moving = self._sim.moving and self._sim.move_id == move_id
+        if canceling:
+            goal_handle.canceled()
+            return self._result(False, "canceled: braked to rest", t_start)
+        if stopped:
+            goal_handle.abort()
+            return self._result(False, f"stopped: {stopped}", t_start)
+        if moving:
+            goal_handle.abort()
+            return self._result(False, "move did not finish in time", t_start)
+        goal_handle.succeed()
+        return self._result(True, "reached target", t_start)
+
+    # --- emergency stop ----------------------------------------------------------------------
+    def _on_stop(self, _request, response):
+        with self._lock:
+            s = self._now()
+            if not self._sim.moving:
+                response.success, response.message = True, "stage already at rest"
+                return response
+            distance = self._sim.braking_distance_m()
+            self._sim.stop()
+            self._stopped[s.move_id] = "emergency stop"
+        response.success = True
+        response.message = f"braking from {s.speed_m_s:g} m/s over at most {distance:g} m"
+        self.get_logger().warning(f"emergency stop: {response.message}")
+        return response
+
+    # --- parameters --------------------------------------------------------------------------
+    def _validate_parameters(self, changed) -> SetParametersResult:
+        values = dict(self._values)
+        try:
+            values.update(params.validate({p.name: p.value for p in changed}))
+            names = {p.name for p in changed}
+            if names & set(params.LIMIT_KEYS):
+                limits = params.build_limits(values)
+                with self._lock:
+                    self._now()
+                    if self._sim.moving:
+                        raise ParameterError(sorted(names & set(params.LIMIT_KEYS))[0], "", "",
+                                             "stage limits cannot change during a move")
+                    limits.check_position("position_m", self._sim.sample().true_position_m,
+                                          error=ParameterError)
+        except ParameterError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._pending_values = values
+        return SetParametersResult(successful=True)
+
+    def _commit_parameters(self, changed):
+        values, self._pending_values = self._pending_values, None
+        if values is None:
+            return
+        old = self._values
+        self._values = values
+        names = {p.name for p in changed}
+        if names & set(params.LIMIT_KEYS):
+            with self._lock:
+                self._sim.set_limits(params.build_limits(values))
+        if values["publish_rate_hz"] != old["publish_rate_hz"]:
+            self.destroy_timer(self._timer)
+            self._timer = self.create_timer(1.0 / values["publish_rate_hz"], self._publish_state,
+                                            callback_group=self._timer_group)
+
+    def destroy_node(self):
+        self._action.destroy()
+        return super().destroy_node()
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = None
+    executor = MultiThreadedExecutor()
+    try:
+        node = StageNode()
+        executor.add_node(node)
+        executor.spin()
+    except ParameterError as exc:
+        print(f"stage_node: bad parameters: {exc}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,21 @@
+# Parameters of the stage_node (generated from cell_injection/motion/parameters.py).
+stage_node:
+  ros__parameters:
+    # rate of needle_state messages [Hz]; in [1, 10000] Hz
+    publish_rate_hz: 1000.0
+    # rate of MoveStage feedback during a move [Hz]; in [1, 1000] Hz
+    feedback_rate_hz: 50.0
+    # lower travel limit of each axis (x, y, z) [m]; each in [-1, 1] m
+    travel_lower_m: [-0.015, -0.015, -0.015]
+    # upper travel limit of each axis (x, y, z); must exceed the lower one [m]; each in [-1, 1] m
+    travel_upper_m: [0.015, 0.015, 0.015]
+    # position of the needle tip at start-up (inside the travel limits) [m]; each in [-1, 1] m; start-up only
+    initial_position_m: [0.0, 0.0, 0.002]
+    # speed limit along the path of a move [m/s]; in [1e-09, 1] m/s
+    max_velocity_m_s: 0.005
+    # acceleration limit; also the deceleration of an emergency stop [m/s^2]; in [1e-09, 100] m/s^2
+    max_acceleration_m_s2: 0.05
+    # step of the reported position (the stage's positioning accuracy) [m]; in [1e-12, 0.001] m
+    encoder_resolution_m: 2.5e-07
+    # frame_id of the published needle_state
+    frame_id: "stage"

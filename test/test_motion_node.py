@@ -1,0 +1,133 @@
+"""The stage node over ROS: moves through the MoveStage action, rejections, stop, cancel, parameters."""
+
+import threading
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from action_msgs.msg import GoalStatus  # noqa: E402
+from rclpy.action import ActionClient  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from cell_injection_msgs.action import MoveStage  # noqa: E402
+from cell_injection_msgs.msg import NeedleState  # noqa: E402
+from cell_injection.nodes.stage_node import StageNode  # noqa: E402
+from rosutil import wait_future, wait_until  # noqa: E402
+
+Z0 = 0.002            # default initial_position_m z
+RES = 0.25e-6         # default encoder resolution
+
+
+def goal(z, profile=MoveStage.Goal.PROFILE_TRAPEZOID, v=5e-3, a=5e-2, stop=True):
+    g = MoveStage.Goal(profile=profile, velocity_m_s=v, acceleration_m_s2=a, stop_at_target=stop)
+    g.target_m.x, g.target_m.y, g.target_m.z = 0.0, 0.0, z
+    return g
+
+
+@pytest.fixture
+def stage(ros_context, spin):
+    node = spin(StageNode(context=ros_context, parameter_overrides=[
+        Parameter("publish_rate_hz", value=200.0), Parameter("feedback_rate_hz", value=100.0)]))
+    client_node = spin(Node("stage_test_client", context=ros_context))
+    client = ActionClient(client_node, MoveStage, "move_stage")
+    assert client.wait_for_server(timeout_sec=10.0)
+    states, rejections = [], []
+    client_node.create_subscription(NeedleState, "needle_state", states.append, 100)
+    client_node.create_subscription(String, "/stage_node/move_rejected", lambda m: rejections.append(m.data), 10)
+    stop = client_node.create_client(Trigger, "/stage_node/stop")
+    assert stop.wait_for_service(timeout_sec=10.0)
+    return dict(node=node, client=client, states=states, rejections=rejections, stop=stop)
+
+
+def send(client, g, feedback=None):
+    handle = wait_future(client.send_goal_async(g, feedback_callback=feedback), 10.0)
+    return handle
+
+
+def test_move_executes_through_the_action(stage):
+    feedback = []
+    L, v, a = 2e-4, 5e-3, 5e-2
+    handle = send(stage["client"], goal(Z0 - L, v=v, a=a), feedback=lambda f: feedback.append(f.feedback))
+    assert handle.accepted
+    res = wait_future(handle.get_result_async(), 10.0)
+    assert res.status == GoalStatus.STATUS_SUCCEEDED and res.result.success, res.result.message
+    assert abs(res.result.final_position_m.z - (Z0 - L)) <= RES / 2 + 1e-12
+    assert res.result.duration_s >= L / v + v / a - 0.02      # a trapezoid cannot be faster
+    assert feedback and all(f.speed_m_s <= v * (1 + 1e-9) for f in feedback)
+    assert max(f.remaining_m for f in feedback) <= L + 1e-12
+    moving = [m for m in stage["states"] if m.move_id == 1 and m.motion != NeedleState.MOTION_IDLE]
+    assert moving, "no needle_state published during the move"
+    zs = [m.position_m.z for m in stage["states"] if m.move_id == 1]
+    assert all(b <= a_ + 1e-12 for a_, b in zip(zs, zs[1:])), "z must decrease monotonically"
+    assert all(abs(m.position_m.z / RES - round(m.position_m.z / RES)) < 1e-6 for m in stage["states"])
+
+
+def test_rejected_move_answers_with_a_reason_and_the_node_keeps_serving(stage):
+    handle = send(stage["client"], goal(Z0 - 1e-4, v=1.0))          # 1 m/s > 5 mm/s limit
+    assert not handle.accepted
+    assert wait_until(lambda: stage["rejections"], 5.0)
+    assert "velocity_m_s" in stage["rejections"][0] and "m/s" in stage["rejections"][0]
+    out_of_range = send(stage["client"], goal(0.5))
+    assert not out_of_range.accepted
+    assert wait_until(lambda: len(stage["rejections"]) >= 2, 5.0) and "target_m[z]" in stage["rejections"][1]
+    ok = send(stage["client"], goal(Z0 - 1e-4))
+    assert ok.accepted
+    res = wait_future(ok.get_result_async(), 10.0)
+    assert res.result.success
+
+
+def test_emergency_stop_aborts_the_running_move_and_brakes(stage):
+    handle = send(stage["client"], goal(Z0 - 5e-3, profile=MoveStage.Goal.PROFILE_CONSTANT_VELOCITY,
+                                        v=1e-3, a=5e-2))
+    assert handle.accepted
+    assert wait_until(lambda: any(m.motion == NeedleState.MOTION_CONSTANT_VELOCITY for m in stage["states"]), 5.0)
+    answer = wait_future(stage["stop"].call_async(Trigger.Request()), 5.0)
+    assert answer.success and "braking" in answer.message
+    res = wait_future(handle.get_result_async(), 10.0)
+    assert res.status == GoalStatus.STATUS_ABORTED and not res.result.success
+    assert "stop" in res.result.message
+    travelled = Z0 - res.result.final_position_m.z
+    assert 0 < travelled < 5e-3 - 1e-3                  # 1 mm/s for well under 4 s
+    again = wait_future(stage["stop"].call_async(Trigger.Request()), 5.0)
+    assert again.success and "rest" in again.message
+
+
+def test_cancel_brakes_to_rest(stage):
+    handle = send(stage["client"], goal(Z0 - 5e-3, profile=MoveStage.Goal.PROFILE_CONSTANT_VELOCITY,
+                                        v=1e-3, a=5e-2))
+    assert wait_until(lambda: any(m.move_id == 1 and m.motion != 0 for m in stage["states"]), 5.0)
+    wait_future(handle.cancel_goal_async(), 5.0)
+    res = wait_future(handle.get_result_async(), 10.0)
+    assert res.status == GoalStatus.STATUS_CANCELED and "cancel" in res.result.message
+    n = len(stage["states"])
+    assert wait_until(lambda: len(stage["states"]) > n + 3, 5.0)
+    assert stage["states"][-1].motion == NeedleState.MOTION_IDLE
+    assert stage["states"][-1].velocity_m_s.z == 0.0
+
+
+def test_bad_parameter_is_refused_with_a_reason(stage):
+    node = stage["node"]
+    bad = node.set_parameters([Parameter("max_velocity_m_s", value=-1.0)])[0]
+    assert not bad.successful
+    bad2 = node.set_parameters([Parameter("travel_upper_m", value=[0.015, 0.015, 0.001])])[0]
+    assert not bad2.successful and "position_m" in bad2.reason        # the tip (z = 2 mm) would be outside
+    ok = node.set_parameters([Parameter("max_velocity_m_s", value=1e-3)])[0]
+    assert ok.successful
+    handle = send(stage["client"], goal(Z0 - 1e-4, v=2e-3))          # above the new limit
+    assert not handle.accepted
+    assert wait_until(lambda: stage["rejections"], 5.0)
+    assert "velocity_m_s" in stage["rejections"][-1] and "stage limit 0.001 m/s" in stage["rejections"][-1]
+
+
+def test_stage_node_runs_as_a_process_and_stops_on_sigint(node_process, ros_context, spin):
+    got, event = [], threading.Event()
+    sub = spin(Node("stage_proc_listener", context=ros_context))
+    sub.create_subscription(NeedleState, "needle_state", lambda m: (got.append(m), event.set()), 10)
+    proc = node_process("stage_node", ros_args=["-p", "publish_rate_hz:=100.0"])
+    assert event.wait(20.0), "no needle_state from the stage_node process"
+    assert got[0].header.frame_id == "stage" and abs(got[0].position_m.z - Z0) < 1e-9
+    assert proc.stop() == 0, proc.output()
