@@ -1,0 +1,407 @@
+"""``cell-injection demo``: the four nodes, one full injection of the default cell, a summary.
+
+Starts ``model_node``, ``stage_node``, ``sensor_node`` and ``supervisor_node`` as subprocesses
+(``python -m cell_injection.nodes.<name>``) on one DDS domain with loopback discovery, lets the
+supervisor run approach, contact, pierce, puncture and retract (it autostarts and logs every
+topic to MCAP), waits for it to reach ``done`` or ``aborted``, stops every node with SIGINT
+(SIGKILL after a bounded wait), then asks the model node for the state at the puncture
+deformation and prints the summary.  Progress goes to stderr; the summary (or its JSON) to stdout.
+
+Exit status: 0 when the run is done, 1 when it aborted, timed out or a node failed, 2 for bad
+options.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+from .errors import ParameterError
+from .validation import in_range, positive
+
+#: DDS domain of the demo unless --domain-id or ROS_DOMAIN_ID says otherwise (below the bases
+#: 10, 20, ... 90 that tools/test claims, so a demo never joins a test run's graph)
+DEMO_DOMAIN_ID = 5
+NODES = ("model_node", "stage_node", "sensor_node", "supervisor_node")
+STOP_ORDER = ("supervisor_node", "sensor_node", "stage_node", "model_node")   # the log closes first
+_PHASE_DONE, _PHASE_ABORTED = 6, 7     # SupervisorStatus.PHASE_DONE / PHASE_ABORTED
+
+
+def add_parser(subparsers):
+    p = subparsers.add_parser(
+        "demo", help="run the four nodes and one simulated injection",
+        description="Start model_node, stage_node, sensor_node and supervisor_node, run one full "
+                    "injection of the default cell (zebrafish embryo, paper Section 5.2), write the "
+                    "MCAP log and print a summary.")
+    p.add_argument("--log-dir", default="injection_logs", help="directory of the MCAP log "
+                   "(default: %(default)s)")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--velocity-mm-s", type=float, metavar="V",
+                      help="pierce at constant velocity V [mm/s] (the default mode, 1 mm/s)")
+    mode.add_argument("--acceleration-mm-s2", type=float, metavar="A",
+                      help="pierce at constant acceleration A [mm/s^2]")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--domain-id", type=int, metavar="N",
+                   help=f"ROS_DOMAIN_ID of the nodes (default: $ROS_DOMAIN_ID, else {DEMO_DOMAIN_ID})")
+    p.add_argument("--timeout-s", type=float, default=120.0, metavar="T",
+                   help="give up when the run has not finished after T seconds (default: %(default)s)")
+    p.add_argument("--node-param", action="append", default=[], metavar="NODE:NAME:=VALUE",
+                   help="extra ROS parameter for one node, e.g. supervisor_node:standoff_m:=5e-5 "
+                        "(repeatable)")
+    p.set_defaults(run=run)
+    return p
+
+
+# ------------------------------------------------------------------------------ options
+def _scenario(args) -> dict:
+    """Per-node ROS parameters of the run (``name:=value`` strings)."""
+    timeout = positive("timeout_s", args.timeout_s, "s")
+    sup = {"autostart": "true", "log_dir": str(Path(args.log_dir).expanduser().resolve()),
+           "log_name": datetime.now(timezone.utc).strftime("demo_%Y%m%dT%H%M%S_%fZ.mcap")}
+    if args.acceleration_mm_s2 is not None:
+        a = positive("acceleration_mm_s2", args.acceleration_mm_s2, "mm/s^2")
+        in_range("acceleration_mm_s2", a, 1e-3, 1e4, "mm/s^2")
+        sup.update(pierce_mode="acceleration", pierce_acceleration_m_s2=repr(a * 1e-3))
+    else:
+        v = 1.0 if args.velocity_mm_s is None else args.velocity_mm_s
+        v = positive("velocity_mm_s", v, "mm/s")
+        in_range("velocity_mm_s", v, 1e-3, 50.0, "mm/s")
+        sup.update(pierce_mode="velocity", pierce_velocity_m_s=repr(v * 1e-3))
+    out = {name: {} for name in NODES}
+    out["supervisor_node"] = sup
+    for item in args.node_param:
+        node, sep, rest = item.partition(":")
+        name, sep2, value = rest.partition(":=")
+        if not sep or not sep2 or node not in NODES or not name:
+            raise ParameterError("node_param", item, "",
+                                 f"must read NODE:NAME:=VALUE with NODE one of {', '.join(NODES)}")
+        out[node][name] = value
+    return {"params": out, "timeout_s": timeout, "log_path": str(Path(sup["log_dir"]) / sup["log_name"])}
+
+
+def _domain_id(args) -> int:
+    if args.domain_id is not None:
+        value = args.domain_id
+    else:
+        value = os.environ.get("ROS_DOMAIN_ID", "") or DEMO_DOMAIN_ID
+    try:
+        value = int(value)
+    except ValueError:
+        raise ParameterError("domain_id", value, "", "must be an integer") from None
+    if not 0 <= value <= 101:
+        raise ParameterError("domain_id", value, "", "must lie in [0, 101]")
+    return value
+
+
+def _progress(msg: str):
+    print(f"[demo {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+# ------------------------------------------------------------------------------ processes
+class _Nodes:
+    """The node subprocesses: started with their output in files, stopped with SIGINT."""
+
+    def __init__(self, env: dict, out_dir: Path):
+        self.env, self.out_dir = env, out_dir
+        self.procs: dict[str, subprocess.Popen] = {}
+        self._files = []
+
+    def start(self, name: str, params: dict):
+        argv = [sys.executable, "-m", f"cell_injection.nodes.{name}"]
+        if params:
+            argv.append("--ros-args")
+            for key, value in params.items():
+                argv += ["-p", f"{key}:={value}"]
+        out = open(self.out_dir / f"{name}.out", "w")
+        self._files.append(out)
+        # Python's own SIGINT handler must be live in the child for rclpy to shut down on SIGINT:
+        # Popen leaves SIGINT at its default, and the child starts its own process group so a
+        # Ctrl-C at the terminal reaches the nodes through stop(), in order, not all at once.
+        self.procs[name] = subprocess.Popen(argv, env=self.env, stdout=out, stderr=subprocess.STDOUT,
+                                            stdin=subprocess.DEVNULL, start_new_session=True)
+
+    def exited(self):
+        return {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}
+
+    def stop(self, timeout_s: float = 10.0) -> dict:
+        codes = {}
+        for name in STOP_ORDER:
+            p = self.procs.get(name)
+            if p is None:
+                continue
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+                try:
+                    p.wait(timeout=timeout_s)
+                except subprocess.TimeoutExpired:
+                    _progress(f"{name} ignored SIGINT for {timeout_s:g} s: SIGKILL")
+                    p.kill()
+                    p.wait(timeout=timeout_s)
+            codes[name] = p.returncode
+        for f in self._files:
+            f.close()
+        return codes
+
+    def tail(self, name: str, lines: int = 15) -> str:
+        try:
+            text = (self.out_dir / f"{name}.out").read_text(errors="replace")
+        except OSError:
+            return ""
+        return "\n".join(text.splitlines()[-lines:])
+
+
+# ------------------------------------------------------------------------------ the observer
+class _Observer:
+    """The demo's own node: watches the run and asks the model node at the end."""
+
+    def __init__(self, domain: int):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from rclpy.qos import QoSProfile
+
+        from cell_injection_msgs.msg import InjectionForce, NeedleState, SupervisorStatus
+        from cell_injection_msgs.srv import PredictState
+
+        self._PredictState = PredictState
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = Node("injection_demo", context=self.ctx)
+        self.lock = threading.Lock()
+        self.status = None                 # last SupervisorStatus
+        self.final = None                  # the first done/aborted status
+        self.last_needle = None
+        self.puncture_sample = None        # (force msg, needle msg) at the last in-contact sample
+        self.n_force = 0
+        qos = QoSProfile(depth=100)
+        self.node.create_subscription(SupervisorStatus, "supervisor_status", self._on_status, qos)
+        self.node.create_subscription(InjectionForce, "injection_force", self._on_force, qos)
+        self.node.create_subscription(NeedleState, "needle_state", self._on_needle, qos)
+        self.client = self.node.create_client(PredictState, "predict_state")
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+
+    def _on_status(self, msg):
+        with self.lock:
+            self.status = msg
+            if self.final is None and msg.phase in (_PHASE_DONE, _PHASE_ABORTED):
+                self.final = msg
+
+    def _on_needle(self, msg):
+        with self.lock:
+            self.last_needle = msg
+
+    def _on_force(self, msg):
+        with self.lock:
+            self.n_force += 1
+            # the simulated truth just before the membrane broke: the C1 the cell used there
+            if msg.in_contact and not msg.punctured:
+                self.puncture_sample = (msg, self.last_needle)
+
+    def predict(self, deformation_m, velocity_m_s, acceleration_m_s2, timeout_s=10.0):
+        if not self.client.wait_for_service(timeout_sec=timeout_s):
+            return None
+        req = self._PredictState.Request(deformation_m=float(deformation_m),
+                                         velocity_m_s=float(velocity_m_s),
+                                         acceleration_m_s2=float(acceleration_m_s2))
+        fut = self.client.call_async(req)
+        done = threading.Event()
+        fut.add_done_callback(lambda _f: done.set())
+        return fut.result() if done.wait(timeout_s) else None
+
+    def close(self):
+        self.executor.shutdown(timeout_sec=2.0)
+        self.node.destroy_node()
+        self.ctx.try_shutdown()
+        self.thread.join(timeout=2.0)
+
+
+# ------------------------------------------------------------------------------ the run
+def run(args) -> int:
+    scenario = _scenario(args)
+    domain = _domain_id(args)
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.pop("ROS_LOCALHOST_ONLY", None)     # deprecated; it would override the range
+    env["ROS_DOMAIN_ID"] = str(domain)
+    own_log_dir = not env.get("ROS_LOG_DIR")
+    if own_log_dir:
+        env["ROS_LOG_DIR"] = tempfile.mkdtemp(prefix="cell_injection_demo_roslog_")
+    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID",
+                                           "ROS_LOG_DIR")})
+    os.environ.pop("ROS_LOCALHOST_ONLY", None)
+    out_dir = Path(tempfile.mkdtemp(prefix="cell_injection_demo_out_"))
+    Path(scenario["log_path"]).parent.mkdir(parents=True, exist_ok=True)
+
+    _progress(f"ROS_DOMAIN_ID={domain}, discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']}, "
+              f"log {scenario['log_path']}")
+    _prepare_master_curve()
+    nodes = _Nodes(env, out_dir)
+    observer = None
+    summary = {"status": "failed", "reason": "", "log_path": None}
+    try:
+        observer = _Observer(domain)
+        for name in NODES:
+            nodes.start(name, scenario["params"][name])
+        _progress("started " + ", ".join(NODES))
+        summary = _wait_for_run(observer, nodes, scenario["timeout_s"])
+        if summary["status"] in ("done", "aborted"):
+            _add_model_answer(observer, summary)
+    except KeyboardInterrupt:
+        summary.update(status="interrupted", reason="interrupted by the user")
+    finally:
+        _progress("stopping the nodes (SIGINT)")
+        codes = nodes.stop()
+        if observer is not None:
+            observer.close()
+        bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT)}
+        if bad or summary["status"] not in ("done", "aborted"):
+            for name in NODES:
+                text = nodes.tail(name)
+                if text:
+                    print(f"--- {name} (last lines) ---\n{text}", file=sys.stderr)
+        shutil.rmtree(out_dir, ignore_errors=True)
+        if own_log_dir:
+            shutil.rmtree(env["ROS_LOG_DIR"], ignore_errors=True)
+    log_path = Path(scenario["log_path"])
+    summary["log_path"] = str(log_path) if log_path.is_file() else None
+    if summary["log_path"] is None and summary["status"] == "done":
+        summary.update(status="failed", reason="the supervisor wrote no log")
+    _print_summary(summary, args.json)
+    return 0 if summary["status"] == "done" else 1
+
+
+def _prepare_master_curve():
+    """Build (or load) the default cell's master curve once, before the nodes start.
+
+    The model and sensor nodes load it from the on-disk cache instead of each building it.
+    """
+    from .mechanics import CellModel
+    from .nodes.model_parameters import build_model
+
+    t0 = time.perf_counter()
+    try:
+        model = build_model({})
+        if isinstance(model, CellModel):
+            model.master_curve
+    except ParameterError as exc:
+        _progress(f"master curve not available here ({exc}); the nodes will report it")
+        return
+    _progress(f"master curve ready ({time.perf_counter() - t0:.1f} s)")
+
+
+def _wait_for_run(observer: _Observer, nodes: _Nodes, timeout_s: float) -> dict:
+    deadline = time.monotonic() + timeout_s
+    last_phase = None
+    while time.monotonic() < deadline:
+        with observer.lock:
+            status, final = observer.status, observer.final
+        if status is not None and status.phase_name != last_phase:
+            last_phase = status.phase_name
+            _progress(f"supervisor: {last_phase}" + (f" ({status.reason})" if status.reason else ""))
+        if final is not None:
+            return _from_status(final, observer)
+        exited = nodes.exited()
+        if exited:
+            name, code = next(iter(exited.items()))
+            return {"status": "failed", "reason": f"{name} exited with code {code}",
+                    **_from_status(status, observer, keep_status=False)}
+        time.sleep(0.05)
+    return {"status": "timeout", "reason": f"no done/aborted status after {timeout_s:g} s "
+                                           f"(last phase: {last_phase})",
+            **_from_status(status, observer, keep_status=False)}
+
+
+def _nan_to_none(x):
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def _from_status(status, observer: _Observer, keep_status=True) -> dict:
+    out = {"contact_position_m": None, "puncture_position_m": None, "puncture_force_N": None,
+           "puncture_deformation_m": None, "peak_force_N": None}
+    if status is not None:
+        contact, puncture = status.contact_position_m, status.puncture_position_m
+        out.update(contact_position_m=_nan_to_none(contact),
+                   puncture_position_m=_nan_to_none(puncture),
+                   puncture_force_N=_nan_to_none(status.puncture_force_n),
+                   peak_force_N=_nan_to_none(status.peak_force_n),
+                   # stage frame: the needle pierces towards -z, d = z_contact - z_tip
+                   puncture_deformation_m=_nan_to_none(contact - puncture))
+        if keep_status:
+            out["status"] = status.phase_name
+            out["reason"] = status.reason
+    with observer.lock:
+        sample = observer.puncture_sample
+        out["force_samples"] = observer.n_force
+    velocity = acceleration = None
+    if sample is not None:
+        force, needle = sample
+        out.update(true_puncture_force_N=float(force.true_force_n),
+                   true_puncture_deformation_m=float(force.deformation_m),
+                   c1_Pa=float(force.c1_pa), max_stress_Pa=float(force.max_stress_pa))
+        if needle is not None:
+            velocity = abs(needle.velocity_m_s.z) * 1e3
+            acceleration = abs(needle.acceleration_m_s2.z) * 1e3
+    out.update(velocity_mm_s=velocity, acceleration_mm_s2=acceleration)
+    return out
+
+
+def _add_model_answer(observer: _Observer, summary: dict):
+    d = summary.get("puncture_deformation_m")
+    summary.setdefault("peak_pressure_Pa", None)
+    if d is None:
+        return
+    v = (summary.get("velocity_mm_s") or 0.0) * 1e-3
+    a = (summary.get("acceleration_mm_s2") or 0.0) * 1e-3
+    r = observer.predict(d, v, a)
+    if r is None:
+        _progress("model node did not answer predict_state")
+        return
+    if not r.success:
+        _progress(f"model node refused predict_state: {r.message}")
+        return
+    summary["peak_pressure_Pa"] = float(r.pressure_pa)
+    summary["model_force_at_puncture_N"] = float(r.force_n)
+    if summary.get("c1_Pa") is None:
+        summary["c1_Pa"] = float(r.c1_pa)
+
+
+_KEYS = ("status", "reason", "contact_position_m", "puncture_force_N", "puncture_deformation_m",
+         "peak_pressure_Pa", "c1_Pa", "velocity_mm_s", "acceleration_mm_s2", "log_path")
+
+
+def _print_summary(summary: dict, as_json: bool):
+    for key in _KEYS:
+        summary.setdefault(key, None)
+    if as_json:
+        ordered = {k: summary[k] for k in _KEYS}
+        ordered.update({k: v for k, v in summary.items() if k not in ordered})
+        print(json.dumps(ordered, indent=2))
+        return
+
+    def fmt(key, scale=1.0, unit="", digits=4):
+        v = summary.get(key)
+        return "n/a" if v is None else f"{v * scale:.{digits}g} {unit}".rstrip()
+
+    lines = [f"injection {summary['status']}" + (f": {summary['reason']}" if summary["reason"] else ""),
+             f"  contact point (needle z)   {fmt('contact_position_m', 1e3, 'mm', 6)}",
+             f"  puncture force             {fmt('puncture_force_N', 1e3, 'mN')}",
+             f"  puncture deformation       {fmt('puncture_deformation_m', 1e6, 'um')}",
+             f"  peak pressure              {fmt('peak_pressure_Pa', 1.0, 'Pa')}",
+             f"  C1 at puncture             {fmt('c1_Pa', 1e-3, 'kPa')}",
+             f"  velocity at puncture       {fmt('velocity_mm_s', 1.0, 'mm/s')}",
+             f"  acceleration at puncture   {fmt('acceleration_mm_s2', 1.0, 'mm/s^2')}",
+             f"  log                        {summary['log_path'] or 'none'}"]
+    print("\n".join(lines))
