@@ -40,6 +40,11 @@ def test_node_executables_installed_in_lib(colcon_install):
     share = install / "cell_injection" / "share"
     assert (share / "cell_injection" / "package.xml").is_file()
     assert (share / "ament_index" / "resource_index" / "packages" / "cell_injection").is_file()
+    # what `ros2 launch cell_injection cell_injection.launch.py` needs
+    assert (share / "cell_injection" / "launch" / "cell_injection.launch.py").is_file()
+    for config in sorted((ROOT / "config").glob("*.yaml")):
+        assert (share / "cell_injection" / "config" / config.name).is_file()
+    assert (share / "cell_injection" / "config" / "stage.yaml").is_file()
 
 
 def test_sourced_workspace_resolves_packages_from_install(colcon_install):

@@ -1,0 +1,43 @@
+"""The stage node's parameter table: validation, limits built from it, config/stage.yaml in sync."""
+
+from pathlib import Path
+
+import pytest
+
+from cell_injection.errors import ParameterError
+from cell_injection.motion import StageSimulator
+from cell_injection.motion import parameters as params
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_config_file_holds_the_table_defaults():
+    assert (ROOT / "config" / "stage.yaml").read_text() == params.defaults_yaml()
+
+
+def test_defaults_build_a_stage_holding_its_initial_position():
+    d = params.defaults()
+    limits = params.build_limits(d)
+    assert limits.upper_m[2] - limits.lower_m[2] == pytest.approx(0.03)      # 30 mm travel
+    stage = StageSimulator(limits, position_m=d["initial_position_m"])
+    assert stage.sample().position_m == pytest.approx(tuple(d["initial_position_m"]))
+
+
+@pytest.mark.parametrize("name, value, unit", [
+    ("publish_rate_hz", 0.0, "Hz"),
+    ("max_velocity_m_s", float("nan"), "m/s"),
+    ("max_acceleration_m_s2", -1.0, "m/s^2"),
+    ("travel_lower_m", [0.0, 0.0], "m"),
+    ("travel_upper_m", [0.0, 0.0, 2.0], "m"),
+    ("encoder_resolution_m", "fine", "m"),
+    ("no_such_parameter", 1.0, ""),
+])
+def test_bad_values_are_refused_naming_parameter_and_unit(name, value, unit):
+    with pytest.raises(ParameterError) as err:
+        params.validate({name: value})
+    assert err.value.name == name and err.value.unit == unit
+
+
+def test_inconsistent_travel_limits_are_refused():
+    with pytest.raises(ParameterError, match=r"upper_m\[x\]"):
+        params.build_limits({"travel_lower_m": [0.01, 0.0, 0.0], "travel_upper_m": [0.005, 0.01, 0.01]})
