@@ -98,7 +98,7 @@ SUPERVISOR_PARAMETERS: tuple = (
        "commanded pierce velocity (velocity mode); the speed cap in acceleration mode", 1e-6, 0.05),
     _P("pierce_acceleration_m_s2", 2e-3, "m/s^2",
        "commanded pierce acceleration (acceleration mode)", 1e-6, 10.0),
-    _P("pierce_ramp_acceleration_m_s2", 1.0, "m/s^2",
+    _P("pierce_ramp_acceleration_m_s2", 0.05, "m/s^2",
        "acceleration used to reach the pierce velocity in velocity mode", 1e-6, 100.0),
     _P("max_pierce_depth_m", 350e-6, "m",
        "pierce overrun: deformation below the detected contact at which the run aborts without a "

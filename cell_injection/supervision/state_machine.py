@@ -9,7 +9,8 @@ Sequence (stage frame: the needle pierces towards -z):
 
 - ``approach``: a fast trapezoidal move to ``standoff_m`` above the expected cell top, then a
   slow constant-velocity move down.  The force baseline and its noise are estimated from the
-  samples of the approach.
+  samples of the fast approach (topped up at the start of the slow one if there are fewer than
+  ``baseline_min_samples``), then frozen.
 - ``contact``: the force rose above the baseline by ``contact_k_sigma`` noise deviations (at least
   ``contact_force_floor_N``) for ``contact_samples`` consecutive samples.  The pierce move is
   sent; the phase becomes ``pierce`` once the stage accepts it.
@@ -393,7 +394,12 @@ class InjectionSupervisor:
     def _approach_force(self, t: float, f: float) -> List[Command]:
         threshold = self.contact_threshold_N
         if not f > threshold:          # also while the baseline is not trusted yet (NaN)
-            self._baseline.add(f)
+            # The baseline learns from the fast approach, which ends above the expected cell top,
+            # and is frozen in the slow approach as soon as it has enough samples: a force that
+            # rises slowly at contact must not be absorbed into it.
+            slow = self._active is not None and self._active.purpose == "approach_slow"
+            if not slow or self._baseline.n < self.p.baseline_min_samples:
+                self._baseline.add(f)
             self._streak = 0
             return []
         self._streak += 1

@@ -1,0 +1,367 @@
+"""Simulated-time injection: stage, cell, sensor chain and supervisor coupled at a fixed step.
+
+One call of :func:`simulate_injection` runs a whole injection without ROS, deterministically for
+a given seed, in a fraction of the real time: each step (1 kHz by default)
+
+1. advances the stage (:class:`cell_injection.motion.StageSimulator`, exact kinematics);
+2. gives the supervisor the needle state (encoder position, velocity, acceleration);
+3. presses the simulated cell with the true tip position (:class:`cell_injection.sensing.cell_contact.SimulatedCell`)
+   and runs its true force through the PVDF chain (:class:`cell_injection.sensing.pvdf.SensorChain`);
+4. gives the supervisor the measured force, and executes its commands on the stage at once
+   (a move the stage refuses is answered as rejected, as the stage node does).
+
+The run returns every signal as arrays (:class:`SimulatedInjection`) and can write the same MCAP
+log the supervisor node writes: topics ``/needle_state``, ``/injection_force`` and
+``/supervisor_status`` with the interface types (as dicts), and the parameters of every part as
+metadata (``cell``, ``needle``, ``rate_law``, ``sensor``, ``stage``, ``supervisor``,
+``simulation``).  Faults for the reliability tests: the force signal can stop at a given time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..validation import finite, positive
+from .parameters import SupervisorParameters
+from .state_machine import InjectionSupervisor, MoveCommand, Phase, StopCommand
+
+NEEDLE_TOPIC, FORCE_TOPIC, STATUS_TOPIC = "/needle_state", "/injection_force", "/supervisor_status"
+NEEDLE_TYPE = "cell_injection_msgs/msg/NeedleState"
+FORCE_TYPE = "cell_injection_msgs/msg/InjectionForce"
+STATUS_TYPE = "cell_injection_msgs/msg/SupervisorStatus"
+
+#: start of the simulated clock in the log (2023-11-14T22:13:20Z), so stamps look like ROS time
+EPOCH_NS = 1_700_000_000_000_000_000
+
+
+@dataclass(frozen=True)
+class SimulatedInjection:
+    """Every signal of one simulated injection, one entry per step (SI units)."""
+
+    time_s: np.ndarray
+    tip_z_m: np.ndarray              # encoder reading (what the supervisor and the log see)
+    true_tip_z_m: np.ndarray
+    velocity_m_s: np.ndarray         # z component (negative while piercing)
+    acceleration_m_s2: np.ndarray
+    motion: np.ndarray
+    true_force_N: np.ndarray
+    force_N: np.ndarray              # calibrated sensor output
+    voltage_V: np.ndarray            # raw amplifier output
+    filtered_voltage_V: np.ndarray
+    deformation_m: np.ndarray
+    c1_Pa: np.ndarray
+    max_stress_Pa: np.ndarray
+    in_contact: np.ndarray
+    punctured: np.ndarray
+    force_delivered: np.ndarray      # False where the force sample was lost (fault injection)
+    phase: np.ndarray                # supervisor phase after the step
+    transitions: tuple
+    events: tuple
+    status: object                   # final SupervisorStatus
+    metadata: dict
+    log_path: Optional[str] = None
+    timed_out: bool = False
+
+    @property
+    def final_phase(self) -> Phase:
+        return self.status.phase
+
+    @property
+    def true_contact_index(self) -> Optional[int]:
+        idx = np.flatnonzero(self.in_contact)
+        return int(idx[0]) if idx.size else None
+
+    @property
+    def true_puncture_index(self) -> Optional[int]:
+        """First step at which the membrane is broken."""
+        idx = np.flatnonzero(self.punctured)
+        return int(idx[0]) if idx.size else None
+
+    @property
+    def true_puncture_deformation_m(self) -> float:
+        """Deformation at the last step before the membrane broke (NaN if it never did)."""
+        i = self.true_puncture_index
+        return float(self.deformation_m[i - 1]) if i else math.nan
+
+    @property
+    def true_puncture_force_N(self) -> float:
+        i = self.true_puncture_index
+        return float(self.true_force_N[i - 1]) if i else math.nan
+
+    def transition_time_s(self, phase: Phase) -> float:
+        for tr in self.transitions:
+            if tr.to_phase is phase:
+                return tr.time_s
+        return math.nan
+
+
+@dataclass
+class _Recorder:
+    """Accumulates per-step values and, optionally, writes the MCAP log."""
+
+    writer: object = None
+    rows: dict = field(default_factory=lambda: {k: [] for k in _COLUMNS})
+
+    def add(self, **values):
+        for k, v in values.items():
+            self.rows[k].append(v)
+
+
+_COLUMNS = ("time_s", "tip_z_m", "true_tip_z_m", "velocity_m_s", "acceleration_m_s2", "motion",
+            "true_force_N", "force_N", "voltage_V", "filtered_voltage_V", "deformation_m", "c1_Pa",
+            "max_stress_Pa", "in_contact", "punctured", "force_delivered", "phase")
+
+
+def _stamp(t_ns: int) -> dict:
+    return {"sec": t_ns // 1_000_000_000, "nanosec": t_ns % 1_000_000_000}
+
+
+def needle_state_dict(t_ns: int, sample) -> dict:
+    """A NeedleState (msg_defs/msg/NeedleState.msg) as a dict, from a motion.StageSample."""
+    (x, y, z), (vx, vy, vz), (ax, ay, az) = (sample.position_m, sample.velocity_m_s,
+                                             sample.acceleration_m_s2)
+    return {"header": {"stamp": _stamp(t_ns), "frame_id": "stage"},
+            "position_m": {"x": x, "y": y, "z": z},
+            "velocity_m_s": {"x": vx, "y": vy, "z": vz},
+            "acceleration_m_s2": {"x": ax, "y": ay, "z": az},
+            "motion": int(sample.motion), "move_id": int(sample.move_id)}
+
+
+def injection_force_dict(t_ns: int, response, reading) -> dict:
+    """An InjectionForce (msg_defs/msg/InjectionForce.msg) as a dict."""
+    return {"header": {"stamp": _stamp(t_ns), "frame_id": "needle"},
+            "force_n": reading.force_N, "voltage_v": reading.raw_voltage_V,
+            "filtered_voltage_v": reading.filtered_voltage_V,
+            "true_force_n": response.true_force_N, "deformation_m": response.deformation_m,
+            "c1_pa": response.c1_Pa, "max_stress_pa": response.max_stress_Pa,
+            "in_contact": bool(response.in_contact), "punctured": bool(response.punctured)}
+
+
+def supervisor_status_dict(t_ns: int, status) -> dict:
+    """A SupervisorStatus (msg_defs/msg/SupervisorStatus.msg) as a dict."""
+    return {"header": {"stamp": _stamp(t_ns), "frame_id": "stage"},
+            "phase": int(status.phase), "phase_name": status.phase_name, "reason": status.reason,
+            "contact_position_m": float(status.contact_position_m),
+            "puncture_position_m": float(status.puncture_position_m),
+            "puncture_force_n": float(status.puncture_force_N),
+            "peak_force_n": float(status.peak_force_N)}
+
+
+def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] = None,
+                       acceleration_mm_s2: Optional[float] = None, supervisor=None,
+                       sensor=None, stage_limits=None, cell_top_z_m: float = 0.0,
+                       start_z_m: float = 0.6e-3, critical_stress_Pa: Optional[float] = None,
+                       seed: int = 0, rate_hz: float = 1000.0, max_duration_s: float = 30.0,
+                       status_period_s: float = 0.1, tail_s: float = 0.05,
+                       force_dropout_s: Optional[float] = None, log_path=None,
+                       extra_metadata: Optional[dict] = None) -> SimulatedInjection:
+    """Run one injection in simulated time.
+
+    - ``model``: a :class:`cell_injection.mechanics.CellModel` (default: the zebrafish preset);
+      ``cell``: a ready ``SimulatedCell`` instead (then ``model`` and ``critical_stress_Pa`` are
+      not used).
+    - ``velocity_mm_s`` / ``acceleration_mm_s2``: the pierce (the paper's two modes; give at most
+      one; default: the supervisor parameters' mode).
+    - ``supervisor``: a SupervisorParameters or a dict of overrides; ``expected_cell_top_z_m``
+      defaults to ``cell_top_z_m``.
+    - ``sensor``: a SensorParameters (its seed is replaced by ``seed``); ``stage_limits``: a
+      motion.StageLimits.
+    - ``force_dropout_s``: from this time on no force sample reaches the supervisor (fault).
+    - ``log_path``: write the MCAP log there.
+    """
+    from ..motion import MoveRejected, StageSimulator
+    from ..sensing import SensorChain, SensorParameters
+
+    dt = 1.0 / positive("rate_hz", rate_hz, "Hz")
+    positive("max_duration_s", max_duration_s, "s")
+    positive("status_period_s", status_period_s, "s")
+    cell_top_z_m = finite("cell_top_z_m", cell_top_z_m, "m")
+    start_z_m = finite("start_z_m", start_z_m, "m")
+    if start_z_m <= cell_top_z_m:
+        raise ParameterError("start_z_m", start_z_m, "m",
+                             f"the needle must start above the cell top cell_top_z_m = {cell_top_z_m:g} m")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ParameterError("seed", seed, "", "must be a non-negative integer")
+    if force_dropout_s is not None:
+        force_dropout_s = finite("force_dropout_s", force_dropout_s, "s")
+
+    # --- the supervisor's parameters -----------------------------------------------------
+    if supervisor is None:
+        supervisor = {}
+    if isinstance(supervisor, SupervisorParameters):
+        sup_params = supervisor
+    else:
+        overrides = dict(supervisor)
+        overrides.setdefault("expected_cell_top_z_m", cell_top_z_m)
+        sup_params = SupervisorParameters(**overrides)
+    if velocity_mm_s is not None and acceleration_mm_s2 is not None:
+        raise ParameterError("acceleration_mm_s2", acceleration_mm_s2, "mm/s^2",
+                             "give either velocity_mm_s or acceleration_mm_s2, not both")
+    if velocity_mm_s is not None:
+        sup_params = sup_params.replace(pierce_mode="velocity",
+                                        pierce_velocity_m_s=positive("velocity_mm_s", velocity_mm_s, "mm/s") * 1e-3)
+    if acceleration_mm_s2 is not None:
+        a = positive("acceleration_mm_s2", acceleration_mm_s2, "mm/s^2") * 1e-3
+        sup_params = sup_params.replace(pierce_mode="acceleration", pierce_acceleration_m_s2=a)
+
+    # --- the parts --------------------------------------------------------------------------
+    if cell is None:
+        from ..sensing.cell_contact import SimulatedCell
+        if model is None:
+            from ..mechanics import CellModel
+            model = CellModel.preset("zebrafish")
+        kw = {} if critical_stress_Pa is None else {"critical_stress_Pa": critical_stress_Pa}
+        cell = SimulatedCell(model, cell_top_z_m=cell_top_z_m, **kw)
+    sensor = SensorParameters() if sensor is None else sensor
+    if not isinstance(sensor, SensorParameters):
+        raise ParameterError("sensor", sensor, "", "must be a SensorParameters")
+    sensor = _with_seed(sensor, int(seed), 1.0 / dt)
+    chain = SensorChain(sensor)
+    stage = StageSimulator(stage_limits, position_m=(0.0, 0.0, start_z_m))
+    sm = InjectionSupervisor(sup_params)
+
+    metadata = _metadata(cell, sensor, stage, sup_params, dict(
+        rate_hz=1.0 / dt, seed=int(seed), start_z_m=start_z_m, cell_top_z_m=cell_top_z_m,
+        force_dropout_s=force_dropout_s if force_dropout_s is not None else "none",
+        runner="cell_injection.supervision.simulate"))
+    if extra_metadata:
+        metadata.update(extra_metadata)
+
+    writer = None
+    if log_path is not None:
+        from ..recording.writer import McapLogWriter
+        writer = McapLogWriter(Path(log_path), metadata)
+    rec = _Recorder(writer)
+
+    # --- the loop ---------------------------------------------------------------------------
+    active_plan_id = {}          # supervisor move id -> stage plan id
+    stage_move = None            # (supervisor move id, stage plan id) being executed
+    n_steps = int(math.ceil(max_duration_s / dt))
+    next_status_s = 0.0
+    end_s = None
+    timed_out = True
+
+    def execute(cmds, t):
+        nonlocal stage_move
+        while cmds:
+            cmd = cmds.pop(0)
+            if isinstance(cmd, StopCommand):
+                stage.stop()
+                stage_move = None
+            elif isinstance(cmd, MoveCommand):
+                try:
+                    plan = stage.start_move(cmd.target_m, int(cmd.profile), cmd.velocity_m_s,
+                                            cmd.acceleration_m_s2, cmd.stop_at_target)
+                except MoveRejected as exc:
+                    cmds = sm.on_move_rejected(t, cmd.move_id, str(exc)) + cmds
+                    continue
+                stage_move = (cmd.move_id, plan.move_id)
+                active_plan_id[cmd.move_id] = plan.move_id
+                cmds = sm.on_move_accepted(t, cmd.move_id) + cmds
+
+    n_transitions = 0
+    try:
+        sample = stage.sample()
+        sm.on_needle_state(0.0, sample.position_m[2], sample.velocity_m_s[2],
+                           sample.acceleration_m_s2[2], x_m=sample.position_m[0],
+                           y_m=sample.position_m[1])
+        execute(sm.start(0.0), 0.0)
+        for k in range(1, n_steps + 1):
+            sample = stage.step(dt)
+            t = sample.time_s
+            t_ns = EPOCH_NS + int(round(t * 1e9))
+            cmds = sm.on_needle_state(t, sample.position_m[2], sample.velocity_m_s[2],
+                                      sample.acceleration_m_s2[2], x_m=sample.position_m[0],
+                                      y_m=sample.position_m[1])
+            # a finished move: the stage is at rest at the end of the plan the supervisor asked for
+            if stage_move is not None and not stage.moving:
+                move_id, _ = stage_move
+                stage_move = None
+                cmds += sm.on_move_finished(t, move_id, True, "target reached")
+            # the cell is pressed along -z: injection speed and acceleration are -vz, -az
+            vz, az = sample.velocity_m_s[2], sample.acceleration_m_s2[2]
+            response = cell.step(sample.true_position_m[2], -vz, -az)
+            reading = chain.step(response.true_force_N)
+            delivered = force_dropout_s is None or t < force_dropout_s
+            if delivered:
+                cmds += sm.on_force(t, reading.force_N)
+            else:
+                cmds += sm.tick(t)
+            execute(cmds, t)
+
+            if writer is not None:
+                writer.write(NEEDLE_TOPIC, NEEDLE_TYPE, needle_state_dict(t_ns, sample), t_ns)
+                if delivered:
+                    writer.write(FORCE_TOPIC, FORCE_TYPE, injection_force_dict(t_ns, response, reading), t_ns)
+                if len(sm.transitions) != n_transitions or t >= next_status_s:
+                    writer.write(STATUS_TOPIC, STATUS_TYPE, supervisor_status_dict(t_ns, sm.status()), t_ns)
+                    next_status_s = t + status_period_s
+            n_transitions = len(sm.transitions)
+            rec.add(time_s=t, tip_z_m=sample.position_m[2], true_tip_z_m=sample.true_position_m[2],
+                    velocity_m_s=vz, acceleration_m_s2=az, motion=int(sample.motion),
+                    true_force_N=response.true_force_N, force_N=reading.force_N,
+                    voltage_V=reading.raw_voltage_V, filtered_voltage_V=reading.filtered_voltage_V,
+                    deformation_m=response.deformation_m, c1_Pa=response.c1_Pa,
+                    max_stress_Pa=response.max_stress_Pa, in_contact=bool(response.in_contact),
+                    punctured=bool(response.punctured), force_delivered=delivered,
+                    phase=int(sm.phase))
+            # the run ends once the supervisor is done (or aborted) and the stage is at rest
+            if sm.finished and not stage.moving:
+                if end_s is None:
+                    end_s = t
+                if t - end_s >= tail_s:
+                    timed_out = False
+                    break
+            else:
+                end_s = None
+    finally:
+        if writer is not None:
+            if not sm.finished:
+                t_ns = EPOCH_NS + int(round(stage.time_s * 1e9))
+                writer.write(STATUS_TOPIC, STATUS_TYPE, supervisor_status_dict(t_ns, sm.status()), t_ns)
+            writer.close()
+
+    arrays = {k: np.asarray(v) for k, v in rec.rows.items()}
+    return SimulatedInjection(**arrays, transitions=tuple(sm.transitions), events=tuple(sm.events),
+                              status=sm.status(), metadata=metadata,
+                              log_path=str(log_path) if log_path is not None else None,
+                              timed_out=timed_out)
+
+
+def _with_seed(sensor, seed: int, rate_hz: float):
+    from dataclasses import replace
+
+    if abs(sensor.sample_rate_Hz - rate_hz) > 1e-9 * rate_hz:
+        raise ParameterError("sensor.sample_rate_Hz", sensor.sample_rate_Hz, "Hz",
+                             f"must equal the simulation rate rate_hz = {rate_hz:g} Hz")
+    return replace(sensor, seed=seed)
+
+
+def _metadata(cell, sensor, stage, sup_params, simulation) -> dict:
+    """The parameters of every part, as the log's metadata records."""
+    describe = getattr(cell, "describe", None)
+    cell_params = dict(describe()) if callable(describe) else {}
+    model = getattr(cell, "model", None)
+    model_params = dict(model.describe()) if model is not None and hasattr(model, "describe") else {}
+    merged = {**model_params, **cell_params}
+    needle_keys = ("tip_radius_m",)
+    rate_keys = ("rate_law", "k0", "k1", "k2", "g0", "g1", "g2", "c1_Pa")
+    lim = stage.limits
+    return {
+        "cell": {k: v for k, v in merged.items() if k not in needle_keys + rate_keys},
+        "needle": {k: merged[k] for k in needle_keys if k in merged},
+        "rate_law": {k: merged[k] for k in rate_keys if k in merged},
+        "sensor": sensor.as_dict(),
+        "stage": {"travel_lower_m": list(lim.lower_m), "travel_upper_m": list(lim.upper_m),
+                  "max_velocity_m_s": lim.max_velocity_m_s,
+                  "max_acceleration_m_s2": lim.max_acceleration_m_s2,
+                  "encoder_resolution_m": lim.encoder_resolution_m},
+        "supervisor": sup_params.as_dict(),
+        "simulation": simulation,
+    }
