@@ -60,7 +60,8 @@ class FakeCell:
 
     def step(self, tip_z_m, velocity_m_s, acceleration_m_s2):
         d = self.cell_top_z_m - tip_z_m
-        v, a = abs(velocity_m_s), max(acceleration_m_s2, 0.0)
+        # rate law at the injection speed; a retracting needle (v < 0) unloads, it does not stiffen
+        v, a = max(velocity_m_s, 0.0), max(acceleration_m_s2, 0.0)
         c1 = self.model.c1_Pa(v, a)
         if d <= 0:
             return FakeResponse(0.0, 0.0, c1, 0.0, False, self.punctured)

@@ -255,6 +255,8 @@ def test_acceleration_mode_sends_a_constant_acceleration_pierce():
     pierce = rig.to_contact()
     assert pierce.profile is MoveProfile.CONSTANT_ACCELERATION
     assert pierce.acceleration_m_s2 == 3e-3
+    assert pierce.velocity_m_s == rig.sm.p.pierce_max_velocity_m_s
+    assert not pierce.stop_at_target      # no braking half-way: accelerated all the way
     rig.accept([pierce])
     assert rig.sm.phase is Phase.PIERCE and "acceleration" in rig.sm.reason
 

@@ -143,10 +143,17 @@ def injection_force_dict(t_ns: int, response, reading) -> dict:
             "in_contact": bool(response.in_contact), "punctured": bool(response.punctured)}
 
 
-def supervisor_status_dict(t_ns: int, status) -> dict:
-    """A SupervisorStatus (msg_defs/msg/SupervisorStatus.msg) as a dict."""
+def supervisor_status_dict(t_ns: int, status, transition=None) -> dict:
+    """A SupervisorStatus (msg_defs/msg/SupervisorStatus.msg) as a dict.
+
+    With ``transition``, the phase and reason are that transition's (one status per phase
+    change, also when several happen within one step).
+    """
+    phase, reason = status.phase, status.reason
+    if transition is not None:
+        phase, reason = transition.to_phase, transition.reason
     return {"header": {"stamp": _stamp(t_ns), "frame_id": "stage"},
-            "phase": int(status.phase), "phase_name": status.phase_name, "reason": status.reason,
+            "phase": int(phase), "phase_name": phase.label, "reason": reason,
             "contact_position_m": float(status.contact_position_m),
             "puncture_position_m": float(status.puncture_position_m),
             "puncture_force_n": float(status.puncture_force_N),
@@ -299,8 +306,12 @@ def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] 
                 writer.write(NEEDLE_TOPIC, NEEDLE_TYPE, needle_state_dict(t_ns, sample), t_ns)
                 if delivered:
                     writer.write(FORCE_TOPIC, FORCE_TYPE, injection_force_dict(t_ns, response, reading), t_ns)
-                if len(sm.transitions) != n_transitions or t >= next_status_s:
-                    writer.write(STATUS_TOPIC, STATUS_TYPE, supervisor_status_dict(t_ns, sm.status()), t_ns)
+                status = sm.status()
+                for tr in sm.transitions[n_transitions:]:
+                    writer.write(STATUS_TOPIC, STATUS_TYPE, supervisor_status_dict(t_ns, status, tr), t_ns)
+                    next_status_s = t + status_period_s
+                if t >= next_status_s:
+                    writer.write(STATUS_TOPIC, STATUS_TYPE, supervisor_status_dict(t_ns, status), t_ns)
                     next_status_s = t + status_period_s
             n_transitions = len(sm.transitions)
             rec.add(time_s=t, tip_z_m=sample.position_m[2], true_tip_z_m=sample.true_position_m[2],

@@ -419,8 +419,11 @@ class InjectionSupervisor:
             move = self._move(t, "pierce", MoveProfile.CONSTANT_VELOCITY, target,
                               self.p.pierce_velocity_m_s, self.p.pierce_ramp_acceleration_m_s2)
         else:
+            # no braking towards the target: the stage would brake at the commanded acceleration
+            # over the second half of the path, and the pierce would not be accelerated any more
             move = self._move(t, "pierce", MoveProfile.CONSTANT_ACCELERATION, target,
-                              self.p.pierce_velocity_m_s, self.p.pierce_acceleration_m_s2)
+                              self.p.pierce_max_velocity_m_s, self.p.pierce_acceleration_m_s2,
+                              stop_at_target=False)
         return [move]
 
     def _pierce_force(self, t: float, f: float) -> List[Command]:

@@ -1,0 +1,188 @@
+"""Full injections in simulated time: stage + cell + PVDF chain + supervisor, and the MCAP log."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from cell_injection.errors import ParameterError
+from cell_injection.sensing import SensorParameters
+from cell_injection.supervision.parameters import SupervisorParameters
+from cell_injection.supervision.simulate import simulate_injection
+from cell_injection.supervision.state_machine import Phase
+
+from supervision_fakes import FakeCell
+
+SENSOR = SensorParameters()
+DEFAULTS = SupervisorParameters()
+
+
+def make_cell():
+    """The cell under the needle (see supervision_fakes for why a stand-in is used here)."""
+    return FakeCell()
+
+
+@pytest.fixture(scope="module")
+def run_1mm_s():
+    return simulate_injection(cell=make_cell(), velocity_mm_s=1.0, seed=1)
+
+
+@pytest.fixture(scope="module")
+def run_2mm_s():
+    return simulate_injection(cell=make_cell(), velocity_mm_s=2.0, seed=1)
+
+
+def contact_bound_m(run, model, v_slow):
+    """How far below the true contact the supervisor may place it, from the model and the sensor.
+
+    The force must first exceed the threshold (k sigma of the estimated noise, at least the floor)
+    plus a few noise deviations; the 20 Hz filter then delays it by its group delay.
+    """
+    sigma = run.status.noise_force_N
+    need = max(DEFAULTS.contact_k_sigma * sigma, DEFAULTS.contact_force_floor_N) + 4 * sigma
+    lo, hi = 0.0, 200e-6
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if model.force_N(mid, v_slow) < need else (lo, mid)
+    return hi + v_slow * (SENSOR.lowpass_delay_s() + 0.01)
+
+
+def test_full_injection_at_1mm_s_reaches_done(run_1mm_s):
+    r = run_1mm_s
+    assert r.final_phase is Phase.DONE and not r.timed_out
+    assert [tr.to_phase for tr in r.transitions] == [
+        Phase.APPROACH, Phase.CONTACT, Phase.PIERCE, Phase.PUNCTURED, Phase.RETRACT, Phase.DONE]
+    # the needle is back at the retract height, at rest
+    assert r.tip_z_m[-1] == pytest.approx(DEFAULTS.retract_height_m, abs=1e-6)
+    assert r.velocity_m_s[-1] == 0.0
+
+
+def test_contact_is_detected_just_below_the_true_contact(run_1mm_s):
+    r = run_1mm_s
+    i = r.true_contact_index
+    true_z = 0.0                       # cell top
+    assert r.time_s[i] < r.transition_time_s(Phase.CONTACT)
+    z = r.status.contact_position_m
+    bound = contact_bound_m(r, make_cell().model, DEFAULTS.slow_approach_velocity_m_s)
+    assert true_z - bound <= z < true_z
+    # and small against the puncture deformation
+    assert true_z - z < 0.2 * r.true_puncture_deformation_m
+
+
+def test_puncture_is_detected_after_the_true_breakage(run_1mm_s):
+    r = run_1mm_s
+    i = r.true_puncture_index
+    assert i is not None
+    t_true, t_seen = r.time_s[i], r.transition_time_s(Phase.PUNCTURED)
+    assert t_true < t_seen < t_true + 5 * SENSOR.lowpass_delay_s() + 0.02
+    # the reported puncture (the force peak) is at the breakage, late by the filter lag at most
+    d_seen = r.status.contact_position_m - r.status.puncture_position_m
+    d_true = r.true_puncture_deformation_m
+    lag_m = 1e-3 * (SENSOR.lowpass_delay_s() + 0.01)
+    contact_err = -r.status.contact_position_m
+    assert d_true - contact_err - 2e-6 <= d_seen <= d_true + lag_m
+    assert r.status.puncture_force_N == pytest.approx(r.true_puncture_force_N, rel=0.15)
+
+
+def test_pierce_runs_at_the_commanded_velocity(run_1mm_s):
+    r = run_1mm_s
+    pierce = r.phase == int(Phase.PIERCE)
+    v = -r.velocity_m_s[pierce]
+    # after the short ramp from the slow approach, the pierce cruises at 1 mm/s
+    assert np.median(v) == pytest.approx(1e-3, rel=1e-9)
+    assert np.all(v <= 1e-3 * (1 + 1e-9))
+
+
+def test_a_faster_pierce_breaks_at_a_smaller_deformation(run_1mm_s, run_2mm_s):
+    assert run_2mm_s.final_phase is Phase.DONE
+    assert run_2mm_s.true_puncture_deformation_m < 0.8 * run_1mm_s.true_puncture_deformation_m
+    seen = [r.status.contact_position_m - r.status.puncture_position_m for r in (run_1mm_s, run_2mm_s)]
+    assert seen[1] < seen[0]
+
+
+def test_constant_acceleration_pierce():
+    r = simulate_injection(cell=make_cell(), acceleration_mm_s2=5.0, seed=2)
+    assert r.final_phase is Phase.DONE
+    pierce = r.phase == int(Phase.PIERCE)
+    a = -r.acceleration_m_s2[pierce]
+    assert np.median(a) == pytest.approx(5e-3, rel=1e-9)
+    v = -r.velocity_m_s[pierce]
+    assert np.all(np.diff(v) > 0)         # speeding up all through the pierce
+
+
+def test_same_seed_same_run_other_seed_other_noise():
+    a = simulate_injection(cell=make_cell(), velocity_mm_s=1.0, seed=5, max_duration_s=2.0)
+    b = simulate_injection(cell=make_cell(), velocity_mm_s=1.0, seed=5, max_duration_s=2.0)
+    c = simulate_injection(cell=make_cell(), velocity_mm_s=1.0, seed=6, max_duration_s=2.0)
+    assert np.array_equal(a.force_N, b.force_N) and np.array_equal(a.phase, b.phase)
+    n = min(len(a.force_N), len(c.force_N))
+    assert not np.array_equal(a.force_N[:n], c.force_N[:n])
+
+
+def test_abort_on_force_timeout_retracts():
+    base = simulate_injection(cell=make_cell(), velocity_mm_s=1.0, seed=1)
+    t_drop = base.transition_time_s(Phase.CONTACT) + 0.05     # mid-pierce
+    r = simulate_injection(cell=make_cell(), velocity_mm_s=1.0, seed=1, force_dropout_s=t_drop)
+    assert r.final_phase is Phase.ABORTED and "timeout" in r.status.reason
+    t_abort = r.transition_time_s(Phase.ABORTED)
+    assert t_abort == pytest.approx(t_drop + DEFAULTS.force_timeout_s, abs=2e-3)
+    assert r.tip_z_m[-1] == pytest.approx(DEFAULTS.retract_height_m, abs=1e-6)
+    # stopped within the timeout's travel plus the braking distance
+    deepest = r.tip_z_m.min()
+    z_drop = r.tip_z_m[np.searchsorted(r.time_s, t_drop)]
+    assert z_drop - deepest <= 1e-3 * (DEFAULTS.force_timeout_s + 2e-3) + (1e-3) ** 2 / (2 * 5e-2) + 1e-6
+
+
+def test_abort_on_force_above_the_safety_limit_before_puncture():
+    limit = 0.2e-3          # half the puncture force of this cell at 1 mm/s
+    r = simulate_injection(cell=make_cell(), velocity_mm_s=1.0, seed=1,
+                           supervisor={"max_force_N": limit})
+    assert r.final_phase is Phase.ABORTED and "safety limit" in r.status.reason
+    assert not r.punctured.any()
+    i = np.searchsorted(r.time_s, r.transition_time_s(Phase.ABORTED))
+    assert r.force_N[i] > limit and np.all(r.force_N[:i] <= limit)
+    # the true force overshoots the limit only by the filter lag and the braking distance
+    assert r.true_force_N.max() < 1.5 * limit
+    assert r.tip_z_m[-1] == pytest.approx(DEFAULTS.retract_height_m, abs=1e-6)
+
+
+def test_abort_when_the_stage_rejects_the_pierce():
+    r = simulate_injection(cell=make_cell(), velocity_mm_s=10.0, seed=1)   # stage max: 5 mm/s
+    assert r.final_phase is Phase.ABORTED
+    assert "rejected" in r.status.reason and "velocity_m_s" in r.status.reason
+    assert not r.punctured.any()
+    assert r.tip_z_m[-1] == pytest.approx(DEFAULTS.retract_height_m, abs=1e-6)
+
+
+def test_bad_arguments_are_parameter_errors():
+    with pytest.raises(ParameterError, match="start_z_m"):
+        simulate_injection(cell=make_cell(), start_z_m=-1e-3)
+    with pytest.raises(ParameterError, match="acceleration_mm_s2"):
+        simulate_injection(cell=make_cell(), velocity_mm_s=1.0, acceleration_mm_s2=1.0)
+    with pytest.raises(ParameterError, match="velocity_mm_s"):
+        simulate_injection(cell=make_cell(), velocity_mm_s=-1.0)
+
+
+def test_mcap_log_matches_the_run(tmp_path):
+    pytest.importorskip("mcap_ros2")
+    from cell_injection.recording.reader import read_log
+
+    path = tmp_path / "sim.mcap"
+    r = simulate_injection(cell=make_cell(), velocity_mm_s=1.0, seed=3, log_path=path)
+    log = read_log(path)
+    assert not log.recovered
+    assert len(log.needle) == len(r.time_s) and len(log.force) == len(r.time_s)
+    assert np.array_equal(log.needle.z_m, r.tip_z_m)
+    assert np.array_equal(log.force.force_N, r.force_N)
+    assert np.array_equal(log.force.true_force_N, r.true_force_N)
+    assert log.force.punctured.any() and log.force.in_contact.any()
+    phases = list(log.status.phase_name)
+    for name in ("approach", "contact", "pierce", "punctured", "retract", "done"):
+        assert name in phases
+    assert log.status.phase[-1] == int(Phase.DONE)
+    for record in ("cell", "rate_law", "sensor", "stage", "supervisor", "simulation"):
+        assert record in log.metadata
+    assert json.loads(log.metadata["supervisor"]["pierce_velocity_m_s"]) == pytest.approx(1e-3)
+    assert json.loads(log.metadata["sensor"]["seed"]) == 3
+    assert json.loads(log.metadata["sensor"]["sensitivity_N_per_V"]) == SENSOR.sensitivity_N_per_V
