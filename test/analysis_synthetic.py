@@ -96,7 +96,7 @@ def make_run(*, velocity_mm_s=None, acceleration_mm_s2=None, law=ZEBRAFISH, seed
 
 
 SPEEDS_MM_S = (0.2, 0.5, 0.8, 1.1, 1.4, 1.7, 2.0)
-ACCELERATIONS_MM_S2 = (0.5, 1.0, 2.0, 4.0, 8.0)
+ACCELERATIONS_MM_S2 = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 12.0)
 
 
 def make_campaign(*, seed=1, noise_std_V=1e-3, speeds=SPEEDS_MM_S, accelerations=ACCELERATIONS_MM_S2, **kw):
@@ -113,3 +113,55 @@ def identifiable_truth(law=ZEBRAFISH):
     e0 = law.g0 + 1.0 / law.g1
     return ({"k0": law.k0 * e0, "k1": law.k1 * e0, "k2": law.k2 * e0},
             {"g0": law.g0 / e0, "g1": law.g1 * e0, "g2": law.g2 * e0})
+
+
+T0_NS = 1_800_000_000_000_000_000
+
+
+def _header(t_ns, frame):
+    return {"stamp": {"sec": int(t_ns // 1_000_000_000), "nanosec": int(t_ns % 1_000_000_000)}, "frame_id": frame}
+
+
+def write_mcap(run, path, *, needle=True, force=True, status=True, metadata=True, stamps_s=None):
+    """The run as a supervisor log (the three topics, metadata records), for the loader tests."""
+    from cell_injection.recording.writer import McapLogWriter
+
+    t = run.time_s if stamps_s is None else np.asarray(stamps_s)
+    ns = T0_NS + np.round(t * 1e9).astype(np.int64)
+    tf = run.truth.get("true_force_N", np.zeros_like(t))
+    dm = run.truth.get("deformation_m", np.zeros_like(t))
+    c1 = run.truth.get("c1_Pa", np.zeros_like(t))
+    meta = dict(run.metadata) if metadata else None
+    with McapLogWriter(path, meta) as w:
+        for i in range(t.size):
+            s = int(ns[i])
+            if needle:
+                w.write("/needle_state", "cell_injection_msgs/msg/NeedleState", {
+                    "header": _header(s, "stage"),
+                    "position_m": {"x": 0.0, "y": 0.0, "z": float(run.tip_z_m[i])},
+                    "velocity_m_s": {"x": 0.0, "y": 0.0, "z": float(run.velocity_m_s[i])},
+                    "acceleration_m_s2": {"x": 0.0, "y": 0.0, "z": float(run.acceleration_m_s2[i])},
+                    "motion": 1, "move_id": 1}, s)
+            if force:
+                w.write("/injection_force", "cell_injection_msgs/msg/InjectionForce", {
+                    "header": _header(s, "needle"), "force_n": float(run.force_N[i]),
+                    "voltage_v": 0.0, "filtered_voltage_v": 0.0, "true_force_n": float(tf[i]),
+                    "deformation_m": float(dm[i]), "c1_pa": float(c1[i]), "max_stress_pa": 0.0,
+                    "in_contact": bool(dm[i] > 0), "punctured": False}, s)
+            if status and i % 50 == 0:
+                w.write("/supervisor_status", "cell_injection_msgs/msg/SupervisorStatus", {
+                    "header": _header(s, "stage"), "phase": 3, "phase_name": "pierce", "reason": "",
+                    "contact_position_m": float("nan"), "puncture_position_m": float("nan"),
+                    "puncture_force_n": float("nan"), "peak_force_n": 0.0}, s)
+    return path
+
+
+def write_csv(run, path, *, time_unit=("time_s", 1.0), position=("position_um", 1e6), force=("force_mN", 1e3),
+              comments=()):
+    with open(path, "w") as fh:
+        for c in comments:
+            fh.write(f"# {c}\n")
+        fh.write(f"{time_unit[0]},{position[0]},{force[0]}\n")
+        for ti, zi, fi in zip(run.time_s, run.tip_z_m, run.force_N):
+            fh.write(f"{float(ti * time_unit[1])!r},{float(zi * position[1])!r},{float(fi * force[1])!r}\n")
+    return path

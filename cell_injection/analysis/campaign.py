@@ -87,6 +87,7 @@ def analyze(loaders, options: Optional[AnalysisOptions] = None, *, curves: Optio
         e = RunEntry(str(source))
         entries.append(e)
         t0 = time.perf_counter()
+        run = None
         try:
             run = load()
             e.read_time_s = time.perf_counter() - t0
@@ -105,6 +106,9 @@ def analyze(loaders, options: Optional[AnalysisOptions] = None, *, curves: Optio
                       progress)
         except (RunError, ParameterError) as exc:
             e.error = str(exc) if e.source in str(exc) else f"{e.source}: {exc}"
+            if run is not None:
+                e.run = run
+                e.error += "".join(f" ({w})" for w in run.warnings if w.startswith("log incomplete"))
             _progress(f"[{i}/{n}] {e.error}", progress)
         except Exception as exc:                      # noqa: BLE001 (one bad file never stops the campaign)
             e.error = f"{e.source}: cannot be analysed ({type(exc).__name__}: {exc})"

@@ -21,6 +21,8 @@ from typing import Optional
 
 import numpy as np
 
+from scipy import signal
+
 from ..sensing.pvdf import SensorChain, SensorParameters, lowpass_delay_s, undo_decay
 from ..validation import positive
 
@@ -56,6 +58,7 @@ class ForwardChain:
         self.spec = spec
         self.warnings = []
         self._lp = None
+        self._fast = None
         if spec.lowpass_cutoff_Hz is None:
             self.warnings.append("low-pass filter unknown (not in the log, no --lowpass-cutoff-hz): "
                                  "its lag is not corrected")
@@ -65,6 +68,7 @@ class ForwardChain:
                                       lowpass_order=int(spec.lowpass_order),
                                       sample_rate_Hz=spec.sample_rate_Hz, seed=0)
             self._lp = SensorChain(params)
+            self._fast = self._fast_filter(params)
         if spec.amplifier_time_constant_s is None:
             self.warnings.append("amplifier time constant unknown (not in the log, no --amplifier-tau-s): "
                                  "the decay of the charge amplifier is not compensated")
@@ -81,10 +85,31 @@ class ForwardChain:
             return 0.0
         return lowpass_delay_s(s.lowpass_cutoff_Hz, int(s.lowpass_order), s.sample_rate_Hz)
 
+    def _fast_filter(self, params):
+        """(b, a) of the same low-pass for scipy.signal.lfilter (the fit calls it thousands of times).
+
+        The sensor documents its low-pass as scipy's Butterworth design; used only if its impulse
+        response matches the chain's own to round-off, else every call goes through the chain.
+        """
+        if params.lowpass_order > 4:
+            return None
+        b, a = signal.butter(int(params.lowpass_order), params.lowpass_cutoff_Hz, btype="low",
+                             fs=params.sample_rate_Hz)
+        e = np.zeros(400)
+        e[0] = 1.0
+        self._lp.reset()
+        ref = self._lp.process(e).force_N
+        mine = signal.lfilter(b, a, e)
+        if np.max(np.abs(mine - ref)) > 1e-12 * np.max(np.abs(ref)):
+            return None
+        return b, a
+
     def lowpass(self, force_N) -> np.ndarray:
         x = np.asarray(force_N, dtype=float)
         if self._lp is None:
             return x.copy()
+        if self._fast is not None:
+            return signal.lfilter(self._fast[0], self._fast[1], x)
         self._lp.reset()
         return self._lp.process(x).force_N
 

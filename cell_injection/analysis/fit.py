@@ -119,19 +119,75 @@ class _Problem:
         out[k_c:] = 0.0
         return out
 
+    def step_column(self, k_c):
+        """Low-passed unit step at sample k_c (a shifted step response: computed once)."""
+        if not hasattr(self, "_step"):
+            self._step = self.chain.lowpass(self.ones)
+        col = np.zeros(self.n)
+        col[k_c:] = self._step[:self.n - k_c]
+        return col
+
     def columns(self, z_b, k_c):
-        step = np.zeros(self.n)
-        step[k_c:] = 1.0
-        return np.column_stack((self.chain.lowpass(self.g(z_b, k_c)), self.chain.lowpass(step), self.ones))
+        return np.column_stack((self.chain.lowpass(self.g(z_b, k_c)), self.step_column(k_c), self.ones))
+
+    def _lsq(self, X):
+        # normal equations of three columns, scaled to unit diagonal (C1 is in Pa, the others in N)
+        G = X.T @ X
+        scale = np.sqrt(np.diag(G))
+        scale[scale == 0] = 1.0
+        try:
+            beta = np.linalg.solve(G / np.outer(scale, scale), (X.T @ self.f) / scale) / scale
+        except np.linalg.LinAlgError:
+            beta = np.linalg.lstsq(X, self.f, rcond=None)[0]
+        r = self.f - X @ beta
+        return float(r @ r), beta, r
 
     def solve(self, z_b, k_c):
         X = self.columns(z_b, k_c)
-        scale = np.linalg.norm(X, axis=0)
-        scale[scale == 0] = 1.0
-        beta, *_ = np.linalg.lstsq(X / scale, self.f, rcond=None)
-        beta = beta / scale
-        r = self.f - X @ beta
-        return float(r @ r), beta, X, r
+        rss, beta, r = self._lsq(X)
+        return rss, beta, X, r
+
+    def scan_k(self, z_b, k_values):
+        """RSS for every candidate puncture sample at fixed z_B, by updating one filtered column.
+
+        Cutting the true force at k instead of k + 1 removes g_k times the impulse response
+        shifted to k (the filter is linear), so the scan costs one filter pass, not one per k.
+        The shape's reference speed only rescales the column, which leaves the RSS unchanged.
+        """
+        ks = sorted(k_values)
+        n = self.n
+        g_full = self.g(z_b, n)
+        h = self.chain.impulse_response(n)
+        g_cut = g_full.copy()
+        g_cut[ks[-1]:] = 0.0
+        y = self.chain.lowpass(g_cut)
+        Y = np.empty((len(ks), n))
+        S = np.zeros((len(ks), n))
+        if not hasattr(self, "_step"):
+            self._step = self.chain.lowpass(self.ones)
+        k = ks[-1]
+        for j in range(len(ks) - 1, -1, -1):
+            while k > ks[j]:
+                k -= 1
+                y[k:] -= g_full[k] * h[:n - k]
+            Y[j] = y
+            S[j, ks[j]:] = self._step[:n - ks[j]]
+        f = self.f
+        # batched normal equations of the three columns (Y_k, S_k, 1) for every k
+        G = np.empty((len(ks), 3, 3))
+        G[:, 0, 0] = np.einsum("ij,ij->i", Y, Y)
+        G[:, 1, 1] = np.einsum("ij,ij->i", S, S)
+        G[:, 2, 2] = n
+        G[:, 0, 1] = G[:, 1, 0] = np.einsum("ij,ij->i", Y, S)
+        G[:, 0, 2] = G[:, 2, 0] = Y.sum(axis=1)
+        G[:, 1, 2] = G[:, 2, 1] = S.sum(axis=1)
+        rhs = np.column_stack((Y @ f, S @ f, np.full(len(ks), f.sum())))
+        d = np.sqrt(np.einsum("kii->ki", G))
+        d[d == 0] = 1.0
+        Gs = G / (d[:, :, None] * d[:, None, :])
+        beta = np.linalg.solve(Gs, (rhs / d)[:, :, None])[:, :, 0] / d
+        rss = float(f @ f) - np.einsum("ij,ij->i", beta, rhs)
+        return dict(zip(ks, rss.tolist()))
 
 
 def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callable] = None,
@@ -141,6 +197,10 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
     t_all = run.time_s
     f_all = chain.undo_decay(run.force_N)
     fs = 1.0 / run.sample_period_s
+    dts = np.diff(t_all)
+    if dts.max() > 1.5 / fs:
+        warnings.append(f"gaps in the force record (largest {dts.max():.4g} s against {1 / fs:.4g} s "
+                        "sampling): the filter model assumes one sample per period")
     lag = chain.delay_s
     ev = events or detect_events(t_all, f_all, source=run.source, lag_s=lag)
 
@@ -164,28 +224,29 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
     hi_k = min(ev.drop_index - i0 + 1, prob.n)
     k_range = range(max(lo_k, 2), max(hi_k, lo_k + 1) + 1)
 
-    def best_zb(k_c, center, span):
-        grid = np.linspace(center - span, center + span, 21)
-        rss = [prob.solve(zb, k_c)[0] for zb in grid]
-        j = int(np.argmin(rss))
-        a, b = grid[max(j - 1, 0)], grid[min(j + 1, grid.size - 1)]
-        res = optimize.minimize_scalar(lambda zb: prob.solve(zb, k_c)[0], bounds=(a, b),
-                                       method="bounded", options={"xatol": 1e-6 * depth0})
-        return float(res.x)
+    def profile(z_b):
+        """Residual minimised over the puncture sample (the scan is one filter pass)."""
+        rss = prob.scan_k(z_b, k_range)
+        k = min(rss, key=rss.get)
+        return rss[k], k
 
-    def best_k(z_b):
-        rss = [prob.solve(z_b, k)[0] for k in k_range]
-        return k_range[int(np.argmin(rss))]
-
-    k_c = min(max(k_peak + 1, k_range.start), k_range.stop - 1)
-    z_b = best_zb(k_c, z_b0, 0.5 * depth0)
-    for _ in range(3):
-        k_new = best_k(z_b)
-        z_new = best_zb(k_new, z_b, 0.05 * depth0)
-        done = k_new == k_c and abs(z_new - z_b) < 1e-5 * depth0
-        k_c, z_b = k_new, z_new
-        if done:
-            break
+    # z_B: coarse grid of the profile, then Brent's method between the neighbours of the best
+    # point; the puncture sample is re-chosen at every z_B (the two trade off: alternating
+    # searches stall in the wrong valley when the onset estimate is poor)
+    grid = np.linspace(z_b0 - 0.5 * depth0, z_b0 + 0.5 * depth0, 25)
+    prof = [profile(zb)[0] for zb in grid]
+    j = int(np.argmin(prof))
+    lo, hi = grid[max(j - 1, 0)], grid[min(j + 1, grid.size - 1)]
+    res = optimize.minimize_scalar(lambda zb: profile(zb)[0], bounds=(lo, hi), method="bounded",
+                                   options={"xatol": 1e-6 * depth0})
+    z_b = float(res.x)
+    k_c = profile(z_b)[1]
+    # final polish of z_B at the chosen puncture sample (smooth in z_B there)
+    res = optimize.minimize_scalar(lambda zb: prob.solve(zb, k_c)[0],
+                                   bounds=(z_b - 0.02 * depth0, z_b + 0.02 * depth0), method="bounded",
+                                   options={"xatol": 1e-7 * depth0})
+    if res.fun <= prob.solve(z_b, k_c)[0]:
+        z_b = float(res.x)
 
     rss, beta, X, r = prob.solve(z_b, k_c)
     c1, f_post, b = (float(x) for x in beta)
@@ -214,7 +275,9 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
         s2 = rss / max(prob.n - float(np.trace(A_inv @ meat1)), 1.0)
         cov_s = s2 * (A_inv @ meat1 @ A_inv)
     else:
+        s2 = s2_out
         cov_s = s2_out * A_inv
+    s2_noise = s2
     cov = cov_s / np.outer(scale, scale)
     se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
 
@@ -227,7 +290,14 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
     f_punct_se = float(math.sqrt(max(grad @ cov[:2, :2] @ grad, 0.0)))
     depth = z_b - float(z[kc1])
     v_c = float(speed[kc1])
-    depth_se = float(math.hypot(se[1], v_c / fs / math.sqrt(12.0)))
+    # the puncture sample is chosen by a scan, so its uncertainty is not in the Jacobian: the
+    # samples whose residual is within one unit of chi-square of the best (the low-passed noise
+    # has about 1 / sum(h^2) correlated samples per independent one) bound it
+    hh = float(h @ h) if chain.has_lowpass else 1.0
+    scan = prob.scan_k(z_b, k_range)
+    near = [k for k, v in scan.items() if (v - scan[k_c]) * hh / max(s2_noise, 1e-300) < 1.0] or [k_c]
+    k_half = 0.5 * (max(near) - min(near))
+    depth_se = float(math.sqrt(se[1] ** 2 + (v_c / fs) ** 2 * (k_half ** 2 + 1.0 / 12.0)))
     in_contact = (z < z_b)
     in_contact[k_c:] = False
     acc = np.abs(run.acceleration_m_s2[sl][in_contact])

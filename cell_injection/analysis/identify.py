@@ -48,9 +48,16 @@ class ParameterFit:
     units: str = ""
     notes: list = field(default_factory=list)
 
+    #: (level -> {name: (lo, hi)}), set by the fit; intervals at other levels than 95 %
+    interval_fn: object = None
+
     @property
     def ok(self) -> bool:
         return self.status == OK
+
+    def interval(self, level: float) -> dict:
+        """Confidence intervals at ``level`` (e.g. 0.997), same construction as ci95."""
+        return self.interval_fn(level)
 
     def as_dict(self) -> dict:
         out = {"status": self.status, "reason": self.reason, "units": self.units,
@@ -59,7 +66,7 @@ class ParameterFit:
         if self.ok:
             out["values"] = {k: float(v) for k, v in self.values.items()}
             out["stderr"] = {k: float(v) for k, v in self.stderr.items()}
-            out["ci95"] = {k: [float(a), float(b)] for k, (a, b) in self.ci95.items()}
+            out["ci95"] = {k: [_num(a), _num(b)] for k, (a, b) in self.ci95.items()}
         return out
 
 
@@ -75,13 +82,21 @@ def _distinct(x, rel=1e-3):
     return int(1 + np.count_nonzero(np.diff(x) > tol))
 
 
+def _quantile(level, scaled, dof):
+    p = 0.5 + 0.5 * level
+    return float(stats.t.ppf(p, dof)) if scaled else float(stats.norm.ppf(p))
+
+
 def _intervals(names, values, cov, chi2, dof):
     scaled = dof > 0 and chi2 / dof > 1.0
     cov = cov * (chi2 / dof) if scaled else cov
-    q = float(stats.t.ppf(0.975, dof)) if scaled else float(stats.norm.ppf(0.975))
     se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    return cov, {n: float(s) for n, s in zip(names, se)}, \
-        {n: (float(v - q * s), float(v + q * s)) for n, v, s in zip(names, values, se)}, scaled
+
+    def fn(level):
+        q = _quantile(level, scaled, dof)
+        return {n: (float(v - q * s), float(v + q * s)) for n, v, s in zip(names, values, se)}
+
+    return cov, {n: float(s) for n, s in zip(names, se)}, fn, scaled
 
 
 def fit_c1v(velocity_mm_s, c1_MPa, stderr_MPa) -> ParameterFit:
@@ -110,8 +125,9 @@ def fit_c1v(velocity_mm_s, c1_MPa, stderr_MPa) -> ParameterFit:
     r = y - X @ beta
     chi2 = float(np.sum(w * r * r))
     dof = v.size - 3
-    cov, se_p, ci, scaled = _intervals(names, beta, cov, chi2, dof)
-    res.status, res.values, res.stderr, res.ci95, res.covariance = OK, dict(zip(names, beta)), se_p, ci, cov
+    cov, se_p, fn, scaled = _intervals(names, beta, cov, chi2, dof)
+    res.status, res.values, res.stderr, res.covariance = OK, dict(zip(names, beta)), se_p, cov
+    res.interval_fn, res.ci95 = fn, fn(0.95)
     res.dof, res.chi2_reduced = dof, (chi2 / dof if dof > 0 else float("nan"))
     if dof == 0:
         res.notes.append("as many runs as parameters: no scatter left to check the per-run errors")
@@ -149,7 +165,15 @@ def epsilon_model(a, g0, g1, g2):
 
 
 def fit_epsilon(acceleration_mm_s2, epsilon, covariance, *, anchor_zero: bool = True) -> ParameterFit:
-    """Step 2: g0, g1, g2 of epsilon(a) = g0 + 1 / (g1 + g2 a)."""
+    """Step 2: g0, g1, g2 of epsilon(a) = g0 + 1 / (g1 + g2 a).
+
+    Fitted in a parameterisation where the problem is better conditioned and the positivity the
+    model needs (g1 > 0, g2 > 0: epsilon falls with a, a *reduction* coefficient) holds by
+    construction: anchored, ``epsilon = g0 + (1 - g0) / (1 + exp(u) a)`` (so g1 = 1 / (1 - g0),
+    g2 = exp(u) g1); free, ``(g0, log g1, log g2)``.  Intervals are computed there from the
+    Jacobian and mapped to g (asymmetric where the map is: log g2), which keeps them honest where
+    a linearisation in g2 itself is not.
+    """
     a = np.asarray(acceleration_mm_s2, float)
     e = np.asarray(epsilon, float)
     cov = np.atleast_2d(np.asarray(covariance, float))
@@ -172,62 +196,87 @@ def fit_epsilon(acceleration_mm_s2, epsilon, covariance, *, anchor_zero: bool = 
         res.status, res.reason = FAILED, "covariance of epsilon is not positive definite"
         return res
 
-    def full(p):
+    def model(p):
         if anchor_zero:
-            g1, g2 = p
-            return np.array([1.0 - 1.0 / g1, g1, g2])
-        return np.asarray(p, float)
+            g0, u = p
+            return g0 + (1.0 - g0) / (1.0 + np.exp(u) * a)
+        g0, v, w = p
+        return g0 + 1.0 / (np.exp(v) + np.exp(w) * a)
 
     def resid(p):
-        return np.linalg.solve(L, epsilon_model(a, *full(p)) - e)
+        return np.linalg.solve(L, model(p) - e)
 
-    # start: g0 a little below the smallest epsilon, then 1/(eps - g0) is linear in a
-    g0s = float(np.min(e)) - 0.5 * float(np.ptp(e) + 1e-3)
-    if anchor_zero:
-        g0s = min(g0s, 1.0 - 1e-3)
-    inv = 1.0 / np.clip(e - g0s, 1e-9, None)
-    g2s, g1s = np.polyfit(a, inv, 1) if _distinct(a) >= 2 else (0.0, float(inv.mean()))
-    if anchor_zero:
-        g1s = 1.0 / (1.0 - g0s)
-        g2s = float(np.median((inv - g1s) / np.where(a > 0, a, np.inf)))
-    p0 = [max(g1s, 1e-3), g2s] if anchor_zero else [g0s, max(g1s, 1e-3), g2s]
-    lo = [1e-9, -np.inf] if anchor_zero else [-np.inf, 1e-9, -np.inf]
-    try:
-        sol = optimize.least_squares(resid, p0, bounds=(lo, np.inf), x_scale="jac", method="trf",
-                                     xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=2000)
-    except (ValueError, FloatingPointError) as exc:
-        res.status, res.reason = FAILED, f"least squares failed: {exc}"
+    # several starts: the asymptote g0 below the smallest epsilon, the rate from the data
+    best = None
+    for g0s in float(np.min(e)) - np.array([0.02, 0.1, 0.3]) * max(float(np.ptp(e)), 0.05):
+        if anchor_zero:
+            g0s = min(g0s, 0.99)
+            c = ((1.0 - g0s) / np.clip(e - g0s, 1e-6, None) - 1.0) / np.where(a > 0, a, np.inf)
+            c = c[c > 0]
+            p0 = [g0s, math.log(float(np.median(c))) if c.size else 0.0]
+            lo, hi = [-np.inf, -50.0], [1.0 - 1e-9, 50.0]
+        else:
+            inv = 1.0 / np.clip(e - g0s, 1e-6, None)
+            slope, icpt = np.polyfit(a, inv, 1)
+            p0 = [g0s, math.log(max(icpt, 1e-3)), math.log(max(slope, 1e-3))]
+            lo, hi = [-np.inf, -50.0, -50.0], [np.inf, 50.0, 50.0]
+        p0 = np.clip(p0, np.array(lo) + 1e-6, np.array(hi) - 1e-6)
+        try:
+            sol = optimize.least_squares(resid, p0, bounds=(lo, hi), x_scale="jac", method="trf",
+                                         xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=5000)
+        except (ValueError, FloatingPointError):
+            continue
+        if sol.status > 0 and (best is None or sol.cost < best.cost):
+            best = sol
+    if best is None:
+        res.status, res.reason = FAILED, "least squares did not converge from any start"
         return res
-    if not sol.success:
-        res.status, res.reason = FAILED, f"least squares did not converge: {sol.message}"
-        return res
-    J = sol.jac
+    J = best.jac
     JTJ = J.T @ J
     if np.linalg.matrix_rank(J) < J.shape[1] or np.linalg.cond(JTJ) > _COND_MAX:
         res.reason = "singular Jacobian: the accelerations do not determine the parameters"
         return res
     cov_p = np.linalg.inv(JTJ)
-    chi2 = float(2.0 * sol.cost)
+    chi2 = float(2.0 * best.cost)
     dof = a.size - free
-    p = sol.x
-    if anchor_zero:
-        g1, g2 = p
-        T = np.array([[1.0 / g1**2, 0.0], [1.0, 0.0], [0.0, 1.0]])    # d(g0, g1, g2) / d(g1, g2)
-        cov_full = T @ cov_p @ T.T
-    else:
-        cov_full = cov_p
-    values = full(p)
-    if dof > 0 and chi2 / dof > 1.0:
-        cov_full = cov_full * (chi2 / dof)
-        q = float(stats.t.ppf(0.975, dof))
+    scaled = dof > 0 and chi2 / dof > 1.0
+    if scaled:
+        cov_p = cov_p * (chi2 / dof)
         res.notes.append("intervals scaled by the reduced chi-square (scatter beyond the per-run errors)")
+    p = best.x
+    if anchor_zero:
+        g0, u = p
+        g1 = 1.0 / (1.0 - g0)
+        g2 = math.exp(u) * g1
+        # (g0, log g2) as linear maps of (g0, u) at the solution; g1 is monotone in g0
+        T = np.array([[1.0, 0.0], [g1, 1.0]])
+        se0, sl2 = np.sqrt(np.clip(np.diag(T @ cov_p @ T.T), 0.0, None))
+
+        def fn(level):
+            q = _quantile(level, scaled, dof)
+            top = g0 + q * se0
+            return {"g0": (g0 - q * se0, top),
+                    "g1": (1.0 / (1.0 - (g0 - q * se0)), math.inf if top >= 1.0 else 1.0 / (1.0 - top)),
+                    "g2": (g2 * math.exp(-q * sl2), g2 * math.exp(q * sl2))}
+        D = np.array([[1.0, 0.0], [g1 * g1, 0.0], [g2 * g1, g2]])      # d(g0, g1, g2) / d(g0, u)
     else:
-        q = float(stats.norm.ppf(0.975))
-    se = np.sqrt(np.clip(np.diag(cov_full), 0.0, None))
+        g0, v, w = p
+        g1, g2 = math.exp(v), math.exp(w)
+        se0, sv, sw = np.sqrt(np.clip(np.diag(cov_p), 0.0, None))
+
+        def fn(level):
+            q = _quantile(level, scaled, dof)
+            return {"g0": (g0 - q * se0, g0 + q * se0), "g1": (g1 * math.exp(-q * sv), g1 * math.exp(q * sv)),
+                    "g2": (g2 * math.exp(-q * sw), g2 * math.exp(q * sw))}
+        D = np.diag([1.0, g1, g2])
+    ci = fn(0.95)
+    res.interval_fn = fn
+    cov_full = D @ cov_p @ D.T
+    values = (g0, g1, g2)
     res.status, res.covariance = OK, cov_full
     res.values = dict(zip(names, values))
-    res.stderr = dict(zip(names, se))
-    res.ci95 = {n: (float(v - q * s), float(v + q * s)) for n, v, s in zip(names, values, se)}
+    res.stderr = dict(zip(names, np.sqrt(np.clip(np.diag(cov_full), 0.0, None))))
+    res.ci95 = {k: (float(lo_), float(hi_)) for k, (lo_, hi_) in ci.items()}
     res.dof, res.chi2_reduced = dof, (chi2 / dof if dof > 0 else float("nan"))
     if dof == 0:
         res.notes.append("as many accelerations as free parameters: no scatter left to check the errors")

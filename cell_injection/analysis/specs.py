@@ -80,7 +80,7 @@ def cell_spec(metadata: dict, source: str, overrides: Optional[dict] = None) -> 
             v = _lookup(metadata, ("cell", "needle", "model"), names)
         vals[q] = v
     if vals["alpha"] is None:
-        vals["alpha"] = 0.2 if not metadata else None
+        vals["alpha"] = 0.2        # the paper's value for zebrafish embryos (Section 5.2, after Tan et al.)
     missing = [q for q, v in vals.items() if v is None]
     if missing:
         opts = {"radius_m": "--radius-um", "thickness_m": "--thickness-um",
