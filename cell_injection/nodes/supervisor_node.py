@@ -13,7 +13,8 @@
 The state machine's clock is the monotonic clock (timeouts must not jump with the wall clock);
 log stamps and headers use the node's ROS clock.  Every parameter comes from one table
 (:data:`~cell_injection.supervision.parameters.SUPERVISOR_PARAMETERS` for the thresholds,
-:data:`NODE_PARAMETERS` for the node's own I/O), defaults in ``config/supervisor.yaml``.
+:data:`~cell_injection.supervision.parameters.NODE_PARAMETERS` for the node's own I/O), defaults
+in ``config/supervisor.yaml`` (written by :func:`~cell_injection.supervision.parameters.defaults_yaml`).
 """
 
 from __future__ import annotations
@@ -44,38 +45,13 @@ from cell_injection_msgs.msg import InjectionForce, NeedleState, SupervisorStatu
 
 from ..errors import ParameterError
 from ..recording.writer import McapLogWriter
-from ..supervision.parameters import (SUPERVISOR_PARAMETERS, ParameterSpec,
+from ..supervision.parameters import (NODE_PARAMETERS, SUPERVISOR_PARAMETERS, ParameterSpec,
                                       SupervisorParameters)
 from ..supervision.state_machine import InjectionSupervisor, MoveCommand, Phase, StopCommand
 
 NEEDLE_TYPE = "cell_injection_msgs/msg/NeedleState"
 FORCE_TYPE = "cell_injection_msgs/msg/InjectionForce"
 STATUS_TYPE = "cell_injection_msgs/msg/SupervisorStatus"
-
-_P = ParameterSpec
-
-#: The node's own parameters (I/O, not thresholds).
-NODE_PARAMETERS: tuple = (
-    _P("autostart", False, "", "start a run as soon as the needle state, the force and the stage "
-       "action server are all there"),
-    _P("log_dir", "injection_logs", "", "directory of the MCAP logs (created if missing)"),
-    _P("log_name", "", "", "file name of the next log (empty: injection_<UTC time>.mcap)"),
-    _P("log_tail_s", 0.3, "s", "keep logging this long after the run ends, then close the log",
-       0.0, 60.0),
-    _P("status_rate_hz", 10.0, "Hz", "rate of the periodic status (it is also sent on every "
-       "phase change)", 0.1, 1000.0),
-    _P("tick_rate_hz", 200.0, "Hz", "rate of the timeout checks", 1.0, 10000.0),
-    _P("stage_action", "move_stage", "", "name of the stage's MoveStage action"),
-    _P("stage_stop_service", "/stage_node/stop", "", "the stage's emergency-stop Trigger service"),
-    _P("peer_nodes", "stage_node,sensor_node,model_node", "",
-       "comma-separated nodes whose parameters go into the log's metadata (record name: the node "
-       "name without its _node suffix)"),
-    _P("peer_timeout_s", 2.0, "s", "how long to wait for a peer's parameters", 0.01, 60.0),
-    _P("extra_metadata_json", "", "", "JSON object of further metadata records "
-       "({record: {parameter: value}})"),
-    _P("best_effort_inputs", False, "", "subscribe to needle_state and injection_force best effort "
-       "(match a best-effort publisher)"),
-)
 
 ALL_PARAMETERS = SUPERVISOR_PARAMETERS + NODE_PARAMETERS
 _SPECS = {p.name: p for p in ALL_PARAMETERS}

@@ -7,6 +7,7 @@ metadata of a log.  Names carry their SI unit.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from typing import Mapping
@@ -128,6 +129,57 @@ SUPERVISOR_PARAMETERS: tuple = (
 )
 
 SUPERVISOR_PARAMETER_SPECS = {p.name: p for p in SUPERVISOR_PARAMETERS}
+
+#: The node's own parameters (I/O, not thresholds).
+NODE_PARAMETERS: tuple = (
+    _P("autostart", False, "", "start a run as soon as the needle state, the force and the stage "
+       "action server are all there"),
+    _P("log_dir", "injection_logs", "", "directory of the MCAP logs (created if missing)"),
+    _P("log_name", "", "", "file name of the next log (empty: injection_<UTC time>.mcap)"),
+    _P("log_tail_s", 0.3, "s", "keep logging this long after the run ends, then close the log",
+       0.0, 60.0),
+    _P("status_rate_hz", 10.0, "Hz", "rate of the periodic status (it is also sent on every "
+       "phase change)", 0.1, 1000.0),
+    _P("tick_rate_hz", 200.0, "Hz", "rate of the timeout checks", 1.0, 10000.0),
+    _P("stage_action", "move_stage", "", "name of the stage's MoveStage action"),
+    _P("stage_stop_service", "/stage_node/stop", "", "the stage's emergency-stop Trigger service"),
+    _P("peer_nodes", "stage_node,sensor_node,model_node", "",
+       "comma-separated nodes whose parameters go into the log's metadata (record name: the node "
+       "name without its _node suffix)"),
+    _P("peer_timeout_s", 2.0, "s", "how long to wait for a peer's parameters", 0.01, 60.0),
+    _P("extra_metadata_json", "", "", "JSON object of further metadata records "
+       "({record: {parameter: value}})"),
+    _P("best_effort_inputs", False, "", "subscribe to needle_state and injection_force best effort "
+       "(match a best-effort publisher)"),
+)
+
+
+def defaults_yaml(node_name: str = "supervisor_node") -> str:
+    """``config/supervisor.yaml``: every default of both tables, documented."""
+    lines = [f"# Parameters of the {node_name} (generated from cell_injection/supervision/parameters.py",
+             "# by defaults_yaml(); a test checks that this file matches the tables).",
+             f"{node_name}:", "  ros__parameters:"]
+    for p in SUPERVISOR_PARAMETERS + NODE_PARAMETERS:
+        unit = f" [{p.unit}]" if p.unit and p.unit != "1" else ""
+        if p.choices:
+            extra = "; one of " + ", ".join(p.choices)
+        elif isinstance(p.default, (bool, str)):
+            extra = ""
+        else:
+            extra = f"; in [{p.lo:g}, {p.hi:g}]"
+        lines.append(f"    # {p.description}{unit}{extra}")
+        if isinstance(p.default, bool):
+            value = "true" if p.default else "false"
+        elif isinstance(p.default, str):
+            value = json.dumps(p.default)
+        elif isinstance(p.default, int):
+            value = str(p.default)
+        else:
+            value = repr(float(p.default))
+            if "e" in value and "." not in value:      # 1e-06 -> 1.0e-06: a float for every YAML 1.1 parser
+                value = value.replace("e", ".0e")
+        lines.append(f"    {p.name}: {value}")
+    return "\n".join(lines) + "\n"
 
 
 class SupervisorParameters:

@@ -1,0 +1,76 @@
+# Parameters of the supervisor_node (generated from cell_injection/supervision/parameters.py
+# by defaults_yaml(); a test checks that this file matches the tables).
+supervisor_node:
+  ros__parameters:
+    # z of the top of the cell as expected from the set-up (the fast approach stops above it) [m]; in [-0.1, 0.1]
+    expected_cell_top_z_m: 0.0
+    # height above the expected cell top where the fast approach ends and the slow one starts [m]; in [1e-06, 0.01]
+    standoff_m: 0.0001
+    # how far below the expected cell top the slow approach looks for contact before giving up [m]; in [0, 0.01]
+    search_depth_m: 0.0003
+    # cruise speed of the fast approach [m/s]; in [1e-06, 0.05]
+    approach_velocity_m_s: 0.002
+    # acceleration of the fast approach and of the retract [m/s^2]; in [1e-06, 10]
+    approach_acceleration_m_s2: 0.02
+    # speed of the slow approach towards the cell (sets how much the cell deforms before contact is detected) [m/s]; in [1e-07, 0.05]
+    slow_approach_velocity_m_s: 0.0001
+    # force samples needed during the approach before the baseline and noise are trusted; in [2, 100000]
+    baseline_min_samples: 50
+    # contact when the force rises above the baseline by this many noise standard deviations; in [0.5, 1000]
+    contact_k_sigma: 5.0
+    # smallest rise above the baseline that counts as contact (guards a noise-free signal) [N]; in [0, 1]
+    contact_force_floor_N: 1.0e-06
+    # consecutive samples above the contact threshold needed to declare contact; in [1, 10000]
+    contact_samples: 5
+    # the paper's two injection modes: constant velocity or constant acceleration; one of velocity, acceleration
+    pierce_mode: "velocity"
+    # commanded pierce velocity (velocity mode) [m/s]; in [1e-06, 0.05]
+    pierce_velocity_m_s: 0.001
+    # speed cap of the pierce in acceleration mode [m/s]; in [1e-06, 0.05]
+    pierce_max_velocity_m_s: 0.005
+    # commanded pierce acceleration (acceleration mode) [m/s^2]; in [1e-06, 10]
+    pierce_acceleration_m_s2: 0.002
+    # acceleration used to reach the pierce velocity in velocity mode [m/s^2]; in [1e-06, 100]
+    pierce_ramp_acceleration_m_s2: 0.05
+    # pierce overrun: deformation below the detected contact at which the run aborts without a puncture [m]; in [1e-06, 0.01]
+    max_pierce_depth_m: 0.00035
+    # puncture when the force above the baseline falls below this fraction of its running peak; in [0.01, 0.99]
+    puncture_drop_fraction: 0.5
+    # smallest force peak above the baseline that a drop can count as a puncture from [N]; in [0, 1]
+    puncture_min_peak_N: 5.0e-06
+    # consecutive samples below the drop threshold needed to declare a puncture; in [1, 10000]
+    puncture_samples: 3
+    # the retract (normal or after an abort) goes to this height above the expected cell top [m]; in [1e-06, 0.03]
+    retract_height_m: 0.001
+    # cruise speed of the retract [m/s]; in [1e-06, 0.05]
+    retract_velocity_m_s: 0.002
+    # safety limit: abort and retract when the force exceeds it [N]; in [1e-09, 10]
+    max_force_N: 0.005
+    # abort and retract when no force sample arrived for this long while near the cell [s]; in [0.001, 60]
+    force_timeout_s: 0.1
+    # abort when the stage has not accepted a move within this time [s]; in [0.001, 60]
+    move_response_timeout_s: 2.0
+    # start a run as soon as the needle state, the force and the stage action server are all there
+    autostart: false
+    # directory of the MCAP logs (created if missing)
+    log_dir: "injection_logs"
+    # file name of the next log (empty: injection_<UTC time>.mcap)
+    log_name: ""
+    # keep logging this long after the run ends, then close the log [s]; in [0, 60]
+    log_tail_s: 0.3
+    # rate of the periodic status (it is also sent on every phase change) [Hz]; in [0.1, 1000]
+    status_rate_hz: 10.0
+    # rate of the timeout checks [Hz]; in [1, 10000]
+    tick_rate_hz: 200.0
+    # name of the stage's MoveStage action
+    stage_action: "move_stage"
+    # the stage's emergency-stop Trigger service
+    stage_stop_service: "/stage_node/stop"
+    # comma-separated nodes whose parameters go into the log's metadata (record name: the node name without its _node suffix)
+    peer_nodes: "stage_node,sensor_node,model_node"
+    # how long to wait for a peer's parameters [s]; in [0.01, 60]
+    peer_timeout_s: 2.0
+    # JSON object of further metadata records ({record: {parameter: value}})
+    extra_metadata_json: ""
+    # subscribe to needle_state and injection_force best effort (match a best-effort publisher)
+    best_effort_inputs: false
