@@ -66,6 +66,8 @@ supervisor_node:
     stage_action: "move_stage"
     # the stage's emergency-stop Trigger service
     stage_stop_service: "/stage_node/stop"
+    # std_msgs/String topic where the stage explains a rejected goal
+    stage_rejection_topic: "/stage_node/move_rejected"
     # comma-separated nodes whose parameters go into the log's metadata (record name: the node name without its _node suffix)
     peer_nodes: "stage_node,sensor_node,model_node"
     # how long to wait for a peer's parameters [s]; in [0.01, 60]

@@ -38,6 +38,7 @@ from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from cell_injection_msgs.action import MoveStage
@@ -130,6 +131,10 @@ class SupervisorNode(Node):
         self._stop = self.create_client(Trigger, self._values["stage_stop_service"],
                                         callback_group=group)
         self.create_service(Trigger, "~/start", self._on_start, callback_group=group)
+        # the stage explains a rejected goal on a topic (an action's goal response carries no text)
+        self._rejection = ("", -math.inf)
+        self.create_subscription(String, self._values["stage_rejection_topic"],
+                                 self._on_stage_rejection, 10, callback_group=group)
         self._peers = {}
         for name in [n.strip() for n in self._values["peer_nodes"].split(",") if n.strip()]:
             self._peers[name] = (
@@ -232,7 +237,8 @@ class SupervisorNode(Node):
                         and now - self._last_force_t <= self._values["force_timeout_s"]
                         and self._move.server_is_ready()):
                     ok, message = self.start_run()
-                    self.get_logger().info(message) if ok else None
+                    if ok:
+                        self.get_logger().info(message)
                 return
             self._execute(self.sm.tick(now))
             self._after_input()
@@ -246,8 +252,11 @@ class SupervisorNode(Node):
         """Publish the status on every phase change; note the end of the run."""
         if len(self.sm.transitions) != self._n_transitions:
             for tr in self.sm.transitions[self._n_transitions:]:
-                level = self.get_logger().warning if tr.to_phase is Phase.ABORTED else self.get_logger().info
-                level(f"{tr.from_phase.label} -> {tr.to_phase.label}: {tr.reason}")
+                text = f"{tr.from_phase.label} -> {tr.to_phase.label}: {tr.reason}"
+                if tr.to_phase is Phase.ABORTED:     # rclpy: one severity per call site
+                    self.get_logger().warning(text)
+                else:
+                    self.get_logger().info(text)
             self._n_transitions = len(self.sm.transitions)
             self._publish_status()
         if self.sm.finished and self._end_time is None:
@@ -259,6 +268,14 @@ class SupervisorNode(Node):
             data = serialize_message(msg)
             self._status_pub.publish(data)
             self._log("/supervisor_status", STATUS_TYPE, data)
+
+    def _on_stage_rejection(self, msg):
+        with self._lock:
+            self._rejection = (msg.data, time.monotonic())
+
+    def _rejection_reason(self, now) -> str:
+        text, t = self._rejection
+        return text if text and now - t < 2.0 else "the stage rejected the goal"
 
     # ------------------------------------------------------------------ commands to the stage
     def _execute(self, cmds):
@@ -307,7 +324,7 @@ class SupervisorNode(Node):
             handle = fut.result()
             now = time.monotonic()
             if handle is None or not handle.accepted:
-                self._execute(self.sm.on_move_rejected(now, move_id, "the stage rejected the goal"))
+                self._execute(self.sm.on_move_rejected(now, move_id, self._rejection_reason(now)))
             else:
                 self._execute(self.sm.on_move_accepted(now, move_id))
                 handle.get_result_async().add_done_callback(

@@ -143,6 +143,8 @@ NODE_PARAMETERS: tuple = (
     _P("tick_rate_hz", 200.0, "Hz", "rate of the timeout checks", 1.0, 10000.0),
     _P("stage_action", "move_stage", "", "name of the stage's MoveStage action"),
     _P("stage_stop_service", "/stage_node/stop", "", "the stage's emergency-stop Trigger service"),
+    _P("stage_rejection_topic", "/stage_node/move_rejected", "",
+       "std_msgs/String topic where the stage explains a rejected goal"),
     _P("peer_nodes", "stage_node,sensor_node,model_node", "",
        "comma-separated nodes whose parameters go into the log's metadata (record name: the node "
        "name without its _node suffix)"),

@@ -1,0 +1,181 @@
+"""The supervisor node on a real ROS graph: aborts with a safe retract, its log, a SIGKILL mid-run.
+
+The stage is the real stage node; the force comes from a scripted publisher so that each fault
+(the signal stops, a force above the limit) happens exactly when the test wants it.
+"""
+
+import math
+import signal
+import threading
+import time
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+pytest.importorskip("cell_injection_msgs")
+
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from cell_injection_msgs.msg import InjectionForce, NeedleState, SupervisorStatus  # noqa: E402
+from cell_injection.nodes.stage_node import StageNode  # noqa: E402
+from cell_injection.nodes.supervisor_node import SupervisorNode  # noqa: E402
+from cell_injection.recording.reader import read_log  # noqa: E402
+from cell_injection.supervision.state_machine import Phase  # noqa: E402
+
+from rosutil import wait_future, wait_until  # noqa: E402
+
+START_Z = 0.4e-3          # the needle starts 0.4 mm above the expected cell top (z = 0)
+RETRACT_Z = 1e-3          # default retract_height_m above the cell top
+
+
+class ScriptedForce(Node):
+    """Publishes injection_force at 500 Hz with whatever force the test sets (None: silence)."""
+
+    def __init__(self, **kwargs):
+        super().__init__("scripted_force", **kwargs)
+        self.force_N = 0.0
+        self._pub = self.create_publisher(InjectionForce, "injection_force", 50)
+        self.create_timer(0.002, self._tick)
+
+    def _tick(self):
+        f = self.force_N
+        if f is None:
+            return
+        msg = InjectionForce(force_n=float(f), true_force_n=float(f))
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._pub.publish(msg)
+
+
+class Watcher(Node):
+    """Collects the supervisor's status messages and the needle states."""
+
+    def __init__(self, **kwargs):
+        super().__init__("watcher", **kwargs)
+        self.status, self.z = [], []
+        self.create_subscription(SupervisorStatus, "supervisor_status", self.status.append, 100)
+        self.create_subscription(NeedleState, "needle_state", lambda m: self.z.append(m.position_m.z), 100)
+        self.start = self.create_client(Trigger, "/supervisor_node/start")
+
+
+def stage_node(ctx, **overrides):
+    params = [Parameter("initial_position_m", value=[0.0, 0.0, START_Z]),
+              Parameter("publish_rate_hz", value=500.0)]
+    params += [Parameter(k, value=v) for k, v in overrides.items()]
+    return StageNode(context=ctx, parameter_overrides=params)
+
+
+def supervisor_node(ctx, log_dir, **overrides):
+    params = {"log_dir": str(log_dir), "log_name": "run.mcap", "peer_nodes": "stage_node",
+              "log_tail_s": 0.05, "slow_approach_velocity_m_s": 0.5e-3, **overrides}
+    return SupervisorNode(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+
+
+def start_run(watcher):
+    """Call ~/start until the supervisor has seen the needle, the force and the stage."""
+    assert watcher.start.wait_for_service(timeout_sec=5.0)
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline:
+        res = wait_future(watcher.start.call_async(Trigger.Request()), 5.0)
+        if res.success:
+            return res.message
+        time.sleep(0.05)
+    pytest.fail(f"the supervisor never started: {res.message}")
+
+
+@pytest.fixture
+def graph(ros_context, spin, tmp_path):
+    def make(stage=None, **sup):
+        st = spin(stage_node(ros_context, **(stage or {})))
+        force = spin(ScriptedForce(context=ros_context))
+        sv = spin(supervisor_node(ros_context, tmp_path, **sup))
+        watcher = spin(Watcher(context=ros_context))
+        return st, force, sv, watcher
+    return make
+
+
+def finish(sv, watcher, reason_words, timeout_s=10.0):
+    """Wait for the abort and the end of the safe retract; check the published and logged story."""
+    assert wait_until(lambda: sv.sm.phase is Phase.ABORTED, timeout_s), sv.sm.phase
+    for w in reason_words:
+        assert w in sv.sm.reason
+    assert wait_until(lambda: sv.sm.safe_retract_complete, timeout_s)
+    # the needle went back up to the retract height and stays there
+    assert wait_until(lambda: watcher.z and abs(watcher.z[-1] - RETRACT_Z) < 1e-6, 5.0), watcher.z[-1:]
+    assert wait_until(lambda: any(s.phase == SupervisorStatus.PHASE_ABORTED for s in watcher.status), 2.0)
+    aborted = [s for s in watcher.status if s.phase == SupervisorStatus.PHASE_ABORTED][0]
+    assert aborted.phase_name == "aborted" and aborted.reason == sv.sm.reason
+    assert wait_until(lambda: sv._writer is None, 5.0), "the log was not closed"
+    log = read_log(sv.log_path)
+    assert not log.recovered
+    assert log.status.phase_name[-1] == "aborted"
+    assert len(log.needle) > 10 and len(log.force) > 0
+    assert "supervisor" in log.metadata and "stage" in log.metadata
+    return log
+
+
+def test_abort_when_the_force_signal_stops(graph):
+    st, force, sv, watcher = graph()
+    start_run(watcher)
+    assert sv.sm.phase is Phase.APPROACH
+    force.force_N = None
+    log = finish(sv, watcher, ["force signal timeout"])
+    # the needle was stopped on its way down, never reached the cell
+    assert min(watcher.z) > 0.0
+    assert log.metadata_value("supervisor", "force_timeout_s") is not None
+
+
+def test_abort_when_the_force_exceeds_the_safety_limit(graph):
+    st, force, sv, watcher = graph(max_force_N=1e-3)
+    start_run(watcher)
+    force.force_N = 2e-3
+    finish(sv, watcher, ["safety limit"])
+    assert sv.sm.peak_force_N == pytest.approx(2e-3)
+
+
+def test_abort_when_the_stage_rejects_a_move(graph):
+    # the stage allows 5 mm/s; the fast approach asks for 8 mm/s
+    st, force, sv, watcher = graph(approach_velocity_m_s=8e-3)
+    start_run(watcher)
+    finish(sv, watcher, ["rejected", "approach_fast", "velocity_m_s"])
+
+
+def test_start_is_refused_while_a_run_is_in_progress_and_bad_parameters_are_refused(graph):
+    st, force, sv, watcher = graph(slow_approach_velocity_m_s=1e-5)
+    start_run(watcher)
+    res = wait_future(watcher.start.call_async(Trigger.Request()), 5.0)
+    assert not res.success and "in progress" in res.message
+    results = sv.set_parameters([Parameter("contact_k_sigma", value=3.0)])
+    assert not results[0].successful and "in progress" in results[0].reason
+    force.force_N = None          # end the run
+    assert wait_until(lambda: sv.sm.phase is Phase.ABORTED, 5.0)
+    results = sv.set_parameters([Parameter("pierce_mode", value="jerk")])
+    assert not results[0].successful and "pierce_mode" in results[0].reason
+
+
+def test_sigkill_mid_run_leaves_a_readable_log(ros_context, spin, node_process, tmp_path):
+    spin(stage_node(ros_context))
+    force = spin(ScriptedForce(context=ros_context))
+    watcher = spin(Watcher(context=ros_context))
+    log_path = tmp_path / "killed.mcap"
+    proc = node_process("-m cell_injection.nodes.supervisor_node", ros_args=[
+        "-p", "autostart:=true", "-p", f"log_dir:={tmp_path}", "-p", "log_name:=killed.mcap",
+        "-p", "slow_approach_velocity_m_s:=1e-5", "-p", "peer_nodes:=stage_node"])
+    # wait until the run is well under way (slow approach: it lasts for tens of seconds)
+    assert wait_until(lambda: any(s.phase == SupervisorStatus.PHASE_APPROACH for s in watcher.status), 20.0)
+    assert wait_until(lambda: log_path.exists() and log_path.stat().st_size > 100_000, 20.0)
+    n_seen = len(watcher.z)
+    proc.proc.send_signal(signal.SIGKILL)
+    proc.proc.wait(timeout=10)
+    assert proc.proc.returncode == -signal.SIGKILL
+    log = read_log(log_path)
+    assert log.recovered, "a killed writer leaves no footer: the reader must say it recovered"
+    assert len(log.needle) > 100 and len(log.force) > 50
+    assert len(log.needle) <= n_seen + 5000
+    assert "approach" in log.status.phase_name
+    assert "supervisor" in log.metadata
+    assert float(log.metadata_value("supervisor", "slow_approach_velocity_m_s")) == 1e-5
+    # the stamps are in order and the needle was moving down in the slow approach
+    assert all(a <= b for a, b in zip(log.needle.stamp_ns[:-1], log.needle.stamp_ns[1:]))
+    assert log.needle.z_m[-1] < START_Z
