@@ -172,14 +172,17 @@ def element_energy(law, rho_a, eta_a, rho_b, eta_b, psi_a, psi_b, *, tension_fie
     d2area[:, 4, 4] = -TWO_PI * ca
     d2area[:, 5, 5] = TWO_PI * cb
 
-    outer = np.einsum
-    hw = (dens.w11[:, None, None] * outer("ei,ej->eij", dlm, dlm)
-          + dens.w12[:, None, None] * (outer("ei,ej->eij", dlm, dlc) + outer("ei,ej->eij", dlc, dlm))
-          + dens.w22[:, None, None] * outer("ei,ej->eij", dlc, dlc)
+    # J^T W J with J = [dlm; dlc], W the Hessian of w in (lm, lc): two outer products
+    u = dens.w11[:, None] * dlm + dens.w12[:, None] * dlc
+    v = dens.w12[:, None] * dlm + dens.w22[:, None] * dlc
+    hw = (dlm[:, :, None] * u[:, None, :] + dlc[:, :, None] * v[:, None, :]
           + dens.w1[:, None, None] * d2lm + dens.w2[:, None, None] * d2lc)
-    cross = outer("ei,ej->eij", darea, dw)
-    hess = (d2area * dens.w[:, None, None] + cross + cross.transpose(0, 2, 1)
-            + area[:, None, None] * hw)
+    hess = area[:, None, None] * hw
+    # the reference area depends on the angles only: its terms live in the last two columns
+    hess[:, :, 4:6] += dw[:, :, None] * darea[:, None, 4:6]
+    hess[:, 4:6, :] += darea[:, 4:6, None] * dw[:, None, :]
+    hess[:, 4, 4] += d2area[:, 4, 4] * dens.w
+    hess[:, 5, 5] += d2area[:, 5, 5] * dens.w
     return ElementEnergy(lm, lc, dens, energy, grad, hess)
 
 
@@ -230,8 +233,8 @@ def reference_volume(psi_a, psi_b):
     jac = np.zeros((ne, 4, 2))
     jac[:, 0, 0], jac[:, 1, 0] = ca, sa
     jac[:, 2, 1], jac[:, 3, 1] = cb, sb
-    grad = np.einsum("ep,epi->ei", gv, jac)
-    hess = np.einsum("epi,epq,eqj->eij", jac, hv, jac)
+    grad = (gv[:, None, :] @ jac)[:, 0, :]
+    hess = jac.transpose(0, 2, 1) @ hv @ jac
     hess[:, 0, 0] += gv[:, 0] * (-sa) + gv[:, 1] * ca
     hess[:, 1, 1] += gv[:, 2] * (-sb) + gv[:, 3] * cb
     return vol, grad, hess

@@ -177,8 +177,9 @@ def assemble(mesh, law, y, s, pressure, eta_needle, *, tension_field=False,
                 h_ys[:, k] = np.bincount(mesh.loc[vm], weights=hps[:, :, k][vm],
                                          minlength=mesh.ny)
         cc = np.stack([ca, cb], axis=1)                                 # (ne, 2, ns)
-        h_ss = np.einsum("emk,emn,enl->kl", cc, el.hess[:, 4:6, 4:6], cc)
-        hess_vt_s = (volume_ratio * np.einsum("emk,emn,enl->kl", cc, hvr, cc)
+        cct = cc.transpose(0, 2, 1)
+        h_ss = (cct @ el.hess[:, 4:6, 4:6] @ cc).sum(axis=0)
+        hess_vt_s = (volume_ratio * (cct @ hvr @ cc).sum(axis=0)
                      if reference_volume_target else np.zeros((ns, ns)))
     return Assembly(float(el.energy.sum()), float(vol.sum()), gu_nodes, gv_nodes, grad_u_y,
                     grad_v_y, grad_u_s, band, h_ys, h_ss, v_target, grad_vt_s,
@@ -216,7 +217,21 @@ def contact_mesh(n_ab, n_be, n_ef, tip_ratio, strength=0.8):
                            + [REGION_NEEDLE] * (n_ef + 1))
     mesh = Mesh(psi0, coef, rho_fixed, eta_fixed, needle, region, node_region)
     mesh.i_b, mesh.i_e = i_b, i_e
+    mesh.fractions = (f_ab, f_be, f_ef)
     return mesh
+
+
+def transfer(coarse, rho, eta, fine):
+    """Node coordinates of a contact-mesh state interpolated onto another contact mesh (each
+    region by its fractions), for mesh sequencing."""
+    spans_c = ((0, coarse.i_b), (coarse.i_b, coarse.i_e), (coarse.i_e, coarse.n_nodes - 1))
+    spans_f = ((0, fine.i_b), (fine.i_b, fine.i_e), (fine.i_e, fine.n_nodes - 1))
+    rho_f = np.empty(fine.n_nodes)
+    eta_f = np.empty(fine.n_nodes)
+    for fc, ff, (a, b), (c, d) in zip(coarse.fractions, fine.fractions, spans_c, spans_f):
+        rho_f[c: d + 1] = np.interp(ff, fc, rho[a: b + 1])
+        eta_f[c: d + 1] = np.interp(ff, fc, eta[a: b + 1])
+    return rho_f, eta_f
 
 
 def free_sphere_mesh(n):

@@ -1,0 +1,164 @@
+"""Newton's method on the KKT system of the discrete problem
+
+    minimise U(y, s)  subject to  V(y) = V0,     Lagrangian  L = U - P (V - V0),
+
+where y are the node coordinates (banded Hessian), s the contact-edge angles and P the pressure.
+The bordered system [[A, B], [B^T, C]] is solved by one banded LU of A (LAPACK gbsv through
+scipy.linalg.solve_banded) and a small dense Schur complement for (s, P).  Globalised by a
+backtracking line search on the squared KKT residual, keeping every iterate geometrically
+admissible (positive stretches, ordered contact edges).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import LinAlgError, cholesky_banded, solve_banded
+
+from .variational_mesh import assemble
+
+
+@dataclass
+class NewtonOutcome:
+    y: np.ndarray
+    s: np.ndarray
+    pressure: float
+    assembly: object
+    iterations: int
+    residual: float
+    converged: bool
+    singular: bool
+    message: str
+
+
+def kkt_residual(asm, pressure):
+    """Gradient of L = U - P (V(y) - V_T(s)) in (y, s), and the volume constraint V_T - V."""
+    r_y = asm.grad_u_y - pressure * asm.grad_v_y
+    r_s = asm.grad_u_s + pressure * asm.grad_vt_s
+    return r_y, r_s, asm.v_target - asm.volume
+
+
+def residual_norms(asm, pressure):
+    r_y, r_s, r_v = kkt_residual(asm, pressure)
+    force = max(np.max(np.abs(r_y), initial=0.0), np.max(np.abs(r_s), initial=0.0))
+    return force, abs(r_v) / asm.v_target
+
+
+def _band_add_diagonal(mesh, band, tau):
+    out = band.copy()
+    out[mesh.bw] += tau
+    return out
+
+
+def _is_positive_definite(mesh, band):
+    """Banded Cholesky of the symmetric matrix (upper band rows of the LAPACK storage)."""
+    try:
+        cholesky_banded(band[: mesh.bw + 1], lower=False, check_finite=False)
+        return True
+    except LinAlgError:
+        return False
+
+
+def newton_step(mesh, asm, pressure, tau=0.0):
+    """Solve the bordered KKT system for (dy, ds, dP), with ``tau`` added to the Hessian's
+    diagonal (inertia correction) when it is positive."""
+    r_y, r_s, r_v = kkt_residual(asm, pressure)
+    ns = mesh.ns
+    band = _band_add_diagonal(mesh, asm.band, tau) if tau > 0.0 else asm.band
+    border = np.column_stack([asm.h_ys, -asm.grad_v_y])            # (ny, ns + 1)
+    c = np.zeros((ns + 1, ns + 1))
+    c[:ns, :ns] = asm.h_ss + pressure * asm.hess_vt_s + tau * np.eye(ns)
+    c[:ns, ns] = c[ns, :ns] = asm.grad_vt_s
+    rhs = np.column_stack([r_y, border])
+    sol = solve_banded((mesh.bw, mesh.bw), band, rhs, check_finite=False)
+    x0, xb = sol[:, 0], sol[:, 1:]
+    schur = c - border.T @ xb
+    r_w = np.r_[r_s, r_v]
+    dw = np.linalg.solve(schur, -r_w + border.T @ x0)
+    dy = -x0 - xb @ dw
+    if not (np.all(np.isfinite(dy)) and np.all(np.isfinite(dw))):
+        raise LinAlgError("non-finite Newton step")
+    # inertia of the KKT matrix = inertia(A) + inertia(Schur): a minimum needs A > 0 (checked
+    # by the caller) and a Schur complement with ns positive and one negative eigenvalue
+    ev = np.linalg.eigvalsh(0.5 * (schur + schur.T))
+    good = int(np.sum(ev > 0.0)) == ns and int(np.sum(ev < 0.0)) == 1
+    return dy, dw[:ns], dw[ns], good
+
+
+def is_local_minimum(mesh, asm, pressure):
+    """Second-order check: the Hessian of the Lagrangian restricted to the tangent space of the
+    volume constraint is positive definite (inertia of the KKT matrix), in its banded form."""
+    if not _is_positive_definite(mesh, asm.band):
+        # A indefinite: fall back to the dense reduced Hessian
+        n, ns, bw = mesh.ny, mesh.ns, mesh.bw
+        h = np.zeros((n + ns, n + ns))
+        for d in range(-bw, bw + 1):
+            i = np.arange(max(0, d), min(n, n + d))       # row index i, column j = i - d
+            h[i, i - d] = asm.band[bw + d, i - d]
+        h[:n, n:] = asm.h_ys
+        h[n:, :n] = asm.h_ys.T
+        h[n:, n:] = asm.h_ss + pressure * asm.hess_vt_s
+        g = np.r_[asm.grad_v_y, -asm.grad_vt_s]
+        q, _ = np.linalg.qr(np.column_stack([g, np.eye(n + ns)[:, : n + ns - 1]]))
+        z = q[:, 1:]
+        ev = np.linalg.eigvalsh(z.T @ h @ z)
+        return bool(ev[0] > 0.0), float(ev[0])
+    _, _, _, good = newton_step(mesh, asm, pressure)
+    return good, float("nan")
+
+
+def newton(mesh, law, y, s, pressure, eta_needle, *, admissible, tension_field=False,
+           slack_stiffness=1e-6, tol=1e-10, max_iter=60, volume_ratio=1.0,
+           reference_volume_target=True, debug=None):
+    """Newton iteration from (y, s, P) until the KKT residual is below ``tol``.
+
+    Globalised by backtracking on the squared KKT residual; trial points must pass
+    ``admissible(y, s)`` (positive stretches, no penetration).  ``tol`` bounds the nodal force
+    residual (absolute, in units of C1 h r0) and the relative volume error.  Whether the result
+    is a minimum (not a saddle) is checked separately by :func:`is_local_minimum`.
+    """
+    y = np.array(y, dtype=float)
+    s = np.array(s, dtype=float)
+    kw = dict(tension_field=tension_field, slack_stiffness=slack_stiffness,
+              volume_ratio=volume_ratio, reference_volume_target=reference_volume_target)
+    asm = assemble(mesh, law, y, s, pressure, eta_needle, **kw)
+
+    def res2(a, p):
+        r_y, r_s, r_v = kkt_residual(a, p)
+        return float(r_y @ r_y + r_s @ r_s + (r_v / a.v_target) ** 2)
+
+    phi = res2(asm, pressure)
+    for it in range(max_iter + 1):
+        f_res, v_res = residual_norms(asm, pressure)
+        if f_res <= tol and v_res <= tol:
+            return NewtonOutcome(y, s, pressure, asm, it, max(f_res, v_res), True, False,
+                                 "converged")
+        if it == max_iter:
+            break
+        try:
+            dy, ds, dp, _ = newton_step(mesh, asm, pressure)
+        except (LinAlgError, ValueError) as exc:
+            return NewtonOutcome(y, s, pressure, asm, it, max(f_res, v_res), False, True,
+                                 f"singular KKT matrix: {exc}")
+        alpha = 1.0
+        accepted = False
+        for _ in range(30):
+            yt, st, pt = y + alpha * dy, s + alpha * ds, pressure + alpha * dp
+            if admissible(yt, st):
+                at = assemble(mesh, law, yt, st, pt, eta_needle, hessian=False, **kw)
+                phit = res2(at, pt)
+                if np.isfinite(phit) and phit <= (1.0 - 1e-4 * alpha) * phi:
+                    accepted = True
+                    break
+            alpha *= 0.5
+        if debug is not None:
+            debug.append((it, f_res, v_res, alpha, accepted, float(pressure), s.copy()))
+        if not accepted:
+            msg = f"line search failed at iteration {it} (residual {max(f_res, v_res):.3e})"
+            return NewtonOutcome(y, s, pressure, asm, it, max(f_res, v_res), False, False, msg)
+        y, s, pressure, phi = yt, st, pt, phit
+        asm = assemble(mesh, law, y, s, pressure, eta_needle, **kw)
+    f_res, v_res = residual_norms(asm, pressure)
+    return NewtonOutcome(y, s, pressure, asm, max_iter, max(f_res, v_res), False, False,
+                         f"no convergence in {max_iter} Newton iterations")
