@@ -122,7 +122,8 @@ def _header(t_ns, frame):
     return {"stamp": {"sec": int(t_ns // 1_000_000_000), "nanosec": int(t_ns % 1_000_000_000)}, "frame_id": frame}
 
 
-def write_mcap(run, path, *, needle=True, force=True, status=True, metadata=True, stamps_s=None):
+def write_mcap(run, path, *, needle=True, force=True, status=True, metadata=True, stamps_s=None,
+               chunk_size=32 * 1024):
     """The run as a supervisor log (the three topics, metadata records), for the loader tests."""
     from cell_injection.recording.writer import McapLogWriter
 
@@ -132,7 +133,7 @@ def write_mcap(run, path, *, needle=True, force=True, status=True, metadata=True
     dm = run.truth.get("deformation_m", np.zeros_like(t))
     c1 = run.truth.get("c1_Pa", np.zeros_like(t))
     meta = dict(run.metadata) if metadata else None
-    with McapLogWriter(path, meta) as w:
+    with McapLogWriter(path, meta, chunk_size=chunk_size) as w:
         for i in range(t.size):
             s = int(ns[i])
             if needle:
@@ -154,6 +155,13 @@ def write_mcap(run, path, *, needle=True, force=True, status=True, metadata=True
                     "contact_position_m": float("nan"), "puncture_position_m": float("nan"),
                     "puncture_force_n": float("nan"), "peak_force_n": 0.0}, s)
     return path
+
+
+def cut(run, n, source=None):
+    """The first n samples of a run (a log that stops early)."""
+    return Run(source or run.source, run.time_s[:n], run.tip_z_m[:n], run.velocity_m_s[:n],
+               run.acceleration_m_s2[:n], run.force_N[:n], metadata=run.metadata,
+               truth={k: v[:n] for k, v in run.truth.items()})
 
 
 def write_csv(run, path, *, time_unit=("time_s", 1.0), position=("position_um", 1e6), force=("force_mN", 1e3),
