@@ -26,7 +26,8 @@ def _plt():
 
 
 def _slug(source: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.-]+", "_", Path(source).stem)[:80] or "run"
+    name = re.sub(r"\.(mcap|csv)$", "", Path(source).name, flags=re.IGNORECASE)
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name)[:80] or "run"
 
 
 def write_figures(c: Campaign, plot_dir) -> list:
