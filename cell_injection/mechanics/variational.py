@@ -37,6 +37,7 @@ ELEMENT_SPLIT = (0.2, 0.68, 0.12)
 #: where a cold start solves first (clipped to the requested range), and continuation steps
 COLD_START_DEFORMATION = 0.3
 COLD_START_RANGE = (0.15, 0.55)
+COLD_START_FALLBACKS = (0.3, 0.4, 0.2, 0.1, 0.5)
 PRESTRESS = 0.05
 COARSE_ELEMENTS = 40
 MAX_STEP = 0.05
@@ -214,8 +215,13 @@ def _cold_start(problem, deformation):
         problem.slack_stiffness, problem.max_iter, problem.volume_ratio,
         "reference" if problem.reference_volume else "sphere")
     vr = problem.volume_ratio + PRESTRESS
-    out = _solve_state(prob, _sphere_guess(prob, deformation), deformation, vr,
+    # the inflated cell is taut: solve it with the plain energy (identical there, smoother)
+    plain = replace(prob, tension_field=False)
+    out = _solve_state(plain, _sphere_guess(plain, deformation), deformation, vr,
                        max_iter=4 * problem.max_iter)
+    if out.converged and prob.tension_field:
+        out = _solve_state(prob, _State(out.y, out.s, out.pressure, deformation), deformation,
+                           vr, max_iter=4 * problem.max_iter)
     if not out.converged:
         return out, None
     out, state = _deflate(prob, deformation, out, vr)
@@ -266,10 +272,14 @@ def _curve(problem, targets):
     """Outcomes at the sorted unique ``targets``: a cold start inside the range, then
     continuation up and down from it.  Returns {target: outcome or None}."""
     targets = sorted(targets)
-    d0 = float(np.clip(COLD_START_DEFORMATION, targets[0], targets[-1]))
-    d0 = float(np.clip(d0, COLD_START_RANGE[0], COLD_START_RANGE[1]))
-    out0, start = _cold_start(problem, d0)
+    first = float(np.clip(np.clip(COLD_START_DEFORMATION, targets[0], targets[-1]),
+                          *COLD_START_RANGE))
     results = {t: None for t in targets}
+    out0, start, d0 = None, None, first
+    for d0 in dict.fromkeys([first] + list(COLD_START_FALLBACKS)):
+        out0, start = _cold_start(problem, d0)
+        if start is not None:
+            break
     if start is None:
         for t in targets:
             results[t] = out0
