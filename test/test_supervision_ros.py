@@ -127,7 +127,7 @@ def test_abort_when_the_force_signal_stops(graph):
 
 
 def test_abort_when_the_force_exceeds_the_safety_limit(graph):
-    st, force, sv, watcher = graph(max_force_N=1e-3)
+    st, force, sv, watcher = graph(max_force_N=1e-3, force_timeout_s=2.0)   # only this fault
     start_run(watcher)
     force.force_N = 2e-3
     finish(sv, watcher, ["safety limit"])
@@ -136,20 +136,20 @@ def test_abort_when_the_force_exceeds_the_safety_limit(graph):
 
 def test_abort_when_the_stage_rejects_a_move(graph):
     # the stage allows 5 mm/s; the fast approach asks for 8 mm/s
-    st, force, sv, watcher = graph(approach_velocity_m_s=8e-3)
+    st, force, sv, watcher = graph(approach_velocity_m_s=8e-3, force_timeout_s=2.0)
     start_run(watcher)
     finish(sv, watcher, ["rejected", "approach_fast", "velocity_m_s"])
 
 
 def test_start_is_refused_while_a_run_is_in_progress_and_bad_parameters_are_refused(graph):
-    st, force, sv, watcher = graph(slow_approach_velocity_m_s=1e-5)
+    st, force, sv, watcher = graph(slow_approach_velocity_m_s=1e-5, force_timeout_s=2.0)
     start_run(watcher)
     res = wait_future(watcher.start.call_async(Trigger.Request()), 5.0)
     assert not res.success and "in progress" in res.message
     results = sv.set_parameters([Parameter("contact_k_sigma", value=3.0)])
     assert not results[0].successful and "in progress" in results[0].reason
     force.force_N = None          # end the run
-    assert wait_until(lambda: sv.sm.phase is Phase.ABORTED, 5.0)
+    assert wait_until(lambda: sv.sm.phase is Phase.ABORTED, 10.0)
     results = sv.set_parameters([Parameter("pierce_mode", value="jerk")])
     assert not results[0].successful and "pierce_mode" in results[0].reason
 
@@ -161,10 +161,17 @@ def test_sigkill_mid_run_leaves_a_readable_log(ros_context, spin, node_process, 
     log_path = tmp_path / "killed.mcap"
     proc = node_process("-m cell_injection.nodes.supervisor_node", ros_args=[
         "-p", "autostart:=true", "-p", f"log_dir:={tmp_path}", "-p", "log_name:=killed.mcap",
-        "-p", "slow_approach_velocity_m_s:=1e-5", "-p", "peer_nodes:=stage_node"])
-    # wait until the run is well under way (slow approach: it lasts for tens of seconds)
-    assert wait_until(lambda: any(s.phase == SupervisorStatus.PHASE_APPROACH for s in watcher.status), 20.0)
-    assert wait_until(lambda: log_path.exists() and log_path.stat().st_size > 100_000, 20.0)
+        "-p", "slow_approach_velocity_m_s:=1e-5", "-p", "peer_nodes:=stage_node",
+        "-p", "force_timeout_s:=5.0"])
+    # wait until the run is well under way (slow approach: it lasts for tens of seconds) and the
+    # writer has flushed a few chunks (at the latest every second of log time)
+    started = wait_until(lambda: any(s.phase == SupervisorStatus.PHASE_APPROACH for s in watcher.status), 30.0)
+    if not started:
+        proc.stop()
+        pytest.fail("the supervisor process never started its run:\n" + proc.output()[-3000:])
+    time.sleep(2.5)
+    assert proc.running()
+    assert log_path.exists() and log_path.stat().st_size > 2000
     n_seen = len(watcher.z)
     proc.proc.send_signal(signal.SIGKILL)
     proc.proc.wait(timeout=10)

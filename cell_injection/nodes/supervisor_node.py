@@ -133,6 +133,7 @@ class SupervisorNode(Node):
         self.create_service(Trigger, "~/start", self._on_start, callback_group=group)
         # the stage explains a rejected goal on a topic (an action's goal response carries no text)
         self._rejection = ("", -math.inf)
+        self._pending_rejection = None   # (move id, time) of a rejected goal awaiting its reason
         self.create_subscription(String, self._values["stage_rejection_topic"],
                                  self._on_stage_rejection, 10, callback_group=group)
         self._peers = {}
@@ -240,6 +241,8 @@ class SupervisorNode(Node):
                     if ok:
                         self.get_logger().info(message)
                 return
+            if self._pending_rejection is not None and now - self._pending_rejection[1] > 0.2:
+                self._reject_pending("the stage rejected the goal (no reason received)")
             self._execute(self.sm.tick(now))
             self._after_input()
             if self._end_time is not None and self._writer is not None:
@@ -272,10 +275,21 @@ class SupervisorNode(Node):
     def _on_stage_rejection(self, msg):
         with self._lock:
             self._rejection = (msg.data, time.monotonic())
+            if self._pending_rejection is not None:
+                self._reject_pending(msg.data)
 
-    def _rejection_reason(self, now) -> str:
+    def _reject_pending(self, reason):
+        move_id, _ = self._pending_rejection
+        self._pending_rejection = None
+        self._execute(self.sm.on_move_rejected(time.monotonic(), move_id, reason))
+        self._after_input()
+
+    def _on_goal_rejected(self, move_id, now):
+        """The reason travels on its own topic and may arrive just after the goal response."""
         text, t = self._rejection
-        return text if text and now - t < 2.0 else "the stage rejected the goal"
+        self._pending_rejection = (move_id, now)
+        if text and now - t < 0.5:
+            self._reject_pending(text)
 
     # ------------------------------------------------------------------ commands to the stage
     def _execute(self, cmds):
@@ -324,7 +338,7 @@ class SupervisorNode(Node):
             handle = fut.result()
             now = time.monotonic()
             if handle is None or not handle.accepted:
-                self._execute(self.sm.on_move_rejected(now, move_id, self._rejection_reason(now)))
+                self._on_goal_rejected(move_id, now)
             else:
                 self._execute(self.sm.on_move_accepted(now, move_id))
                 handle.get_result_async().add_done_callback(
