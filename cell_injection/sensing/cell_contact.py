@@ -1,0 +1,175 @@
+"""The simulated cell the needle presses: the true force on the needle, and membrane breakage.
+
+Stage frame (docs/architecture.md): the injection axis is z and the needle pierces by moving
+towards -z, so the deformation is ``d = cell_top_z_m - tip_z_m`` (> 0 once in contact).
+
+Velocity and acceleration are given along the injection direction (-z): positive while the
+needle moves into the cell (a caller holding stage z components passes ``-v_z, -a_z``).
+
+Rate law policy.  The paper's Eq. (27) is calibrated on injections at constant velocity and at
+constant acceleration from rest, i.e. for a speed that is constant or increasing (a >= 0).  The
+cell is therefore driven by the instantaneous speed ``|v|`` and by the rate of increase of that
+speed, ``d|v|/dt = a sign(v)`` (``a`` itself at rest), clipped at 0: a needle that brakes is
+treated as moving at its current speed, not as an extrapolation of the law to negative
+accelerations where it is not calibrated (and where ``1 / (g1 + g2 a)`` has a pole).
+
+Breakage.  The membrane breaks when the model's largest principal stress (next to the needle tip)
+reaches ``critical_stress_Pa``.  The stress at a given deformation scales with C1, and C1 grows
+with speed, so a faster injection breaks at a smaller deformation, as the paper observed.  After
+breakage the force relaxes exponentially (time constant ``relaxation_time_s``) to a residual
+``post_puncture_force_fraction`` of the force at breakage, while the needle stays in the cell;
+the cell stays broken until :meth:`SimulatedCell.reset`.  A deformation beyond the model's reach
+(no equilibrium exists there) counts as breakage too, with its own reason, so that the 1 kHz loop
+never fails on it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+from ..errors import ParameterError
+from ..validation import finite, in_range, non_negative, positive
+
+#: The default puncture criterion is a material constant fixed by this calibration: the critical
+#: stress at which the zebrafish preset (r0 = 500 um, h = 3 um, rho0 = 50 um, Mooney-Rivlin
+#: alpha = 0.2, the paper's identified rate law, C1 = 0.19 MPa at 1 mm/s) breaks at
+#: d = 200 um when injected at 1 mm/s, the middle of the deformations the paper's zebrafish
+#: embryos reach before breaking (Fig. 9).  See :func:`default_critical_stress_Pa`.
+DEFAULT_BREAK_DEFORMATION_M = 200e-6
+DEFAULT_BREAK_VELOCITY_M_S = 1e-3
+
+#: Breakage reasons reported in :attr:`CellResponse.puncture_reason`.
+REASON_CRITICAL_STRESS = "critical stress reached"
+REASON_OUT_OF_REACH = "deformation beyond the model's reach"
+
+
+@dataclass(frozen=True)
+class CellResponse:
+    true_force_N: float
+    deformation_m: float        # d = cell_top_z_m - tip_z_m, clipped at 0
+    c1_Pa: float                # the rate law's C1 at this sample's speed and acceleration
+    max_stress_Pa: float        # the model's largest membrane stress (0 out of contact or once broken)
+    in_contact: bool
+    punctured: bool
+    puncture_reason: str = ""
+
+
+def injection_rate(velocity_m_s: float, acceleration_m_s2: float):
+    """(speed |v|, acceleration d|v|/dt clipped at 0) fed to the rate law; see the module notes."""
+    v = finite("velocity_m_s", velocity_m_s, "m/s")
+    a = finite("acceleration_m_s2", acceleration_m_s2, "m/s^2")
+    a_speed = -a if v < 0.0 else a
+    return abs(v), max(a_speed, 0.0)
+
+
+def critical_stress_for(model, deformation_m: float, velocity_m_s: float,
+                        acceleration_m_s2: float = 0.0) -> float:
+    """The critical stress at which ``model`` breaks at ``deformation_m`` for this injection."""
+    d = positive("deformation_m", deformation_m, "m")
+    speed, acc = injection_rate(velocity_m_s, acceleration_m_s2)
+    return float(model.max_stress_Pa(d, speed, acc))
+
+
+_DEFAULT_STRESS = {}
+
+
+def default_critical_stress_Pa() -> float:
+    """The default critical stress [Pa] (see :data:`DEFAULT_BREAK_DEFORMATION_M`), computed once
+    from the zebrafish preset's master curve."""
+    if "value" not in _DEFAULT_STRESS:
+        from ..mechanics import CellModel
+
+        model = CellModel.preset("zebrafish")
+        _DEFAULT_STRESS["value"] = critical_stress_for(model, DEFAULT_BREAK_DEFORMATION_M,
+                                                       DEFAULT_BREAK_VELOCITY_M_S)
+    return _DEFAULT_STRESS["value"]
+
+
+class SimulatedCell:
+    """One cell under the needle (stateful: it remembers breakage).
+
+    ``critical_stress_Pa = None`` takes :func:`default_critical_stress_Pa`.
+    """
+
+    def __init__(self, model, cell_top_z_m: float, critical_stress_Pa: Optional[float] = None,
+                 post_puncture_force_fraction: float = 0.1, relaxation_time_s: float = 0.005,
+                 sample_period_s: float = 1e-3):
+        for attr in ("c1_Pa", "force_N", "max_stress_Pa", "max_deformation_m"):
+            if not hasattr(model, attr):
+                raise ParameterError("model", type(model).__name__, "", f"must be a CellModel (no {attr})")
+        self.model = model
+        self.cell_top_z_m = finite("cell_top_z_m", cell_top_z_m, "m")
+        if critical_stress_Pa is None:
+            critical_stress_Pa = default_critical_stress_Pa()
+        self.critical_stress_Pa = positive("critical_stress_Pa", critical_stress_Pa, "Pa")
+        self.post_puncture_force_fraction = in_range("post_puncture_force_fraction",
+                                                     post_puncture_force_fraction, 0.0, 1.0, "1")
+        self.relaxation_time_s = non_negative("relaxation_time_s", relaxation_time_s, "s")
+        self.sample_period_s = positive("sample_period_s", sample_period_s, "s")
+        self._max_deformation_m = float(model.max_deformation_m)
+        self.reset()
+
+    def reset(self):
+        """A new, intact cell (same position and parameters)."""
+        self.punctured = False
+        self.puncture_reason = ""
+        self.puncture_deformation_m = math.nan
+        self.puncture_force_N = math.nan
+        self.puncture_time_s: Optional[float] = None
+        self._clock_s = -self.sample_period_s
+
+    def describe(self) -> dict:
+        return {"cell_top_z_m": self.cell_top_z_m, "critical_stress_Pa": self.critical_stress_Pa,
+                "post_puncture_force_fraction": self.post_puncture_force_fraction,
+                "relaxation_time_s": self.relaxation_time_s}
+
+    def step(self, tip_z_m: float, velocity_m_s: float, acceleration_m_s2: float,
+             time_s: Optional[float] = None) -> CellResponse:
+        """One sample.
+
+        ``tip_z_m``: needle tip z in the stage frame; ``velocity_m_s``, ``acceleration_m_s2``:
+        along the injection direction (positive into the cell).  ``time_s`` (e.g. the
+        needle-state stamp) times the post-puncture relaxation; without it the cell counts
+        ``sample_period_s`` per call.
+        """
+        z = finite("tip_z_m", tip_z_m, "m")
+        speed, acc = injection_rate(velocity_m_s, acceleration_m_s2)
+        if time_s is None:
+            self._clock_s += self.sample_period_s
+            t = self._clock_s
+        else:
+            t = self._clock_s = finite("time_s", time_s, "s")
+        c1 = self.model.c1_Pa(speed, acc)
+        d = self.cell_top_z_m - z
+        if d <= 0.0:
+            return CellResponse(0.0, 0.0, c1, 0.0, False, self.punctured, self.puncture_reason)
+        if self.punctured:
+            return CellResponse(self._residual_force(t), d, c1, 0.0, True, True, self.puncture_reason)
+
+        if d > self._max_deformation_m:
+            # no equilibrium exists: the membrane cannot be held there, so it has broken
+            force = float(self.model.force_N(self._max_deformation_m, speed, acc))
+            self._break(t, d, force, f"{REASON_OUT_OF_REACH} ({self._max_deformation_m:.6g} m)")
+            return CellResponse(force, d, c1, 0.0, True, True, self.puncture_reason)
+        force = float(self.model.force_N(d, speed, acc))
+        stress = float(self.model.max_stress_Pa(d, speed, acc))
+        if stress >= self.critical_stress_Pa:
+            self._break(t, d, force, REASON_CRITICAL_STRESS)
+            return CellResponse(force, d, c1, stress, True, True, self.puncture_reason)
+        return CellResponse(force, d, c1, stress, True, False, "")
+
+    def _break(self, t, d, force, reason):
+        self.punctured = True
+        self.puncture_reason = reason
+        self.puncture_deformation_m = d
+        self.puncture_force_N = force
+        self.puncture_time_s = t
+
+    def _residual_force(self, t) -> float:
+        f0, frac = self.puncture_force_N, self.post_puncture_force_fraction
+        elapsed = max(t - self.puncture_time_s, 0.0)
+        if self.relaxation_time_s == 0.0:
+            return f0 * frac
+        return f0 * (frac + (1.0 - frac) * math.exp(-elapsed / self.relaxation_time_s))
