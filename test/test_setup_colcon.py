@@ -60,3 +60,14 @@ def test_sourced_workspace_resolves_packages_from_install(colcon_install):
     prefix, msgs_file = proc.stdout.split()[-2:]
     assert Path(prefix) == install / "cell_injection"
     assert Path(msgs_file).is_relative_to(install / "cell_injection_msgs")
+
+
+def test_ros2run_stand_in_runs_an_installed_executable(colcon_install):
+    install, env = colcon_install
+    script = f'source "{install}/setup.bash" && "{ROOT}/tools/ros2run" cell_injection cell-injection --help'
+    proc = subprocess.run(["bash", "-c", script], env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "usage: cell-injection" in proc.stdout
+    missing = subprocess.run(["bash", "-c", f'source "{install}/setup.bash" && "{ROOT}/tools/ros2run" '
+                              "cell_injection no_such_exe"], env=env, capture_output=True, text=True, timeout=60)
+    assert missing.returncode != 0 and "no_such_exe" in missing.stderr
