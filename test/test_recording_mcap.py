@@ -141,6 +141,19 @@ def test_rclpy_messages_are_written_with_rclpy_serialisation(tmp_path):
     assert log.force.punctured.sum() == 9
 
 
+def test_cdr_bytes_are_written_as_they_are(tmp_path):
+    from mcap_ros2._dynamic import serialize_dynamic
+
+    encode = serialize_dynamic(FORCE, ros2msg_schema(FORCE))[FORCE]
+    path = tmp_path / "raw.mcap"
+    with McapLogWriter(path, METADATA) as w:
+        for i in range(5):
+            t = T0_NS + i
+            w.write("/injection_force", FORCE, memoryview(encode(force(i, t))), t)
+            w.write("/needle_state", NEEDLE, needle(i, t), t)
+    np.testing.assert_array_equal(read_log(path).force.force_N, np.arange(5) * 1e-7)
+
+
 def chunk_ends_and_counts(path):
     """(end offset, force messages in the chunks up to this one) per chunk, from mcap's own index."""
     from mcap.records import Channel, Chunk, Message

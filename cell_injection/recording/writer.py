@@ -9,8 +9,8 @@ The file is closed properly (with its summary and footer) on :meth:`McapLogWrite
 the context manager, at interpreter exit (atexit) and on SIGINT/SIGTERM once
 :func:`install_signal_handlers` has been called.
 
-Messages may be plain dicts (encoded by mcap_ros2 from the schema text; no ROS needed) or rclpy
-messages (serialised by rclpy itself; rclpy is imported only then).
+Messages may be plain dicts (encoded by mcap_ros2 from the schema text; no ROS needed), rclpy
+messages (serialised by rclpy itself; rclpy is imported only then) or CDR bytes.
 """
 
 from __future__ import annotations
@@ -155,7 +155,11 @@ class McapLogWriter:
             self._writer.add_metadata(name, record)
 
     def write(self, topic: str, type_name: str, message, stamp_ns: int):
-        """Log one message.  ``message``: a dict of the type's fields or an rclpy message."""
+        """Log one message.
+
+        ``message``: a dict of the type's fields, an rclpy message, or its CDR bytes as a raw
+        subscription delivers them (written as they are).
+        """
         if not isinstance(topic, str) or not topic:
             raise ParameterError("topic", topic, "", "must be a non-empty string")
         full = full_type_name(type_name)
@@ -246,6 +250,8 @@ class McapLogWriter:
         return ch
 
     def _serialise(self, full: str, message) -> bytes:
+        if isinstance(message, (bytes, bytearray, memoryview)):
+            return bytes(message)                 # already CDR (a raw subscription's bytes)
         if isinstance(message, Mapping):
             enc = self._encoders.get(full)
             if enc is None:
@@ -258,7 +264,8 @@ class McapLogWriter:
         if hasattr(type(message), "get_fields_and_field_types"):     # an rclpy message
             from rclpy.serialization import serialize_message       # lazy: ROS only when used
             return serialize_message(message)
-        raise ParameterError("message", type(message).__name__, "", "must be a dict or an rclpy message")
+        raise ParameterError("message", type(message).__name__, "",
+                             "must be a dict, an rclpy message or CDR bytes")
 
     def _after_add(self, stamp_ns: int):
         pos = self._file.tell()
