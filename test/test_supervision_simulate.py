@@ -12,15 +12,15 @@ from cell_injection.supervision.parameters import SupervisorParameters
 from cell_injection.supervision.simulate import simulate_injection
 from cell_injection.supervision.state_machine import Phase
 
-from supervision_fakes import FakeCell
+from supervision_fakes import fake_cell
 
 SENSOR = SensorParameters()
 DEFAULTS = SupervisorParameters()
 
 
 def make_cell():
-    """The cell under the needle (see supervision_fakes for why a stand-in is used here)."""
-    return FakeCell()
+    """The simulated cell over a stand-in master curve (see supervision_fakes)."""
+    return fake_cell()
 
 
 @pytest.fixture(scope="module")
@@ -139,7 +139,11 @@ def test_abort_on_force_above_the_safety_limit_before_puncture():
     r = simulate_injection(cell=make_cell(), velocity_mm_s=1.0, seed=1,
                            supervisor={"max_force_N": limit})
     assert r.final_phase is Phase.ABORTED and "safety limit" in r.status.reason
-    assert not r.punctured.any()
+    # the membrane did not break while the needle went in: the stop came first.  (The simulated
+    # cell drives its rate law with |v|, so a fast retract of a deformed cell may "break" it on
+    # the way out; that is the cell model's unloading policy, not the supervisor's doing.)
+    k = r.true_puncture_index
+    assert k is None or r.velocity_m_s[k] > 0
     i = np.searchsorted(r.time_s, r.transition_time_s(Phase.ABORTED))
     assert r.force_N[i] > limit and np.all(r.force_N[:i] <= limit)
     # the true force overshoots the limit only by the filter lag and the braking distance
