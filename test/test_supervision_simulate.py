@@ -190,3 +190,15 @@ def test_mcap_log_matches_the_run(tmp_path):
     assert json.loads(log.metadata["supervisor"]["pierce_velocity_m_s"]) == pytest.approx(1e-3)
     assert json.loads(log.metadata["sensor"]["seed"]) == 3
     assert json.loads(log.metadata["sensor"]["sensitivity_N_per_V"]) == SENSOR.sensitivity_N_per_V
+
+
+def test_campaign_writes_one_log_per_run(tmp_path):
+    from cell_injection.supervision.simulate import simulate_campaign
+
+    runs = simulate_campaign(tmp_path, velocities_mm_s=(1.0, 2.0), accelerations_mm_s2=(8.0,),
+                             cell=make_cell(), seed=10)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a8mm_s2.mcap", "v1mm_s.mcap", "v2mm_s.mcap"]
+    assert all(r.final_phase is Phase.DONE for r in runs)
+    assert [json.loads(r.metadata["sensor"]["seed"]) for r in runs] == [10, 11, 12]
+    # the slower injection breaks deeper (Eq. (27): C1 grows with v)
+    assert runs[0].true_puncture_deformation_m > runs[1].true_puncture_deformation_m

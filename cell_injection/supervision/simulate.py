@@ -376,3 +376,25 @@ def _metadata(cell, sensor, stage, sup_params, simulation) -> dict:
         "supervisor": sup_params.as_dict(),
         "simulation": simulation,
     }
+
+
+def simulate_campaign(log_dir, velocities_mm_s=(), accelerations_mm_s2=(), *, seed: int = 0,
+                      **kwargs) -> list:
+    """One logged injection per pierce velocity and per pierce acceleration (a synthetic campaign).
+
+    Logs are named ``v<V>mm_s.mcap`` and ``a<A>mm_s2.mcap`` in ``log_dir``; run ``i`` uses the
+    sensor seed ``seed + i``.  ``kwargs`` go to :func:`simulate_injection` (a ``cell`` given there
+    is reset before each run).
+    """
+    folder = Path(log_dir)
+    if not folder.is_dir():
+        raise ParameterError("log_dir", str(log_dir), "", "must be an existing directory")
+    runs = []
+    plan = [("velocity_mm_s", v, f"v{v:g}mm_s.mcap") for v in velocities_mm_s]
+    plan += [("acceleration_mm_s2", a, f"a{a:g}mm_s2.mcap") for a in accelerations_mm_s2]
+    for i, (key, value, name) in enumerate(plan):
+        cell = kwargs.get("cell")
+        if cell is not None:
+            cell.reset()
+        runs.append(simulate_injection(**{key: value}, seed=seed + i, log_path=folder / name, **kwargs))
+    return runs
