@@ -199,6 +199,6 @@ def test_campaign_writes_one_log_per_run(tmp_path):
                              cell=make_cell(), seed=10)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a8mm_s2.mcap", "v1mm_s.mcap", "v2mm_s.mcap"]
     assert all(r.final_phase is Phase.DONE for r in runs)
-    assert [json.loads(r.metadata["sensor"]["seed"]) for r in runs] == [10, 11, 12]
+    assert [r.metadata["sensor"]["seed"] for r in runs] == [10, 11, 12]
     # the slower injection breaks deeper (Eq. (27): C1 grows with v)
     assert runs[0].true_puncture_deformation_m > runs[1].true_puncture_deformation_m
