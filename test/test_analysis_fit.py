@@ -71,7 +71,7 @@ def test_lowpass_lag_biases_the_uncorrected_deformation_and_not_the_corrected_on
     blind = fit_run(run, curve, chain(cutoff=None))
     assert any("lag is not corrected" in w for w in blind.warnings)
     assert abs(f.c1_Pa - info["c1_Pa"]) < 4 * f.c1_stderr_Pa
-    assert abs(blind.c1_Pa - info["c1_Pa"]) > 5 * f.c1_stderr_Pa
+    assert abs(blind.c1_Pa - info["c1_Pa"]) > 5 * blind.c1_stderr_Pa      # wrong beyond its own error
 
 
 def test_amplifier_decay_compensated_from_its_time_constant(curve):

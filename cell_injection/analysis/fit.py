@@ -119,19 +119,50 @@ class _Problem:
         out[k_c:] = 0.0
         return out
 
+    # --- after the puncture -----------------------------------------------------------------
+    # The force is continuous at the breakage and relaxes to F_post with a time constant tau:
+    # F(i >= k_C) = F_post + (F_k - F_post) exp(-(i - k_C + 1) / tau), F_k the intact model force
+    # at k_C (tau = 0: a step).  Continuity ties the drop to C1, so the model cannot bend the
+    # end of the rise into the drop; tau is chosen from a short grid.
+    def set_tau(self, tau_samples):
+        self.tau = float(tau_samples)
+        i = np.arange(self.n, dtype=float)
+        e = np.exp(-(i + 1.0) / self.tau) if self.tau > 0 else np.zeros(self.n)
+        self._exp = self.chain.lowpass(e)
+        self._exp_raw = e
+
+    def _shifted(self, resp, k_c):
+        col = np.zeros(self.n)
+        col[k_c:] = resp[:self.n - k_c]
+        return col
+
     def step_column(self, k_c):
         """Low-passed unit step at sample k_c (a shifted step response: computed once)."""
         if not hasattr(self, "_step"):
             self._step = self.chain.lowpass(self.ones)
-        col = np.zeros(self.n)
-        col[k_c:] = self._step[:self.n - k_c]
-        return col
+        return self._shifted(self._step, k_c)
+
+    def g_at(self, z_b, k_c):
+        """Intact unit-C1 force at sample k_c (what the membrane carried when it broke)."""
+        c = self.cell
+        j = min(k_c, self.n - 1)
+        d = np.clip((z_b - self.z[j:j + 1]) / c.radius_m, 0.0, None)
+        return float(c.thickness_m * c.radius_m * np.asarray(c.phi(d))[0] * self.shape(k_c)[j])
 
     def columns(self, z_b, k_c):
-        return np.column_stack((self.chain.lowpass(self.g(z_b, k_c)), self.step_column(k_c), self.ones))
+        e = self._shifted(self._exp, k_c)
+        return np.column_stack((self.chain.lowpass(self.g(z_b, k_c)) + self.g_at(z_b, k_c) * e,
+                                self.step_column(k_c) - e, self.ones))
+
+    def true_force(self, z_b, k_c, beta):
+        """The fitted force before the filter (for figures)."""
+        i = np.arange(self.n) - k_c
+        e = np.where(i >= 0, self._shifted(self._exp_raw, k_c), 0.0)
+        post = np.where(i >= 0, beta[1] * (1.0 - e), 0.0)
+        return beta[0] * (self.g(z_b, k_c) + self.g_at(z_b, k_c) * e) + post
 
     def _lsq(self, X):
-        # normal equations of three columns, scaled to unit diagonal (C1 is in Pa, the others in N)
+        # normal equations scaled to unit diagonal (C1 is in Pa, the other amplitudes in N)
         G = X.T @ X
         scale = np.sqrt(np.diag(G))
         scale[scale == 0] = 1.0
@@ -161,33 +192,37 @@ class _Problem:
         g_cut = g_full.copy()
         g_cut[ks[-1]:] = 0.0
         y = self.chain.lowpass(g_cut)
-        Y = np.empty((len(ks), n))
-        S = np.zeros((len(ks), n))
         if not hasattr(self, "_step"):
             self._step = self.chain.lowpass(self.ones)
+        C = np.zeros((len(ks), 3, n))
+        C[:, 2, :] = 1.0
         k = ks[-1]
         for j in range(len(ks) - 1, -1, -1):
             while k > ks[j]:
                 k -= 1
                 y[k:] -= g_full[k] * h[:n - k]
-            Y[j] = y
-            S[j, ks[j]:] = self._step[:n - ks[j]]
+            kj = ks[j]
+            e = self._exp[:n - kj]
+            C[j, 0] = y
+            C[j, 0, kj:] += g_full[min(kj, n - 1)] * e
+            C[j, 1, kj:] = self._step[:n - kj] - e
         f = self.f
-        # batched normal equations of the three columns (Y_k, S_k, 1) for every k
-        G = np.empty((len(ks), 3, 3))
-        G[:, 0, 0] = np.einsum("ij,ij->i", Y, Y)
-        G[:, 1, 1] = np.einsum("ij,ij->i", S, S)
-        G[:, 2, 2] = n
-        G[:, 0, 1] = G[:, 1, 0] = np.einsum("ij,ij->i", Y, S)
-        G[:, 0, 2] = G[:, 2, 0] = Y.sum(axis=1)
-        G[:, 1, 2] = G[:, 2, 1] = S.sum(axis=1)
-        rhs = np.column_stack((Y @ f, S @ f, np.full(len(ks), f.sum())))
+        # batched normal equations of the three columns for every k
+        G = np.einsum("kin,kjn->kij", C, C)
+        rhs = np.einsum("kin,n->ki", C, f)
         d = np.sqrt(np.einsum("kii->ki", G))
         d[d == 0] = 1.0
         Gs = G / (d[:, :, None] * d[:, None, :])
-        beta = np.linalg.solve(Gs, (rhs / d)[:, :, None])[:, :, 0] / d
+        try:
+            beta = np.linalg.solve(Gs, (rhs / d)[:, :, None])[:, :, 0] / d
+        except np.linalg.LinAlgError:
+            beta = np.stack([np.linalg.lstsq(Gs[j], rhs[j] / d[j], rcond=None)[0] for j in range(len(ks))]) / d
         rss = float(f @ f) - np.einsum("ij,ij->i", beta, rhs)
         return dict(zip(ks, rss.tolist()))
+
+
+#: relaxation times of the force after the puncture tried by the fit [s]
+POST_PUNCTURE_TAUS_S = (0.0, 0.002, 0.005, 0.012)
 
 
 def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callable] = None,
@@ -224,16 +259,24 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
     hi_k = min(ev.drop_index - i0 + 1, prob.n)
     k_range = range(max(lo_k, 2), max(hi_k, lo_k + 1) + 1)
 
+    taus = [t * fs for t in POST_PUNCTURE_TAUS_S]
+
     def profile(z_b):
-        """Residual minimised over the puncture sample (the scan is one filter pass)."""
-        rss = prob.scan_k(z_b, k_range)
-        k = min(rss, key=rss.get)
-        return rss[k], k
+        """Residual minimised over the puncture sample and the post-puncture relaxation."""
+        best = (math.inf, None, None)
+        for tau in taus:
+            prob.set_tau(tau)
+            rss = prob.scan_k(z_b, k_range)
+            k = min(rss, key=rss.get)
+            if rss[k] < best[0]:
+                best = (rss[k], k, tau)
+        prob.set_tau(best[2])
+        return best[0], best[1]
 
     # z_B: coarse grid of the profile, then Brent's method between the neighbours of the best
     # point; the puncture sample is re-chosen at every z_B (the two trade off: alternating
     # searches stall in the wrong valley when the onset estimate is poor)
-    grid = np.linspace(z_b0 - 0.5 * depth0, z_b0 + 0.5 * depth0, 25)
+    grid = np.linspace(z_b0 - 0.5 * depth0, z_b0 + 0.5 * depth0, 17)
     prof = [profile(zb)[0] for zb in grid]
     j = int(np.argmin(prof))
     lo, hi = grid[max(j - 1, 0)], grid[min(j + 1, grid.size - 1)]
@@ -327,5 +370,5 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
                   velocity_mm_s=1e3 * v_c, acceleration_mm_s2=acc_mm, post_puncture_force_N=f_post,
                   baseline_N=b, fit_residual_N=resid, noise_N=ev.noise_N, window=(i0, i1),
                   shape="constant" if c1v is None else "C1v(v(t))", events=ev,
-                  model_force_N=X @ beta, true_model_force_N=c1 * g_true + f_post * (np.arange(prob.n) >= k_c),
+                  model_force_N=X @ beta, true_model_force_N=prob.true_force(z_b, k_c, beta),
                   warnings=warnings, truth=truth)
