@@ -37,6 +37,8 @@ from .state import (DimensionlessSolution, Formulation, MeridianFields, SolveSta
                     find_wrinkles)
 
 V0 = 4.0 * np.pi / 3.0
+#: collocation tolerance on the continuation path; the requested state is refined to ``tol``
+PATH_TOL = 1e-6
 
 
 @dataclass
@@ -117,6 +119,7 @@ class PaperSolver:
     def _bvp(self, guess: RawState | tuple, *, needle_height=None, psi_b=None, volume_ratio=1.0,
              tol=None):
         fun, bc = _system(self.law, self.tip_ratio, needle_height, psi_b, volume_ratio)
+        tol = tol or max(self.tol, PATH_TOL)
         if isinstance(guess, RawState):
             x, y, p = guess.x, guess.y, guess.p
         else:
@@ -125,7 +128,7 @@ class PaperSolver:
         if psi_b is not None:
             p = np.array([p[0], p[2]])
         with np.errstate(all="ignore"):
-            sol = solve_bvp(fun, bc, x, y, p=p, tol=tol or self.tol, max_nodes=self.max_nodes)
+            sol = solve_bvp(fun, bc, x, y, p=p, tol=tol, max_nodes=self.max_nodes)
         if sol.status != 0 or not np.all(np.isfinite(sol.y)):
             return None, sol.message
         pfull = sol.p if psi_b is None else np.array([sol.p[0], psi_b, sol.p[1]])
@@ -215,7 +218,15 @@ class PaperSolver:
             current = raw
             self._states.append(raw)
             step = min(max_step, step * 1.5)
-        return current, "converged"
+        return self._refine(current, needle_height=2.0 - deformation)
+
+    def _refine(self, raw, **target):
+        if self.tol >= PATH_TOL:
+            return raw, "converged"
+        fine, why = self._bvp(raw, tol=self.tol, **target)
+        if fine is None:
+            return None, f"refinement to tol = {self.tol:g} failed: {why}"
+        return fine, "converged"
 
     # --- public ---------------------------------------------------------------------------
     def solve(self, deformation: float | None = None, *, psi_b: float | None = None,
@@ -258,7 +269,7 @@ class PaperSolver:
             current = raw
             self._states.append(raw)
             step = min(0.05, step * 1.5)
-        return current, "converged"
+        return self._refine(current, psi_b=psi_b)
 
     def to_solution(self, raw: RawState, *, fields=True, samples=201) -> DimensionlessSolution:
         law = self.law
