@@ -39,7 +39,11 @@ class AnalysisOptions:
     #: a run whose median |a| in contact exceeds this is an accelerated run [mm/s^2]
     accel_threshold_mm_s2: float = 0.05
     anchor_zero: bool = True
+    #: refit every run with C1 following the identified rate law over the run, then identify again
     refit_with_rate_law: bool = True
+    max_iterations: int = 4
+    #: a RateLaw to shape C1 over the runs in the first refit (None: start from a constant C1)
+    initial_law: object = None
 
 
 @dataclass
@@ -95,11 +99,12 @@ def analyze(loaders, options: Optional[AnalysisOptions] = None, *, curves: Optio
             cspec = cell_spec(run.metadata, e.source, options.cell)
             curve = curves(cspec)
             chain = ForwardChain(chain_spec(run.metadata, run.sample_rate_Hz, options.chain))
-            e.fit = fit_run(run, curve, chain)
+            taus = _post_taus(run.metadata)
+            e.fit = fit_run(run, curve, chain, post_taus_s=taus)
             e.fit_time_s = time.perf_counter() - t1
             e.run, e.status = run, "ok"
-            e.kind = ACCELERATED if e.fit.acceleration_mm_s2 > options.accel_threshold_mm_s2 else CONSTANT
-            contexts[id(e)] = (curve, chain)
+            e.kind = _kind(run, e.fit, options)
+            contexts[id(e)] = (curve, chain, taus)
             cells[e.source] = curve.as_dict()
             chains[e.source] = chain.spec.as_dict()
             _progress(f"[{i}/{n}] {e.source}: {e.kind}, C1 = {e.fit.c1_Pa:.5g} +- {e.fit.c1_stderr_Pa:.2g} Pa",
@@ -118,11 +123,74 @@ def analyze(loaders, options: Optional[AnalysisOptions] = None, *, curves: Optio
 
     ok = [e for e in entries if e.status == "ok"]
     kfit = _fit_k(ok)
-    if kfit.ok and options.refit_with_rate_law:
-        _refit(ok, kfit, contexts, progress)
-        kfit = _fit_k(ok)
     gfit = _fit_g(ok, kfit, options.anchor_zero)
+    if options.refit_with_rate_law:
+        shape = None
+        if options.initial_law is not None:
+            law = options.initial_law
+            shape = _law_shape(law.k0, law.k1, law.k2, (law.g0, law.g1, law.g2))
+        for it in range(options.max_iterations):
+            if shape is None:
+                if not kfit.ok:
+                    break
+                shape = _shape_of(kfit, gfit)
+            _refit([e for e in ok if e.status == "ok"], shape, contexts, progress)
+            ok = [e for e in ok if e.status == "ok"]
+            k_new = _fit_k(ok)
+            g_new = _fit_g(ok, k_new, options.anchor_zero)
+            done = _converged(kfit, k_new) and _converged(gfit, g_new)
+            kfit, gfit, shape = k_new, g_new, None
+            if done and it > 0:
+                break
     return Campaign(entries, kfit, gfit, cells, chains)
+
+
+def _law_shape(k0, k1, k2, g):
+    """C1(v, a) of Eq. (27) (MPa, any positive scale) as a function of SI speed and acceleration."""
+    def shape(speed_m_s, accel_m_s2):
+        v = 1e3 * np.asarray(speed_m_s, float)
+        a = 1e3 * np.asarray(accel_m_s2, float)
+        # floor at a tenth of k0: a poorly fitted polynomial must not reach zero inside a run
+        c = np.maximum(k0 + k1 * v + k2 * v * v, 0.1 * abs(k0))
+        if g is None:
+            return c
+        return c * np.clip(identify.epsilon_model(a, *g), 0.05, 20.0)
+    return shape
+
+
+def _shape_of(kfit, gfit):
+    k = kfit.values
+    g = (gfit.values["g0"], gfit.values["g1"], gfit.values["g2"]) if gfit.ok else None
+    return _law_shape(k["k0"], k["k1"], k["k2"], g)
+
+
+def _converged(old, new, share=0.05):
+    if old.ok != new.ok:
+        return False
+    if not new.ok:
+        return True
+    return all(abs(new.values[n] - old.values[n]) <= share * max(new.stderr[n], 1e-300)
+               for n in new.parameters)
+
+
+def _post_taus(metadata):
+    """The cell's logged post-puncture relaxation time, if any (else the fit tries a grid)."""
+    v = (metadata.get("cell") or {}).get("relaxation_time_s")
+    try:
+        tau = float(v)
+    except (TypeError, ValueError):
+        return None
+    return (tau,) if math.isfinite(tau) and tau >= 0 else None
+
+
+def _kind(run, fit, options):
+    """The pierce mode the supervisor logged, else the measured acceleration near breakage."""
+    mode = (run.metadata.get("supervisor") or {}).get("pierce_mode")
+    if isinstance(mode, str):
+        mode = mode.strip('"')
+        if mode in ("velocity", "acceleration"):
+            return ACCELERATED if mode == "acceleration" else CONSTANT
+    return ACCELERATED if fit.acceleration_mm_s2 > options.accel_threshold_mm_s2 else CONSTANT
 
 
 def _fit_k(ok):
@@ -131,16 +199,12 @@ def _fit_k(ok):
                             [1e-6 * e.fit.c1_stderr_Pa for e in cv])
 
 
-def _refit(ok, kfit, contexts, progress):
-    def c1v(speed_m_s):
-        # floor at a tenth of k0: a poorly fitted polynomial must not reach zero inside the pierce
-        return np.maximum(identify.c1v_MPa(kfit, 1e3 * np.asarray(speed_m_s)), 0.1 * kfit.values["k0"])
-
+def _refit(ok, shape, contexts, progress):
     for e in ok:
-        curve, chain = contexts[id(e)]
+        curve, chain, taus = contexts[id(e)]
         t1 = time.perf_counter()
         try:
-            e.fit = fit_run(e.run, curve, chain, c1v, events=e.fit.events)
+            e.fit = fit_run(e.run, curve, chain, shape, events=e.fit.events, post_taus_s=taus)
         except (RunError, ParameterError) as exc:
             e.status, e.error = "error", str(exc)
             _progress(f"{e.error}", progress)

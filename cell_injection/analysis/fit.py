@@ -86,8 +86,8 @@ class RunFit:
 class _Problem:
     """The fit window of one run and the linear least squares for given (z_B, k_C)."""
 
-    def __init__(self, t, z, f, speed, cell: CellCurve, chain: ForwardChain, c1v):
-        self.t, self.z, self.f, self.speed = t, z, f, speed
+    def __init__(self, t, z, f, speed, accel, cell: CellCurve, chain: ForwardChain, c1v):
+        self.t, self.z, self.f, self.speed, self.accel = t, z, f, speed, accel
         self.cell, self.chain, self.c1v = cell, chain, c1v
         self.n = f.size
         self.ones = np.ones(self.n)
@@ -95,8 +95,9 @@ class _Problem:
     def shape(self, k_c):
         if self.c1v is None:
             return self.ones
-        ref = self.c1v(self.speed[k_c - 1])
-        return self.c1v(self.speed) / ref
+        if not hasattr(self, "_c1_rel"):
+            self._c1_rel = np.asarray(self.c1v(self.speed, self.accel), float)
+        return self._c1_rel / self._c1_rel[k_c - 1]
 
     def delta(self, z_b):
         return np.clip((z_b - self.z) / self.cell.radius_m, 0.0, None)
@@ -143,9 +144,9 @@ class _Problem:
         return self._shifted(self._step, k_c)
 
     def g_at(self, z_b, k_c):
-        """Intact unit-C1 force at sample k_c (what the membrane carried when it broke)."""
+        """Intact unit-C1 force at the last sample before the drop (what the membrane carried)."""
         c = self.cell
-        j = min(k_c, self.n - 1)
+        j = min(k_c - 1, self.n - 1)
         d = np.clip((z_b - self.z[j:j + 1]) / c.radius_m, 0.0, None)
         return float(c.thickness_m * c.radius_m * np.asarray(c.phi(d))[0] * self.shape(k_c)[j])
 
@@ -204,7 +205,7 @@ class _Problem:
             kj = ks[j]
             e = self._exp[:n - kj]
             C[j, 0] = y
-            C[j, 0, kj:] += g_full[min(kj, n - 1)] * e
+            C[j, 0, kj:] += g_full[kj - 1] * e
             C[j, 1, kj:] = self._step[:n - kj] - e
         f = self.f
         # batched normal equations of the three columns for every k
@@ -225,9 +226,21 @@ class _Problem:
 POST_PUNCTURE_TAUS_S = (0.0, 0.002, 0.005, 0.012)
 
 
+def injection_rate(velocity_m_s, acceleration_m_s2):
+    """Speed |v| and the rate of change of the speed, clipped at 0, as the rate law takes them."""
+    v = np.asarray(velocity_m_s, float)
+    a = np.asarray(acceleration_m_s2, float)
+    return np.abs(v), np.clip(np.where(v < 0, -a, a), 0.0, None)
+
+
 def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callable] = None,
-            *, events: Optional[Events] = None) -> RunFit:
-    """Fit C1 (and B, C) of one run.  ``c1v(speed_m_s)`` gives the shape of C1 over the pierce."""
+            *, events: Optional[Events] = None, post_taus_s=None) -> RunFit:
+    """Fit C1 (and B, C) of one run.
+
+    ``c1v(speed_m_s, acceleration_m_s2)`` gives the shape of C1 over the run (any scale: only
+    ratios matter); None: C1 constant.  ``post_taus_s``: relaxation times of the force after
+    the puncture to try (default :data:`POST_PUNCTURE_TAUS_S`).
+    """
     warnings = list(run.warnings) + list(chain.warnings)
     t_all = run.time_s
     f_all = chain.undo_decay(run.force_N)
@@ -248,8 +261,8 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
         i0 = 0
     i1 = min(ev.drop_index + max(5, 2 * lag_n), t_all.size)
     sl = slice(i0, i1)
-    speed = np.abs(run.velocity_m_s[sl])
-    prob = _Problem(t_all[sl], run.tip_z_m[sl], f_all[sl], speed, cell, chain, c1v)
+    speed, accel = injection_rate(run.velocity_m_s[sl], run.acceleration_m_s2[sl])
+    prob = _Problem(t_all[sl], run.tip_z_m[sl], f_all[sl], speed, accel, cell, chain, c1v)
 
     z = prob.z
     k_peak = ev.peak_index - i0
@@ -259,7 +272,7 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
     hi_k = min(ev.drop_index - i0 + 1, prob.n)
     k_range = range(max(lo_k, 2), max(hi_k, lo_k + 1) + 1)
 
-    taus = [t * fs for t in POST_PUNCTURE_TAUS_S]
+    taus = [t * fs for t in (POST_PUNCTURE_TAUS_S if post_taus_s is None else post_taus_s)]
 
     def profile(z_b):
         """Residual minimised over the puncture sample and the post-puncture relaxation."""
@@ -343,7 +356,10 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
     depth_se = float(math.sqrt(se[1] ** 2 + (v_c / fs) ** 2 * (k_half ** 2 + 1.0 / 12.0)))
     in_contact = (z < z_b)
     in_contact[k_c:] = False
-    acc = np.abs(run.acceleration_m_s2[sl][in_contact])
+    # the acceleration of the pierce: the last third of the contact (an approach at constant
+    # speed can take the first part, and what matters is the rate near the breakage)
+    idx = np.flatnonzero(in_contact)
+    acc = accel[idx[(2 * idx.size) // 3:]]
     acc_mm = 1e3 * float(np.median(acc)) if acc.size else 0.0
     rev = slice(None, None, -1)
     t_b = float(np.interp(z_b, z[:k_c][rev], prob.t[:k_c][rev]))
@@ -369,6 +385,6 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
                   uncorrected_deformation_m=ev.uncorrected_deformation_m(t_all, run.tip_z_m),
                   velocity_mm_s=1e3 * v_c, acceleration_mm_s2=acc_mm, post_puncture_force_N=f_post,
                   baseline_N=b, fit_residual_N=resid, noise_N=ev.noise_N, window=(i0, i1),
-                  shape="constant" if c1v is None else "C1v(v(t))", events=ev,
+                  shape="constant" if c1v is None else "rate law C1(v(t), a(t))", events=ev,
                   model_force_N=X @ beta, true_model_force_N=prob.true_force(z_b, k_c, beta),
                   warnings=warnings, truth=truth)

@@ -1,0 +1,52 @@
+"""End to end through the supervisor: a simulated-time injection logged to MCAP, then analysed.
+
+The injection runs in cell_injection.supervision.simulate (stage, cell, PVDF chain, supervisor:
+slow approach, contact detection, pierce, puncture, retract) with the supervision tests' stand-in
+master curve (test/supervision_fakes.py: Phi = 6 delta^1.5); the analysis is given the same curve.
+The contact happens during the slow approach (0.1 mm/s) and the pierce starts only once the
+supervisor has seen the force rise, so C1 varies over the run.  A single run cannot identify the
+rate law, so here the shape of C1 over the run comes from the known law (``initial_law``); what
+is tested is the per-run analysis of a real supervisor log: contact, puncture, C1 at breakage.
+"""
+
+import numpy as np
+import pytest
+
+from cell_injection.analysis.campaign import AnalysisOptions, analyze
+from cell_injection.analysis.curves import CurveCache
+from cell_injection.analysis.loaders import load_mcap
+from cell_injection.mechanics.rate_law import ZEBRAFISH
+from cell_injection.supervision.simulate import simulate_injection
+
+supervision_fakes = pytest.importorskip("supervision_fakes")
+
+
+def stand_in_curve(spec):
+    return (lambda d: 6.0 * np.asarray(d, float) ** 1.5), 0.8, "supervision stand-in"
+
+
+@pytest.fixture(scope="module")
+def logged(tmp_path_factory):
+    path = tmp_path_factory.mktemp("sup") / "v1mm_s.mcap"
+    sim = simulate_injection(cell=supervision_fakes.fake_cell(), velocity_mm_s=1.0, seed=3, log_path=path)
+    return sim, path
+
+
+def test_supervisor_log_is_analysed_to_the_truth(logged):
+    sim, path = logged
+    k = sim.true_puncture_index
+    assert k is not None
+    # the stand-in model's describe() has no tip radius; the fit does not need it but the spec does
+    opts = AnalysisOptions(cell={"tip_radius_m": 50e-6}, initial_law=ZEBRAFISH, max_iterations=1)
+    c = analyze([(str(path), lambda: load_mcap(path))], opts, curves=CurveCache(stand_in_curve), progress=None)
+    e = c.runs[0]
+    assert e.status == "ok", e.error
+    f = e.fit
+    assert e.kind == "constant-velocity"                         # from the logged pierce mode
+    assert abs(f.c1_Pa - sim.c1_Pa[k]) < 4.5 * f.c1_stderr_Pa
+    assert abs(f.puncture_deformation_m - sim.true_puncture_deformation_m) < 4.5 * f.puncture_deformation_stderr_m
+    z_contact = sim.tip_z_m[sim.true_contact_index]
+    assert abs(f.contact_position_m - z_contact) < 4.5 * f.contact_position_stderr_m + 1e-6
+    assert abs(f.velocity_mm_s - 1.0) < 0.01
+    # the logged relaxation of the force after the puncture was used, and the residual is noise
+    assert f.fit_residual_N < 3 * f.noise_N
