@@ -37,6 +37,8 @@ from .state import (DimensionlessSolution, Formulation, MeridianFields, SolveSta
                     find_wrinkles)
 
 V0 = 4.0 * np.pi / 3.0
+#: nodes of the mesh a warm start begins from
+COARSE_NODES = 240
 #: collocation tolerance on the continuation path; the requested state is refined to ``tol``
 PATH_TOL = 1e-6
 
@@ -121,7 +123,11 @@ class PaperSolver:
         fun, bc = _system(self.law, self.tip_ratio, needle_height, psi_b, volume_ratio)
         tol = tol or max(self.tol, PATH_TOL)
         if isinstance(guess, RawState):
-            x, y, p = guess.x, guess.y, guess.p
+            # solve_bvp only ever adds nodes: restart from a coarse mesh with the same node
+            # density, so a long continuation does not drag thousands of nodes along
+            m = min(guess.x.size, COARSE_NODES)
+            x = np.interp(np.linspace(0.0, 1.0, m), np.linspace(0.0, 1.0, guess.x.size), guess.x)
+            y, p = guess.sol(x), guess.p
         else:
             x, y, p = guess
         p = np.asarray(p, dtype=float)
@@ -289,8 +295,8 @@ class PaperSolver:
         # independent volume check: Simpson on the dense shape
         from scipy.integrate import simpson
 
-        deta = np.gradient(dense[3], t)
-        vol = simpson(np.pi * dense[2] ** 2 * deta, x=t)
+        # eta' from the stretch and angle (eta' = lm sin phi), not from the volume state
+        vol = simpson(np.pi * dense[2] ** 2 * dense[5] * np.sin(dense[4]) * (pe - pb), x=t)
         fobj = self._fields(raw, samples) if fields else None
         wr = find_wrinkles(fobj.psi_rad, fobj.rho, fobj.stress_m, fobj.stress_c) if fields else ()
         from scipy.interpolate import interp1d  # noqa: F401  (dense output already available)
