@@ -1,0 +1,166 @@
+"""ROS 2 adapter of the modelled PVDF force sensor (:mod:`cell_injection.sensing`; no physics here).
+
+- subscribes ``needle_state`` (cell_injection_msgs/NeedleState); for every sample it steps the
+  simulated cell (true force from the model at the current deformation, speed and acceleration;
+  zero before contact; the drop after breakage) and then the sensor chain (sensitivity, amplifier
+  decay, noise, 20 Hz low-pass), and publishes
+- ``injection_force`` (cell_injection_msgs/InjectionForce), stamped with the needle state's stamp;
+- serves ``~/reset`` (std_srvs/Trigger): a new, intact cell under the needle (the amplifier and
+  filter keep their state: the signal stays continuous).
+
+Parameters come from one table (:mod:`cell_injection.nodes.sensor_parameters`,
+``config/sensor.yaml``); every change is validated by building the new cell and chain, and a bad
+one is refused with the reason.  A needle state that cannot be processed (NaN) is dropped with a
+warning; the node keeps running.
+
+Run: ``sensor_node [--ros-args --params-file config/sensor.yaml -p cell_top_z_m:=0.0]``
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+
+import rclpy
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType,
+                                SetParametersResult)
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from std_srvs.srv import Trigger
+
+from cell_injection_msgs.msg import InjectionForce, NeedleState
+
+from ..errors import ParameterError
+from . import sensor_parameters as params
+
+_ROS_TYPES = {params.DOUBLE: ParameterType.PARAMETER_DOUBLE,
+              params.INTEGER: ParameterType.PARAMETER_INTEGER,
+              params.STRING: ParameterType.PARAMETER_STRING}
+
+
+def _descriptor(spec) -> ParameterDescriptor:
+    unit = f" [{spec.unit}]" if spec.unit and spec.unit != "1" else ""
+    d = ParameterDescriptor(name=spec.name, type=_ROS_TYPES[spec.type], description=spec.description + unit,
+                            additional_constraints=spec.constraints)
+    if spec.type == params.INTEGER and spec.lo is not None:
+        d.integer_range = [IntegerRange(from_value=int(spec.lo), to_value=int(spec.hi), step=1)]
+    elif spec.type == params.DOUBLE and spec.lo is not None and not spec.lo_open:
+        d.floating_point_range = [FloatingPointRange(from_value=float(spec.lo), to_value=float(spec.hi),
+                                                     step=0.0)]
+    return d
+
+
+class SensorNode(Node):
+    """needle_state in, injection_force out, through the simulated cell and the PVDF chain."""
+
+    def __init__(self, node_name: str = "sensor_node", *, model_factory=None, **kwargs):
+        super().__init__(node_name, **kwargs)
+        self._model_factory = model_factory      # values -> CellModel (tests may pass another)
+        for spec in params.PARAMETERS:
+            self.declare_parameter(spec.name, spec.default, _descriptor(spec))
+        self._lock = threading.Lock()
+        values = self._current_values()
+        # a bad start-up configuration is a hard error (main reports it), unlike a bad change
+        self._setup = params.build(values, model_factory)
+        self._pending = None
+        self._dropped = 0
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._commit_parameters)
+
+        group = MutuallyExclusiveCallbackGroup()   # samples are processed in order, one at a time
+        self._pub = self.create_publisher(InjectionForce, "injection_force", 50)
+        self.create_subscription(NeedleState, "needle_state", self._on_needle_state, 50,
+                                 callback_group=group)
+        self.create_service(Trigger, "~/reset", self._on_reset, callback_group=group)
+        self.get_logger().info(f"sensor ready: {params.describe(self._setup)}")
+
+    # --- parameters -------------------------------------------------------------------------
+    def _current_values(self) -> dict:
+        return {spec.name: self.get_parameter(spec.name).value for spec in params.PARAMETERS}
+
+    def _make_setup(self, values):
+        same_model = all(values[k] == self._setup.values[k] for k in params.MODEL_KEYS)
+        return params.build(values, self._model_factory, model=self._setup.model if same_model else None)
+
+    def _validate_parameters(self, changed) -> SetParametersResult:
+        values = dict(self._setup.values)
+        values.update({p.name: p.value for p in changed})
+        try:
+            setup = self._make_setup(values)
+        except ParameterError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        except Exception as exc:           # a model that cannot be built is refused, not fatal
+            return SetParametersResult(successful=False,
+                                       reason=f"cannot build the cell model: {type(exc).__name__}: {exc}")
+        self._pending = setup
+        return SetParametersResult(successful=True)
+
+    def _commit_parameters(self, changed):
+        values = params.validate(self._current_values())
+        pending, self._pending = self._pending, None
+        if pending is None or pending.values != {**params.defaults(), **values}:
+            pending = self._make_setup(values)
+        with self._lock:
+            self._setup = pending
+        self.get_logger().info(f"sensor rebuilt: {params.describe(pending)}")
+
+    # --- data path --------------------------------------------------------------------------
+    def _on_needle_state(self, msg: NeedleState):
+        stamp = msg.header.stamp
+        t_s = stamp.sec + 1e-9 * stamp.nanosec
+        with self._lock:
+            setup = self._setup
+            try:
+                # stage z components -> along the injection direction (the needle pierces towards -z)
+                r = setup.cell.step(msg.position_m.z, -msg.velocity_m_s.z, -msg.acceleration_m_s2.z,
+                                    time_s=t_s)
+                s = setup.chain.step(r.true_force_N)
+            except ParameterError as exc:
+                self._dropped += 1
+                self.get_logger().warning(f"needle state dropped ({self._dropped} so far): {exc}",
+                                          throttle_duration_sec=1.0)
+                return
+        out = InjectionForce()
+        out.header.stamp = stamp
+        out.header.frame_id = setup.values["frame_id"]
+        out.force_n = float(s.force_N)
+        out.voltage_v = float(s.raw_voltage_V)
+        out.filtered_voltage_v = float(s.filtered_voltage_V)
+        out.true_force_n = float(r.true_force_N)
+        out.deformation_m = float(r.deformation_m)
+        out.c1_pa = float(r.c1_Pa)
+        out.max_stress_pa = float(r.max_stress_Pa)
+        out.in_contact = bool(r.in_contact)
+        out.punctured = bool(r.punctured)
+        self._pub.publish(out)
+
+    def _on_reset(self, request, response):
+        with self._lock:
+            was = self._setup.cell.punctured
+            self._setup.cell.reset()
+        response.success = True
+        response.message = "new intact cell" + (" (the previous one was punctured)" if was else "")
+        return response
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = SensorNode()
+        rclpy.spin(node)
+    except ParameterError as exc:
+        print(f"sensor_node: bad parameters: {exc}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

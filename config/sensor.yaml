@@ -1,0 +1,43 @@
+# Parameters of the sensor_node (generated from cell_injection/nodes/sensor_parameters.py).
+sensor_node:
+  ros__parameters:
+    # radius r0 of the undeformed spherical cell [um]; in (0, 100000] um
+    cell_radius_um: 500.0
+    # membrane thickness h (< r0) [um]; in (0, 10000] um
+    membrane_thickness_um: 3.0
+    # radius rho0 of the flat needle tip (< r0) [um]; in (0, 10000] um
+    tip_radius_um: 50.0
+    # membrane strain-energy law, Eq. (24); one of: mooney-rivlin, neo-hookean
+    law: "mooney-rivlin"
+    # C2 / C1 of the Mooney-Rivlin law (ignored for neo-hookean); in [0, 10]
+    alpha: 0.2
+    # C1(v, a) of Eq. (27): a preset of the paper, or 'constant' (c1_Pa, rate-independent); one of: zebrafish, simulation, constant
+    rate_law: "zebrafish"
+    # elastic coefficient C1 when rate_law is 'constant' [Pa]; in (0, 1e+10] Pa
+    c1_Pa: 62400.0
+    # which mathematical problem is solved: the paper's ODEs or an energy minimum (plain, or with the tension-field relaxation where the membrane wrinkles); one of: paper, energy, tension-field
+    formulation: "tension-field"
+    # stage z of the top of the cell, where the needle first touches it (the needle pierces towards -z) [m]; in [-1, 1] m
+    cell_top_z_m: 0.0
+    # largest membrane stress the membrane bears before it breaks; 0: the default calibration (the zebrafish preset breaks at 200 um when injected at 1 mm/s) [Pa]; in [0, 1e+12] Pa
+    critical_stress_Pa: 0.0
+    # residual force after breakage, as a fraction of the force at breakage; in [0, 1]
+    post_puncture_force_fraction: 0.1
+    # time constant of the force drop after breakage [s]; in [0, 10] s
+    relaxation_time_s: 0.005
+    # calibrated sensitivity (paper: 0.0102 mN/mV) [N/V]; in (0, 1e+06] N/V
+    sensitivity_N_per_V: 0.0102
+    # charge-amplifier decay time constant (first-order high-pass) [s]; in (0, 1e+09] s
+    amplifier_time_constant_s: 10.0
+    # white noise on the amplifier output (1 mV: about 2 uN rms after the low-pass) [V]; in [0, 100] V
+    noise_std_V: 0.001
+    # Butterworth low-pass cut-off (paper: 20 Hz) [Hz]; in (0, 1e+06] Hz
+    lowpass_cutoff_Hz: 20.0
+    # Butterworth low-pass order; in [1, 8]
+    lowpass_order: 2
+    # rate of the needle states the chain is stepped with (the stage's publish_rate_hz) [Hz]; in (0, 1e+06] Hz
+    sample_rate_Hz: 1000.0
+    # noise seed; -1: fresh entropy (the seed used is logged); in [-1, 2147483647]
+    seed: -1
+    # frame_id of the published injection_force headers
+    frame_id: "needle"

@@ -1,0 +1,122 @@
+"""The sensor node in a ROS graph: needle states in, forces out (in-process, own domain)."""
+
+import math
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+msgs = pytest.importorskip("cell_injection_msgs.msg")
+
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from cell_injection.nodes.sensor_node import SensorNode  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).parent))
+import rosutil  # noqa: E402
+from sensing_fakes import FakeCellModel  # noqa: E402
+
+TOP = 0.5e-3
+
+
+def needle_msg(k, z):
+    m = msgs.NeedleState()
+    m.header.stamp.sec, m.header.stamp.nanosec = 10, k * 1_000_000
+    m.position_m.z = z
+    m.velocity_m_s.z = -1e-3            # piercing: towards -z
+    m.motion = m.MOTION_CONSTANT_VELOCITY
+    return m
+
+
+class Probe(Node):
+    def __init__(self, **kw):
+        super().__init__("sensor_probe", **kw)
+        self.pub = self.create_publisher(msgs.NeedleState, "needle_state", 50)
+        self.got, self.lock = [], threading.Lock()
+        self.create_subscription(msgs.InjectionForce, "injection_force", self._on_force, 50)
+
+    def _on_force(self, m):
+        with self.lock:
+            self.got.append(m)
+
+    def count(self):
+        with self.lock:
+            return len(self.got)
+
+
+def make_node(ros_context, **overrides):
+    ros_args = []
+    for k, v in overrides.items():
+        ros_args += ["-p", f"{k}:={v}"]
+    return SensorNode(context=ros_context, model_factory=lambda values: FakeCellModel(),
+                      cli_args=["--ros-args", *ros_args] if ros_args else None)
+
+
+def connect(probe, node):
+    assert rosutil.wait_until(lambda: probe.pub.get_subscription_count() > 0
+                              and node._pub.get_subscription_count() > 0, 10.0), "no DDS match"
+
+
+def test_forces_are_zero_before_contact_and_positive_after(ros_context, spin):
+    node = spin(make_node(ros_context, cell_top_z_m=TOP, noise_std_V=0.0, critical_stress_Pa=1e9))
+    probe = spin(Probe(context=ros_context))
+    connect(probe, node)
+    zs = [TOP + 50e-6 - k * 5e-6 for k in range(40)]          # contact after 10 samples
+    for k, z in enumerate(zs):
+        probe.pub.publish(needle_msg(k, z))
+    assert rosutil.wait_until(lambda: probe.count() >= len(zs), 10.0), f"got {probe.count()} of {len(zs)}"
+    got = sorted(probe.got, key=lambda m: m.header.stamp.nanosec)
+    assert [m.header.stamp.nanosec for m in got] == [k * 1_000_000 for k in range(len(zs))]
+    before = [m for m, z in zip(got, zs) if z >= TOP]
+    after = [m for m, z in zip(got, zs) if z < TOP]
+    assert len(before) == 11 and all(m.true_force_n == 0.0 and not m.in_contact for m in before)
+    assert all(m.force_n == 0.0 for m in before)             # no noise, nothing to filter yet
+    assert all(m.true_force_n > 0.0 and m.in_contact and not m.punctured for m in after)
+    assert all(b.true_force_n > a.true_force_n for a, b in zip(after, after[1:]))
+    for m, z in zip(got, zs):
+        assert m.deformation_m == pytest.approx(max(TOP - z, 0.0), abs=1e-15)
+    # the filtered, calibrated force follows the true one with a lag, below it while it rises
+    assert 0.0 < after[-1].force_n < after[-1].true_force_n
+    assert after[-1].c1_pa == pytest.approx(FakeCellModel().c1_Pa(1e-3, 0.0))
+    assert got[0].header.frame_id == "needle"
+
+
+def test_breakage_reset_and_bad_input(ros_context, spin):
+    node = spin(make_node(ros_context, cell_top_z_m=TOP, critical_stress_Pa=2e5))
+    probe = spin(Probe(context=ros_context))
+    connect(probe, node)
+    zs = [TOP - k * 10e-6 for k in range(1, 40)]               # deep enough to break the cell
+    for k, z in enumerate(zs):
+        probe.pub.publish(needle_msg(k, z))
+    bad = needle_msg(99, float("nan"))
+    probe.pub.publish(bad)                                      # dropped, the node keeps going
+    probe.pub.publish(needle_msg(100, TOP - 5e-6))
+    assert rosutil.wait_until(lambda: probe.count() >= len(zs) + 1, 10.0)
+    got = sorted(probe.got, key=lambda m: m.header.stamp.nanosec)
+    assert len(got) == len(zs) + 1 and got[-1].header.stamp.nanosec == 100_000_000
+    assert any(m.punctured for m in got) and got[-1].punctured
+    cli = probe.create_client(Trigger, "/sensor_node/reset")
+    assert cli.wait_for_service(timeout_sec=5.0)
+    res = rosutil.wait_future(cli.call_async(Trigger.Request()), 5.0)
+    assert res.success and "punctured" in res.message
+    n = probe.count()
+    probe.pub.publish(needle_msg(101, TOP - 5e-6))
+    assert rosutil.wait_until(lambda: probe.count() > n, 10.0)
+    assert not probe.got[-1].punctured and probe.got[-1].true_force_n > 0
+
+
+def test_bad_parameter_change_is_refused_and_node_keeps_working(ros_context, spin):
+    node = spin(make_node(ros_context, critical_stress_Pa=1e6))
+    results = node.set_parameters([Parameter("lowpass_cutoff_Hz", value=800.0)])
+    assert not results[0].successful and "lowpass_cutoff_Hz" in results[0].reason
+    results = node.set_parameters([Parameter("noise_std_V", value=-1.0)])
+    assert not results[0].successful and "noise_std_V" in results[0].reason
+    assert node.get_parameter("lowpass_cutoff_Hz").value == 20.0
+    results = node.set_parameters([Parameter("lowpass_cutoff_Hz", value=10.0)])
+    assert results[0].successful
+    assert node._setup.chain.params.lowpass_cutoff_Hz == 10.0
+    assert math.isclose(node._setup.chain.params.lowpass_delay_s(), 2 * 0.011239, rel_tol=0.02)
