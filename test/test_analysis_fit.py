@@ -43,9 +43,9 @@ def test_noise_free_run_is_recovered_exactly(curve):
     assert f.c1_Pa == pytest.approx(info["c1_Pa"], rel=0.5)      # constant-C1 fit of an accelerated run: biased
     from cell_injection.mechanics.rate_law import ZEBRAFISH as L
 
-    def c1v(speed):      # the true constant-velocity law: the shape of C1 over the pierce
-        v = 1e3 * np.asarray(speed)
-        return L.k0 + L.k1 * v + L.k2 * v * v
+    def c1v(speed, accel):      # the true law: the shape of C1 over the pierce
+        v, a = 1e3 * np.asarray(speed), 1e3 * np.asarray(accel)
+        return (L.k0 + L.k1 * v + L.k2 * v * v) * (L.g0 + 1.0 / (L.g1 + L.g2 * a))
 
     f = fit_run(run, curve, chain(), c1v)
     assert f.c1_Pa == pytest.approx(info["c1_Pa"], rel=1e-6)
