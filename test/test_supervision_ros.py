@@ -186,3 +186,59 @@ def test_sigkill_mid_run_leaves_a_readable_log(ros_context, spin, node_process, 
     # the stamps are in order and the needle was moving down in the slow approach
     assert all(a <= b for a, b in zip(log.needle.stamp_ns[:-1], log.needle.stamp_ns[1:]))
     assert log.needle.z_m[-1] < START_Z
+
+
+def test_full_injection_with_the_four_nodes(ros_context, spin, tmp_path):
+    """Stage, sensor, model and supervisor nodes in one process: approach, pierce at 1 mm/s,
+    puncture, retract, done; the log holds every topic and every node's parameters."""
+    from cell_injection.nodes.model_node import ModelNode
+    from cell_injection.nodes.sensor_node import SensorNode
+    from fake_cell_model import fake_model_factory
+    from supervision_fakes import FAKE_CRITICAL_STRESS_PA, FakeModel
+
+    # 200 Hz keeps four Python nodes in one process (on a busy 2-core machine) in real time
+    rate = 200.0
+    spin(stage_node(ros_context, publish_rate_hz=rate))
+    spin(SensorNode(model_factory=lambda values: FakeModel(), context=ros_context, parameter_overrides=[
+        Parameter("critical_stress_Pa", value=FAKE_CRITICAL_STRESS_PA),
+        Parameter("sample_rate_Hz", value=rate), Parameter("seed", value=7)]))
+    spin(ModelNode(model_factory=fake_model_factory, context=ros_context))
+    sv = spin(supervisor_node(ros_context, tmp_path, peer_nodes="stage_node,sensor_node,model_node",
+                              force_timeout_s=1.0, log_tail_s=0.2, max_pierce_depth_m=450e-6,
+                              tick_rate_hz=50.0))
+    watcher = spin(Watcher(context=ros_context))
+    start_run(watcher)
+    assert wait_until(lambda: sv.sm.finished, 30.0), sv.sm.phase
+    assert sv.sm.phase is Phase.DONE, sv.sm.reason
+    assert [tr.to_phase for tr in sv.sm.transitions] == [
+        Phase.APPROACH, Phase.CONTACT, Phase.PIERCE, Phase.PUNCTURED, Phase.RETRACT, Phase.DONE]
+    contact = sv.sm.contact_position_m
+    assert -60e-6 < contact < 0.0, sv.sm.transitions[1].reason   # the cell top is at z = 0
+    depth = contact - sv.sm.puncture_position_m
+    assert 100e-6 < depth < 300e-6                  # the stand-in cell breaks near 200 um at 1 mm/s
+    assert wait_until(lambda: sv._writer is None, 10.0), "the log was not closed"
+
+    log = read_log(sv.log_path)
+    assert not log.recovered
+    assert log.force.punctured.any() and log.force.in_contact.any()
+    names = list(log.status.phase_name)
+    assert [n for i, n in enumerate(names) if i == 0 or names[i - 1] != n][-6:] == [
+        "approach", "contact", "pierce", "punctured", "retract", "done"]
+    assert {"supervisor", "stage", "sensor", "model"} <= set(log.metadata)
+    assert float(log.metadata_value("sensor", "critical_stress_Pa")) == FAKE_CRITICAL_STRESS_PA
+    assert float(log.metadata_value("supervisor", "pierce_velocity_m_s")) == 1e-3
+
+    # an independent reader sees the same messages
+    rosbags = pytest.importorskip("rosbags")
+    from pathlib import Path
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    with AnyReader([Path(sv.log_path)], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        last_force = None
+        for conn, _, raw in reader.messages([c for c in reader.connections if c.topic == "/injection_force"]):
+            last_force = reader.deserialize(raw, conn.msgtype)
+    assert counts == {"/needle_state": len(log.needle), "/injection_force": len(log.force),
+                      "/supervisor_status": len(log.status)}
+    assert last_force.force_n == log.force.force_N[-1] and last_force.punctured
+    assert rosbags is not None

@@ -457,3 +457,16 @@ def test_bad_force_is_rejected():
     with pytest.raises(ParameterError) as exc:
         InjectionSupervisor().on_force(0.0, "lots")
     assert exc.value.name == "force_N"
+
+
+def test_a_late_force_sample_is_placed_where_the_needle_was_when_it_was_taken():
+    rig = Rig()
+    rig.to_slow_approach()
+    z_taken = rig.z - 2e-6
+    rig.z = z_taken - 30e-6                # the needle moved on before the samples arrived
+    rig.sm.on_needle_state(rig.t, rig.z)
+    for _ in range(rig.sm.p.contact_samples):
+        rig.t += DT
+        rig.sm.on_force(rig.t, 20e-6, z_m=z_taken)
+    assert rig.sm.phase is Phase.CONTACT
+    assert rig.sm.contact_position_m == z_taken

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections import OrderedDict
 import threading
 import time
 from datetime import datetime, timezone
@@ -74,15 +75,6 @@ def _descriptor(spec: ParameterSpec) -> ParameterDescriptor:
     return d
 
 
-class _RawLogWriter(McapLogWriter):
-    """The recording writer, also taking already-serialised CDR bytes (raw subscriptions)."""
-
-    def _serialise(self, full, message):
-        if isinstance(message, (bytes, bytearray, memoryview)):
-            return bytes(message)
-        return super()._serialise(full, message)
-
-
 def status_message(status, stamp) -> SupervisorStatus:
     msg = SupervisorStatus()
     msg.header.stamp = stamp
@@ -113,6 +105,7 @@ class SupervisorNode(Node):
         self.log_path = None
         self._end_time = None            # monotonic time the run ended
         self._last_needle = None         # last NeedleState
+        self._z_at_stamp = OrderedDict()  # needle-state stamp [ns] -> needle z [m]
         self._last_force_t = -math.inf
         self._command_queue = []
         self._command_busy = False
@@ -210,6 +203,11 @@ class SupervisorNode(Node):
         msg = deserialize_message(data, NeedleState)
         with self._lock:
             self._last_needle = msg
+            # the sensor stamps each force sample with the needle state it came from: remember
+            # where the needle was at each stamp, so late samples still place contact right
+            self._z_at_stamp[_stamp_ns(msg.header.stamp)] = msg.position_m.z
+            while len(self._z_at_stamp) > 5000:
+                self._z_at_stamp.popitem(last=False)
             self._log("/needle_state", NEEDLE_TYPE, data)
             if self.sm.phase is Phase.IDLE:
                 return
@@ -227,7 +225,8 @@ class SupervisorNode(Node):
             self._log("/injection_force", FORCE_TYPE, data)
             if self.sm.phase is Phase.IDLE:
                 return
-            self._execute(self.sm.on_force(self._last_force_t, msg.force_n))
+            z = self._z_at_stamp.get(_stamp_ns(msg.header.stamp))
+            self._execute(self.sm.on_force(self._last_force_t, msg.force_n, z_m=z))
             self._after_input()
 
     def _on_tick(self):
@@ -363,7 +362,7 @@ class SupervisorNode(Node):
         metadata = {"supervisor": self.parameters_dict()}
         if self._values["extra_metadata_json"]:
             metadata.update(_parse_metadata_json(self._values["extra_metadata_json"]))
-        self._writer = _RawLogWriter(log_dir / name, metadata)
+        self._writer = McapLogWriter(log_dir / name, metadata)
         self.log_path = str(log_dir / name)
 
     def _log(self, topic, type_name, data):
@@ -417,6 +416,10 @@ class SupervisorNode(Node):
     def destroy_node(self):
         self._close_log()
         return super().destroy_node()
+
+
+def _stamp_ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 def _parse_metadata_json(text):

@@ -161,6 +161,7 @@ class InjectionSupervisor:
         self._active_accepted = False
         self._active_sent_s = 0.0
         self._needle: Optional[Tuple[float, float, float]] = None   # x, y, z [m]
+        self._force_z = math.nan             # needle z of the latest force sample [m]
         self._last_force_s = -math.inf
         self._baseline = _RunningStats()
         self._streak = 0
@@ -243,9 +244,16 @@ class InjectionSupervisor:
                                   f"puncture (max_pierce_depth_m = {self.p.max_pierce_depth_m:g} m)")
         return []
 
-    def on_force(self, time_s: float, force_N: float) -> List[Command]:
+    def on_force(self, time_s: float, force_N: float, z_m: Optional[float] = None) -> List[Command]:
+        """One force sample.  ``z_m``: the needle z when the sample was taken, if known (a sample
+        that arrives late over a network then still places contact and puncture right); else the
+        latest needle state's."""
         t = self._clock(time_s)
         f = finite("force_N", force_N, "N")
+        if z_m is not None:
+            self._force_z = finite("z_m", z_m, "m")
+        elif self._needle is not None:
+            self._force_z = self._needle[2]
         self._last_force_s = t
         if self.phase not in NEAR_CELL:
             return self._check_timeouts(t)
@@ -404,7 +412,7 @@ class InjectionSupervisor:
             return []
         self._streak += 1
         if self._streak == 1:
-            self._streak_z = self._needle[2]
+            self._streak_z = self._force_z
         if self._streak < self.p.contact_samples:
             return []
         # contact is placed at the first sample of the run above the threshold
@@ -412,7 +420,7 @@ class InjectionSupervisor:
         self._enter(t, Phase.CONTACT,
                     f"force {f:.4g} N above baseline {self._baseline.mean:.4g} N + threshold "
                     f"{threshold - self._baseline.mean:.3g} N for {self._streak} samples")
-        self._peak_rel, self._peak_z, self._drop_streak = f - self._baseline.mean, self._needle[2], 0
+        self._peak_rel, self._peak_z, self._drop_streak = f - self._baseline.mean, self._force_z, 0
         self.puncture_force_N = math.nan
         target = self.contact_position_m - self.p.max_pierce_depth_m
         if self.p.pierce_mode == "velocity":
@@ -429,7 +437,7 @@ class InjectionSupervisor:
     def _pierce_force(self, t: float, f: float) -> List[Command]:
         rel = f - self._baseline.mean
         if rel > self._peak_rel:
-            self._peak_rel, self._peak_z, self._drop_streak = rel, self._needle[2], 0
+            self._peak_rel, self._peak_z, self._drop_streak = rel, self._force_z, 0
             return []
         if (self.phase is Phase.PIERCE and self._peak_rel >= self.p.puncture_min_peak_N
                 and rel < self.p.puncture_drop_fraction * self._peak_rel):
