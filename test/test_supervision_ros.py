@@ -154,13 +154,13 @@ def test_start_is_refused_while_a_run_is_in_progress_and_bad_parameters_are_refu
     assert not results[0].successful and "pierce_mode" in results[0].reason
 
 
-def test_sigkill_mid_run_leaves_a_readable_log(ros_context, spin, node_process, tmp_path):
+def _supervisor_process_mid_run(ros_context, spin, node_process, tmp_path, name):
+    """A supervisor in its own process, in the middle of a long slow approach."""
     spin(stage_node(ros_context))
-    force = spin(ScriptedForce(context=ros_context))
+    spin(ScriptedForce(context=ros_context))
     watcher = spin(Watcher(context=ros_context))
-    log_path = tmp_path / "killed.mcap"
     proc = node_process("-m cell_injection.nodes.supervisor_node", ros_args=[
-        "-p", "autostart:=true", "-p", f"log_dir:={tmp_path}", "-p", "log_name:=killed.mcap",
+        "-p", "autostart:=true", "-p", f"log_dir:={tmp_path}", "-p", f"log_name:={name}",
         "-p", "slow_approach_velocity_m_s:=1e-5", "-p", "peer_nodes:=stage_node",
         "-p", "force_timeout_s:=5.0"])
     # wait until the run is well under way (slow approach: it lasts for tens of seconds) and the
@@ -171,7 +171,25 @@ def test_sigkill_mid_run_leaves_a_readable_log(ros_context, spin, node_process, 
         pytest.fail("the supervisor process never started its run:\n" + proc.output()[-3000:])
     time.sleep(2.5)
     assert proc.running()
+    log_path = tmp_path / name
     assert log_path.exists() and log_path.stat().st_size > 2000
+    return proc, watcher, log_path
+
+
+def test_ctrl_c_mid_run_closes_the_log(ros_context, spin, node_process, tmp_path):
+    proc, watcher, log_path = _supervisor_process_mid_run(ros_context, spin, node_process, tmp_path,
+                                                          "interrupted.mcap")
+    proc.proc.send_signal(signal.SIGINT)
+    proc.proc.wait(timeout=10)
+    log = read_log(log_path)
+    assert not log.recovered, "Ctrl-C must leave a complete, closed log"
+    assert len(log.needle) > 100 and "approach" in log.status.phase_name
+    assert "supervisor" in log.metadata and "stage" in log.metadata
+
+
+def test_sigkill_mid_run_leaves_a_readable_log(ros_context, spin, node_process, tmp_path):
+    proc, watcher, log_path = _supervisor_process_mid_run(ros_context, spin, node_process, tmp_path,
+                                                          "killed.mcap")
     n_seen = len(watcher.z)
     proc.proc.send_signal(signal.SIGKILL)
     proc.proc.wait(timeout=10)
