@@ -4,9 +4,7 @@ The stage is the real stage node; the force comes from a scripted publisher so t
 (the signal stops, a force above the limit) happens exactly when the test wants it.
 """
 
-import math
 import signal
-import threading
 import time
 
 import pytest

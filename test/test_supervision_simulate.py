@@ -1,7 +1,6 @@
 """Full injections in simulated time: stage + cell + PVDF chain + supervisor, and the MCAP log."""
 
 import json
-import math
 
 import numpy as np
 import pytest
