@@ -19,7 +19,7 @@ sensor_node:
     formulation: "tension-field"
     # stage z of the top of the cell, where the needle first touches it (the needle pierces towards -z) [m]; in [-1, 1] m
     cell_top_z_m: 0.0
-    # largest membrane stress the membrane bears before it breaks; 0: the default calibration (the zebrafish preset breaks at 200 um when injected at 1 mm/s) [Pa]; in [0, 1e+12] Pa
+    # largest membrane stress the membrane bears before it breaks; 0: the default calibration (the zebrafish preset breaks at 200 um when injected at 1 mm/s), replaced by its value at start-up [Pa]; in [0, 1e+12] Pa
     critical_stress_Pa: 0.0
     # residual force after breakage, as a fraction of the force at breakage; in [0, 1]
     post_puncture_force_fraction: 0.1
@@ -37,7 +37,7 @@ sensor_node:
     lowpass_order: 2
     # rate of the needle states the chain is stepped with (the stage's publish_rate_hz) [Hz]; in (0, 1e+06] Hz
     sample_rate_Hz: 1000.0
-    # noise seed; -1: fresh entropy (the seed used is logged); in [-1, 2147483647]
+    # noise seed; -1: fresh entropy, replaced at start-up by the seed drawn; in [-1, 2147483647]
     seed: -1
     # frame_id of the published injection_force headers
     frame_id: "needle"

@@ -120,3 +120,9 @@ def test_bad_parameter_change_is_refused_and_node_keeps_working(ros_context, spi
     assert results[0].successful
     assert node._setup.chain.params.lowpass_cutoff_Hz == 10.0
     assert math.isclose(node._setup.chain.params.lowpass_delay_s(), 2 * 0.011239, rel_tol=0.02)
+
+
+def test_unseeded_node_records_the_seed_it_uses(ros_context, spin):
+    node = spin(make_node(ros_context, critical_stress_Pa=1e6))
+    seed = node.get_parameter("seed").value
+    assert seed >= 0 and node._setup.chain.seed == seed

@@ -21,17 +21,20 @@ from __future__ import annotations
 import sys
 import threading
 
+import numpy as np
 import rclpy
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType,
                                 SetParametersResult)
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
 from cell_injection_msgs.msg import InjectionForce, NeedleState
 
 from ..errors import ParameterError
+from ..sensing.cell_contact import default_critical_stress_Pa
 from . import sensor_parameters as params
 
 _ROS_TYPES = {params.DOUBLE: ParameterType.PARAMETER_DOUBLE,
@@ -60,6 +63,7 @@ class SensorNode(Node):
         for spec in params.PARAMETERS:
             self.declare_parameter(spec.name, spec.default, _descriptor(spec))
         self._lock = threading.Lock()
+        self._resolve_defaults()
         values = self._current_values()
         # a bad start-up configuration is a hard error (main reports it), unlike a bad change
         self._setup = params.build(values, model_factory)
@@ -76,6 +80,19 @@ class SensorNode(Node):
         self.get_logger().info(f"sensor ready: {params.describe(self._setup)}")
 
     # --- parameters -------------------------------------------------------------------------
+    def _resolve_defaults(self):
+        """Replace "choose for me" values by what is used, so that the parameters (which the
+        supervisor logs) say exactly how to reproduce a run: the noise seed drawn for seed = -1,
+        and the calibrated critical stress for critical_stress_Pa = 0."""
+        resolved = []
+        if self.get_parameter("seed").value < 0:
+            drawn = int(np.random.SeedSequence().entropy % (2**31 - 1))
+            resolved.append(Parameter("seed", value=drawn))
+        if self.get_parameter("critical_stress_Pa").value == 0.0:
+            resolved.append(Parameter("critical_stress_Pa", value=float(default_critical_stress_Pa())))
+        if resolved:
+            self.set_parameters(resolved)
+
     def _current_values(self) -> dict:
         return {spec.name: self.get_parameter(spec.name).value for spec in params.PARAMETERS}
 

@@ -28,7 +28,8 @@ PARAMETERS: tuple[ParameterSpec, ...] = _MODEL_ROWS + (
       -1.0, 1.0),
     P("critical_stress_Pa", DOUBLE, 0.0, "Pa",
       "largest membrane stress the membrane bears before it breaks; 0: the default calibration "
-      "(the zebrafish preset breaks at 200 um when injected at 1 mm/s)", 0.0, 1.0e12),
+      "(the zebrafish preset breaks at 200 um when injected at 1 mm/s), replaced by its value at start-up",
+      0.0, 1.0e12),
     P("post_puncture_force_fraction", DOUBLE, 0.1, "1",
       "residual force after breakage, as a fraction of the force at breakage", 0.0, 1.0),
     P("relaxation_time_s", DOUBLE, 0.005, "s",
@@ -46,7 +47,7 @@ PARAMETERS: tuple[ParameterSpec, ...] = _MODEL_ROWS + (
     P("sample_rate_Hz", DOUBLE, 1000.0, "Hz",
       "rate of the needle states the chain is stepped with (the stage's publish_rate_hz)",
       0.0, 1.0e6, lo_open=True),
-    P("seed", INTEGER, -1, "1", "noise seed; -1: fresh entropy (the seed used is logged)", -1, 2**31 - 1),
+    P("seed", INTEGER, -1, "1", "noise seed; -1: fresh entropy, replaced at start-up by the seed drawn", -1, 2**31 - 1),
     P("frame_id", STRING, "needle", "", "frame_id of the published injection_force headers"),
 )
 
