@@ -76,6 +76,7 @@ def test_slow_ramp_lags_by_the_reported_group_delay():
     out = SensorChain(p).process(rate * t).force_N
     lag = t[-1] - out[-1] / rate                  # steady-state ramp response is rate * (t - lag)
     assert lag == pytest.approx(p.lowpass_delay_s(), rel=1e-6)
+    assert SensorChain(p).lowpass_delay_s() == p.lowpass_delay_s()
     # and close to the analogue Butterworth value sqrt(2) / (2 pi fc)
     assert lowpass_delay_s(20.0, 2, FS) == pytest.approx(math.sqrt(2) / (2 * math.pi * 20.0), rel=5e-3)
 

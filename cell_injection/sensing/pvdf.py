@@ -146,6 +146,10 @@ class SensorChain:
         self._lp_z = [[0.0, 0.0] for _ in self._lp_rows]
         self._rng = np.random.default_rng(self.seed)
 
+    def lowpass_delay_s(self) -> float:
+        """Group delay of this chain's low-pass at zero frequency [s]."""
+        return self.params.lowpass_delay_s()
+
     # --- streaming -------------------------------------------------------------------------
     def step(self, true_force_N: float) -> SensorSample:
         f = finite("true_force_N", true_force_N, "N")
