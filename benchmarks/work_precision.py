@@ -1,0 +1,191 @@
+"""Work-precision of the membrane solvers: time against force error, one machine, one run.
+
+Rows:
+- baseline: the paper's Algorithm 1 (single shooting, fixed-step RK4) at several step counts,
+  started from the converged state (it does not converge from anything much worse);
+- paper: the collocation solver of the paper's formulation at several tolerances, as a warm
+  continuation step (what a force-deformation sweep costs per state) and cold (from nothing);
+- energy / tension-field: the variational solver at several element counts;
+- master curve: the cached dimensionless curve at several table sizes (build time, query time,
+  error against direct solves of the same formulation).
+Errors are relative force errors against a tightly converged solution of the same formulation;
+for the variational solver, against the Richardson extrapolation of its two finest meshes.
+
+    python benchmarks/work_precision.py [--quick] [--formulations paper,tension-field]
+Writes benchmarks/results/work_precision.json and .md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+import timeit
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from cell_injection.mechanics import MooneyRivlin  # noqa: E402
+from cell_injection.mechanics.baseline import guess_from, solve_baseline  # noqa: E402
+from cell_injection.mechanics.master_curve import MasterCurve  # noqa: E402
+from cell_injection.mechanics.ode_solver import PaperSolver  # noqa: E402
+
+TIP = 0.08
+LAW = MooneyRivlin(0.2)
+OUT = Path(__file__).resolve().parent / "results"
+
+
+def timed(fn, repeat=1):
+    best = np.inf
+    out = None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return out, best
+
+
+def paper_rows(delta, quick):
+    rows = []
+    ref_solver = PaperSolver(TIP, LAW, tol=1e-9, max_nodes=200000)
+    ref_raw, why = ref_solver.continue_to(delta)
+    if ref_raw is None:
+        return rows, {"error": why}
+    ref = ref_solver.to_solution(ref_raw, fields=False)
+    # the reference's own error: against an even tighter solve
+    tighter = PaperSolver(TIP, LAW, tol=1e-10, max_nodes=400000)
+    tighter._states = [ref_raw]
+    t_raw, _ = tighter._refine(ref_raw, needle_height=2.0 - delta)
+    ref_err = abs(tighter.to_solution(t_raw, fields=False).force / ref.force - 1) if t_raw else float("nan")
+    print(f"reference (paper, collocation tol 1e-9): F = {ref.force:.12g}, own error ~ {ref_err:.1e}")
+    for tol in ([1e-4, 1e-6] if quick else [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8]):
+        s = PaperSolver(TIP, LAW, tol=tol)
+        near, _ = s.continue_to(delta - 0.02)             # a neighbour, as in a sweep
+        s._states = [near]
+        sol, dt = timed(lambda: s.solve(delta, fields=False), repeat=1 if quick else 3)
+        s._states = [near]
+        if sol.converged:
+            rows.append({"method": "paper collocation (warm step)", "setting": f"tol={tol:g}",
+                         "time_s": dt, "force_rel_error": abs(sol.force / ref.force - 1)})
+        cold = PaperSolver(TIP, LAW, tol=tol)
+        sol, dt = timed(lambda: cold.solve(delta, fields=False))
+        if sol.converged:
+            rows.append({"method": "paper collocation (cold)", "setting": f"tol={tol:g}",
+                         "time_s": dt, "force_rel_error": abs(sol.force / ref.force - 1)})
+    g = guess_from(ref_raw)
+    for n in ([1000, 2000] if quick else [500, 1000, 2000, 4000, 8000]):
+        sol, dt = timed(lambda: solve_baseline(LAW, TIP, ref.psi_b, g, n_steps=n))
+        rows.append({"method": "baseline Algorithm 1 (RK4)", "setting": f"steps={n}", "time_s": dt,
+                     "force_rel_error": abs(sol.force / ref.force - 1) if sol.converged else None,
+                     "note": "" if sol.converged else sol.message})
+    return rows, {"reference_force": ref.force, "reference_error": ref_err}
+
+
+def energy_rows(delta, formulation, quick):
+    try:
+        from cell_injection.mechanics import variational
+    except ImportError as exc:                      # pragma: no cover
+        return [], {"error": str(exc)}
+    tf = formulation == "tension-field"
+    ns = [50, 100, 200, 400] if quick else [50, 100, 200, 400, 800, 1600]
+    sols = {}
+    for n in ns:
+        curve = variational.energy_curve(TIP, LAW, np.linspace(0.05, delta, 8), n_elements=n,
+                                         tension_field=tf)
+        last = curve[-1]
+        if not last.converged:
+            print(f"  {formulation} n={n}: {last.message}")
+            continue
+        # time of one warm state: re-solve the last point from the previous one
+        _, dt = timed(lambda: variational.solve_energy(TIP, LAW, delta, n_elements=n, tension_field=tf,
+                                                       initial=curve[-2]), repeat=1 if quick else 3)
+        sols[n] = (last.force, dt)
+    if len(sols) < 2:
+        return [], {"error": "too few converged meshes"}
+    (n1, (f1, _)), (n2, (f2, _)) = sorted(sols.items())[-2:]
+    order = 2.0
+    ref = f2 + (f2 - f1) / ((n2 / n1) ** order - 1)
+    rows = [{"method": f"{formulation} energy (warm)", "setting": f"elements={n}", "time_s": dt,
+             "force_rel_error": abs(f / ref - 1)} for n, (f, dt) in sorted(sols.items())]
+    return rows, {"reference_force": ref, "reference": f"Richardson (order {order}) of n={n1},{n2}"}
+
+
+def master_rows(formulation, quick):
+    from cell_injection.mechanics import CellModel
+    from cell_injection.mechanics.geometry import CellGeometry
+
+    rows = []
+    base = CellModel(CellGeometry(500e-6, 3e-6, TIP * 500e-6), LAW, formulation=formulation)
+    lo = 0.34 if formulation == "paper" else 0.005
+    # direct solves at random deformations (the reference of the cached curve)
+    backend = base.backend
+    rng = np.random.default_rng(0)
+    probe = np.sort(rng.uniform(max(lo, 0.02), 0.6, 8 if quick else 20))
+    direct = np.array([s.force for s in backend.curve(probe)])
+    for n in ([13, 26] if quick else [13, 26, 52, 104]):
+        table = np.unique(np.concatenate([np.geomspace(lo, 0.1, max(n // 4, 2)),
+                                          np.linspace(0.1, 0.8, n - n // 4)])) if lo < 0.1 \
+            else np.linspace(lo, 0.8, n)
+        model = CellModel(base.geometry, LAW, formulation=formulation, table=table)
+        curve, dt = timed(model.build_master_curve)
+        err = float(np.nanmax(np.abs(curve.force(probe) / direct - 1)))
+        q = float(probe[3])
+        t_scalar = min(timeit.repeat(lambda: curve.force(q), number=2000, repeat=5)) / 2000
+        xs = rng.uniform(lo, curve.delta_max, 1_000_000)
+        t_vec = min(timeit.repeat(lambda: curve.force(xs), number=1, repeat=3))
+        rows.append({"method": f"master curve ({formulation})", "setting": f"table={curve.delta.size}",
+                     "build_time_s": dt, "force_rel_error": err,
+                     "estimated_error": curve.error_bound, "query_time_s": t_scalar,
+                     "vector_queries_per_s": 1e6 / t_vec})
+    return rows
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--delta", type=float, default=0.7)
+    ap.add_argument("--formulations", default="paper,energy,tension-field")
+    args = ap.parse_args(argv)
+    forms = args.formulations.split(",")
+    result = {"machine": platform.platform(), "python": platform.python_version(),
+              "delta": args.delta, "tip_ratio": TIP, "law": repr(LAW), "rows": [], "refs": {}}
+    if "paper" in forms:
+        rows, ref = paper_rows(args.delta, args.quick)
+        result["rows"] += rows
+        result["refs"]["paper"] = ref
+    for f in ("energy", "tension-field"):
+        if f in forms:
+            rows, ref = energy_rows(args.delta, f, args.quick)
+            result["rows"] += rows
+            result["refs"][f] = ref
+    for f in forms:
+        print(f"master curve: {f} ...", file=sys.stderr)
+        try:
+            result["rows"] += master_rows(f, args.quick)
+        except Exception as exc:                                   # report, do not hide
+            result["refs"][f"master-{f}"] = {"error": repr(exc)}
+    lines = ["| method | setting | time | force rel. error | notes |", "|---|---|---|---|---|"]
+    for r in result["rows"]:
+        if "build_time_s" in r:
+            t = f"build {r['build_time_s']:.3g} s; query {r['query_time_s'] * 1e6:.2f} us"
+            note = f"{r['vector_queries_per_s']:.3g} vectorised queries/s; est. error {r['estimated_error']:.1e}"
+        else:
+            t = f"{r['time_s'] * 1e3:.3g} ms"
+            note = r.get("note", "")
+        e = r["force_rel_error"]
+        lines.append(f"| {r['method']} | {r['setting']} | {t} | {'-' if e is None else f'{e:.1e}'} | {note} |")
+    table = "\n".join(lines)
+    print(table)
+    OUT.mkdir(exist_ok=True)
+    (OUT / "work_precision.json").write_text(json.dumps(result, indent=2, default=float))
+    (OUT / "work_precision.md").write_text(f"delta = d/r0 = {args.delta}, rho0/r0 = {TIP}, {LAW!r}\n\n"
+                                           + table + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
