@@ -3,12 +3,16 @@
 One bad file never stops the campaign: its entry carries the error (naming the file and the
 defect) and the rest are analysed.  Order of work:
 
-1. each run: decay undone, B and C detected, C1 fitted with a constant C1 over the pierce;
-2. step 1 on the constant-velocity runs -> C1v(v);
-3. every run refitted with C1 following C1v(v(t)) (Eq. (27) makes C1 follow the instantaneous
-   speed: this matters in accelerated runs, and where the approach speed differs from the pierce
-   speed), then step 1 again;
-4. epsilon of each accelerated run at its breakage speed, and step 2.
+1. each run: decay undone, B and C detected, C1 fitted with a constant C1 over the run;
+2. step 1 on the constant-velocity runs -> C1v(v); step 2 on the accelerated ones -> epsilon(a);
+3. every run refitted with C1 following the rate law over the run, C1(v(t), a(t)) (Eq. (27)
+   makes C1 follow the instantaneous speed and acceleration: a slow approach in contact, the
+   velocity ramp of the pierce and an accelerated pierce all change C1 during one run), then
+   steps 1 and 2 again; repeated until k and g move by less than a tenth of their standard
+   errors.  The first refit can take its shape from a given law (``initial_law``, e.g. the
+   paper's published coefficients): the result is the fixed point of the iteration, the start
+   only decides whether it is reached (from a constant C1 the accelerated runs of a supervisor
+   log are too far off for step 2 to be posed).
 """
 
 from __future__ import annotations
@@ -164,7 +168,7 @@ def _shape_of(kfit, gfit):
     return _law_shape(k["k0"], k["k1"], k["k2"], g)
 
 
-def _converged(old, new, share=0.05):
+def _converged(old, new, share=0.1):
     if old.ok != new.ok:
         return False
     if not new.ok:
@@ -204,7 +208,7 @@ def _refit(ok, shape, contexts, progress):
         curve, chain, taus = contexts[id(e)]
         t1 = time.perf_counter()
         try:
-            e.fit = fit_run(e.run, curve, chain, shape, events=e.fit.events, post_taus_s=taus)
+            e.fit = fit_run(e.run, curve, chain, shape, events=e.fit.events, post_taus_s=taus, start=e.fit)
         except (RunError, ParameterError) as exc:
             e.status, e.error = "error", str(exc)
             _progress(f"{e.error}", progress)

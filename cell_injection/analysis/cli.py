@@ -42,6 +42,9 @@ def add_parser(subparsers):
     i = p.add_argument_group("identification")
     i.add_argument("--accel-threshold-mm-s2", type=float, default=0.05,
                    help="runs with a larger |a| in contact are accelerated runs [mm/s^2]")
+    i.add_argument("--initial-law", choices=("zebrafish", "simulation", "none"), default="zebrafish",
+                   help="rate law that shapes C1 over each run in the first refit (the iteration then "
+                        "uses the identified law until k and g settle); 'none' starts from a constant C1")
     i.add_argument("--no-anchor", action="store_true",
                    help="fit g0, g1, g2 freely instead of holding epsilon(0) = 1")
     i.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -69,7 +72,10 @@ def options_from_args(args) -> AnalysisOptions:
     if args.amplifier_tau_s is not None:
         tau = args.amplifier_tau_s
         chain["amplifier_time_constant_s"] = math.inf if tau == math.inf else positive("amplifier_tau_s", tau, "s")
-    return AnalysisOptions(cell=cell, chain=chain,
+    from ..mechanics.rate_law import RATE_LAW_PRESETS
+
+    initial = None if args.initial_law == "none" else RATE_LAW_PRESETS[args.initial_law]
+    return AnalysisOptions(cell=cell, chain=chain, initial_law=initial,
                            accel_threshold_mm_s2=non_negative("accel_threshold_mm_s2",
                                                               args.accel_threshold_mm_s2, "mm/s^2"),
                            anchor_zero=not args.no_anchor)

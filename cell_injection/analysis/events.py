@@ -62,7 +62,8 @@ def detect_events(time_s, force_N, *, source: str = "run", lag_s: float = 0.0,
     floor = 1e-12 * max(1.0, float(np.max(np.abs(f))))
     if rise <= max(min_rise_sigma * sigma, floor):
         raise RunError(source, f"contact never reached: the force never rises clearly above the baseline "
-                               f"(largest rise {rise:.3g} N against {sigma:.3g} N rms noise)")
+                               f"(largest rise {rise:.3g} N against {sigma:.3g} N rms noise; "
+                               f"at least {min_rise_sigma:g} times the noise is needed)")
     # the drop: within drop_within_s after the peak the force falls by drop_fraction of the rise
     j_end = int(np.searchsorted(t, t[i_peak] + drop_within_s, side="right"))
     after = f[i_peak + 1:j_end]

@@ -71,6 +71,7 @@ class RunFit:
     velocity_mm_s: float             # speed at breakage
     acceleration_mm_s2: float        # median |a| while in contact
     post_puncture_force_N: float
+    post_relaxation_s: float         # time constant of the force after the puncture (0: a step)
     baseline_N: float
     fit_residual_N: float            # rms residual in the fit window
     noise_N: float                   # rms of the baseline noise
@@ -234,12 +235,13 @@ def injection_rate(velocity_m_s, acceleration_m_s2):
 
 
 def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callable] = None,
-            *, events: Optional[Events] = None, post_taus_s=None) -> RunFit:
+            *, events: Optional[Events] = None, post_taus_s=None, start: Optional["RunFit"] = None) -> RunFit:
     """Fit C1 (and B, C) of one run.
 
     ``c1v(speed_m_s, acceleration_m_s2)`` gives the shape of C1 over the run (any scale: only
     ratios matter); None: C1 constant.  ``post_taus_s``: relaxation times of the force after
-    the puncture to try (default :data:`POST_PUNCTURE_TAUS_S`).
+    the puncture to try (default :data:`POST_PUNCTURE_TAUS_S`).  ``start``: an earlier fit of the
+    same run (a refit with another C1 shape searches near it, with its relaxation time).
     """
     warnings = list(run.warnings) + list(chain.warnings)
     t_all = run.time_s
@@ -273,6 +275,8 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
     k_range = range(max(lo_k, 2), max(hi_k, lo_k + 1) + 1)
 
     taus = [t * fs for t in (POST_PUNCTURE_TAUS_S if post_taus_s is None else post_taus_s)]
+    if start is not None:
+        taus = [start.post_relaxation_s * fs]
 
     def profile(z_b):
         """Residual minimised over the puncture sample and the post-puncture relaxation."""
@@ -289,7 +293,11 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
     # z_B: coarse grid of the profile, then Brent's method between the neighbours of the best
     # point; the puncture sample is re-chosen at every z_B (the two trade off: alternating
     # searches stall in the wrong valley when the onset estimate is poor)
-    grid = np.linspace(z_b0 - 0.5 * depth0, z_b0 + 0.5 * depth0, 17)
+    if start is None:
+        grid = np.linspace(z_b0 - 0.5 * depth0, z_b0 + 0.5 * depth0, 17)
+    else:
+        span = min(max(20.0 * start.contact_position_stderr_m, 0.02 * depth0), 0.5 * depth0)
+        grid = np.linspace(start.contact_position_m - span, start.contact_position_m + span, 11)
     prof = [profile(zb)[0] for zb in grid]
     j = int(np.argmin(prof))
     lo, hi = grid[max(j - 1, 0)], grid[min(j + 1, grid.size - 1)]
@@ -384,6 +392,7 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
                   puncture_deformation_stderr_m=depth_se, measured_peak_force_N=ev.peak_force_N,
                   uncorrected_deformation_m=ev.uncorrected_deformation_m(t_all, run.tip_z_m),
                   velocity_mm_s=1e3 * v_c, acceleration_mm_s2=acc_mm, post_puncture_force_N=f_post,
+                  post_relaxation_s=prob.tau / fs,
                   baseline_N=b, fit_residual_N=resid, noise_N=ev.noise_N, window=(i0, i1),
                   shape="constant" if c1v is None else "rate law C1(v(t), a(t))", events=ev,
                   model_force_N=X @ beta, true_model_force_N=prob.true_force(z_b, k_c, beta),
