@@ -69,6 +69,7 @@ class SensorNode(Node):
         self._setup = params.build(values, model_factory)
         self._pending = None
         self._dropped = 0
+        self._rate_window = [None, 0, 0.0]     # last stamp [s], intervals seen, their sum [s]
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._commit_parameters)
 
@@ -138,6 +139,7 @@ class SensorNode(Node):
                 self.get_logger().warning(f"needle state dropped ({self._dropped} so far): {exc}",
                                           throttle_duration_sec=1.0)
                 return
+        self._check_rate(t_s, setup.values["sample_rate_Hz"])
         out = InjectionForce()
         out.header.stamp = stamp
         out.header.frame_id = setup.values["frame_id"]
@@ -151,6 +153,21 @@ class SensorNode(Node):
         out.in_contact = bool(r.in_contact)
         out.punctured = bool(r.punctured)
         self._pub.publish(out)
+
+    def _check_rate(self, t_s, rate_Hz, window=1000):
+        """The chain's filters assume one needle state every 1 / sample_rate_Hz: say so if the
+        stream's mean interval over a window is off by more than 10 %."""
+        w = self._rate_window
+        if w[0] is not None and t_s > w[0]:
+            w[1] += 1
+            w[2] += t_s - w[0]
+        w[0] = t_s
+        if w[1] >= window:
+            mean_dt, w[1], w[2] = w[2] / w[1], 0, 0.0
+            if abs(mean_dt * rate_Hz - 1.0) > 0.1:
+                self.get_logger().warning(
+                    f"needle states arrive every {mean_dt * 1e3:.3f} ms on average but the sensor "
+                    f"chain is designed for sample_rate_Hz = {rate_Hz:g}: filter times are off")
 
     def _on_reset(self, request, response):
         with self._lock:
