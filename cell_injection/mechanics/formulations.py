@@ -41,14 +41,14 @@ class EnergyBackend:
         self.tip_ratio, self.law, self.tension_field, self.options = tip_ratio, law, tension_field, options
 
     def solve(self, deformation=None, *, psi_b=None, fields=True, samples=201):
-        kw = dict(self.options, tension_field=self.tension_field)
+        kw = dict(self.options, tension_field=self.tension_field, fields=fields)
         if psi_b is not None:
             return self.v.solve_energy_at_psi_b(self.tip_ratio, self.law, psi_b, **kw)
         return self.v.solve_energy(self.tip_ratio, self.law, deformation, **kw)
 
     def curve(self, deformations):
         return self.v.energy_curve(self.tip_ratio, self.law, np.asarray(deformations, float),
-                                   tension_field=self.tension_field, **self.options)
+                                   tension_field=self.tension_field, fields=True, **self.options)
 
 
 def backend(formulation: str, tip_ratio: float, law, **options):

@@ -28,7 +28,7 @@ _CURVES: dict = {}
 _LOCK = threading.Lock()
 
 #: deformations tabulated by default (d / r0): dense where the curve bends most.
-DEFAULT_TABLE = np.unique(np.concatenate([np.geomspace(0.005, 0.1, 16), np.linspace(0.1, 0.8, 36)]))
+DEFAULT_TABLE = np.unique(np.concatenate([np.geomspace(0.012, 0.1, 14), np.linspace(0.1, 0.8, 36)]))
 
 
 def cache_dir() -> Path | None:
