@@ -67,11 +67,15 @@ def test_lowpass_lag_biases_the_uncorrected_deformation_and_not_the_corrected_on
     bias = true_d - f.uncorrected_deformation_m
     assert bias > 1e-3 * v_mm_s * lag
     assert bias > 10 * f.puncture_deformation_stderr_m
-    # the same fit told nothing of the filter misplaces the lagged signal and biases C1, and says so
+    # the same fit told nothing of the filter takes the lagged signal for the force: it puts the
+    # contact late by about the lag and misses the peak force of the breakage; and it says so
     blind = fit_run(run, curve, chain(cutoff=None))
     assert any("lag is not corrected" in w for w in blind.warnings)
     assert abs(f.c1_Pa - info["c1_Pa"]) < 4 * f.c1_stderr_Pa
-    assert abs(blind.c1_Pa - info["c1_Pa"]) > 5 * blind.c1_stderr_Pa      # wrong beyond its own error
+    assert abs(f.puncture_force_N - info["force_N"]) < 4 * f.puncture_force_stderr_N
+    assert info["force_N"] - blind.puncture_force_N > 10 * f.puncture_force_stderr_N
+    late = Z_CONTACT_M - blind.contact_position_m
+    assert late > 0.5 * 1e-3 * v_mm_s * lag and late > 5 * f.contact_position_stderr_m
 
 
 def test_amplifier_decay_compensated_from_its_time_constant(curve):

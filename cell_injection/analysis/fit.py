@@ -2,20 +2,21 @@
 
 Model (paper Section 5.2 with the master curve of the mechanics layer)::
 
-    F_true(t) = C1 * s(t) * h r0 Phi((z_B - z(t)) / r0)     while in contact, before puncture
-    F_true(t) = F_post                                        after the membrane broke
-    F_meas(t) = LP[F_true](t) + b + noise                     (decay already undone, LP = sensor low-pass)
+    F_true(t) = C1 * s(t) * h r0 Phi((z_B - z(t)) / r0)      in contact, up to the breakage C
+    F_true(t) = F_post + (F_C - F_post) exp(-(t - t_C) / tau)  after it (continuous at C)
+    F_meas(t) = LP[F_true](t) + b + noise                      (decay already undone, LP = sensor low-pass)
 
-``s(t)`` is 1 for a constant C1, or ``C1v(v(t)) / C1v(v_C)`` once the constant-velocity law is
-known (Eq. (27): C1 follows the instantaneous speed, so in an accelerated injection it grows during
-the pierce and the fitted C1 is the one at breakage, as the paper's C_{1v,2}).
+``s(t)`` is 1 for a constant C1, or ``C1(v(t), a(t)) / C1(v_C, a_C)`` from a rate law (Eq. (27):
+C1 follows the instantaneous speed and acceleration, so it changes during a run, and the fitted
+C1 is the one at breakage, as the paper's C_{1v,2}).
 
-C1, F_post and b enter linearly (linear least squares for given B and C); the contact position z_B
-is found by a bounded 1-D search of the profile residual and the puncture sample by a scan.  The
-standard errors come from the Jacobian in (C1, z_B, F_post, b) and the residual variance, with
-the noise correlation of the low-pass taken into account (a sandwich covariance with the noise
-covariance sigma_w^2 H H^T of the filter H): ordinary least squares on low-passed noise would
-understate them by about sqrt(fs / (2 ENBW)), a factor 5 at 1 kHz and 20 Hz.
+C1, F_post and b enter linearly (linear least squares for given B, C and tau); the contact
+position z_B is found by a bounded 1-D search of the profile residual, the puncture sample and
+tau by scans at every z_B.  The standard errors come from the Jacobian in (C1, z_B, F_post, b)
+and the residual variance, with the noise correlation of the low-pass taken into account (a
+sandwich covariance with the noise covariance sigma_w^2 H H^T of the filter H): ordinary least
+squares on low-passed noise would understate them by about sqrt(fs / (2 ENBW)), a factor 5 at
+1 kHz and 20 Hz.
 """
 
 from __future__ import annotations
@@ -318,7 +319,9 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
         raise RunError(run.source, f"the fit gives a non-positive C1 = {c1:.4g} Pa: the force record "
                                    "does not look like an indentation")
     # Jacobian in (C1, z_B, F_post, b) and the sandwich covariance
-    J = np.column_stack((X[:, 0], c1 * chain.lowpass(prob.dg(z_b, k_c)), X[:, 1], X[:, 2]))
+    dg_full = prob.dg(z_b, k_c)
+    d_col = chain.lowpass(dg_full) + dg_full[k_c - 1] * prob._shifted(prob._exp, k_c)
+    J = np.column_stack((X[:, 0], c1 * d_col, X[:, 1], X[:, 2]))
     p = J.shape[1]
     dof = max(prob.n - p, 1)
     s2_out = rss / dof
