@@ -110,13 +110,18 @@ class MasterCurve:
         return self.interpolation_error
 
     def _estimate_interpolation_error(self) -> float:
-        """Relative error of the spline, from the spline of every other knot (O(h^4) scaling)."""
+        """Relative error of the spline: the error of the spline through every other knot.
+
+        The coarse spline's error bounds the full one's wherever interpolation converges at all;
+        no O(h^4) reduction is assumed, because a tension-field curve has slope breaks where
+        elements change between taut and wrinkled, and there a spline converges slowly.
+        """
         if self.delta.size < 9:
             return float("nan")
         coarse = _LogSpline.fit(self.delta[::2], self.force_table[::2])
         mid = self.delta[1:-1:2]
         err = np.abs(coarse.vector(mid) / self.force_table[1:-1:2] - 1.0)
-        return float(err.max() / 16.0)
+        return float(err.max())
 
     def _check(self, delta):
         arr = np.asarray(delta, float)
