@@ -45,8 +45,9 @@ def main():
     rows = {}
     rows["SimulatedCell.step (in contact)"] = per_call_us(lambda k: cell.step(z[k], 1e-3, 0.0), n)
     rows["SensorChain.step"] = per_call_us(lambda k: chain.step(1e-4), n)
-    rows["SensorChain.process (per sample)"] = (
-        lambda t0: (chain.process(np.full(n, 1e-4)), (time.perf_counter() - t0) / n * 1e6)[1])(time.perf_counter())
+    t0 = time.perf_counter()
+    chain.process(np.full(n, 1e-4))
+    rows["SensorChain.process (per sample)"] = (time.perf_counter() - t0) / n * 1e6
     with tempfile.TemporaryDirectory() as tmp:
         with McapLogWriter(Path(tmp) / "b.mcap", {"sensor": {"seed": 1}}) as w:
             rows["McapLogWriter.write, dict NeedleState"] = per_call_us(

@@ -20,7 +20,7 @@ from cell_injection.recording.schemas import (BUNDLED_DEFINITIONS, LOGGED_TYPES,
 from cell_injection.recording.writer import McapLogWriter, metadata_record
 
 sys.path.insert(0, str(Path(__file__).parent))
-from recording_samples import FORCE, NEEDLE, STATUS, T0_NS, force, needle, status, write_run  # noqa: E402
+from recording_samples import FORCE, NEEDLE, STATUS, T0_NS, force, needle, write_run  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -156,7 +156,7 @@ def test_cdr_bytes_are_written_as_they_are(tmp_path):
 
 def chunk_ends_and_counts(path):
     """(end offset, force messages in the chunks up to this one) per chunk, from mcap's own index."""
-    from mcap.records import Channel, Chunk, Message
+    from mcap.records import Chunk, Message
     from mcap.stream_reader import StreamReader, breakup_chunk
 
     with open(path, "rb") as f:

@@ -128,7 +128,8 @@ def test_reset_replays_the_same_noise():
 def test_unseeded_chain_records_its_seed():
     c = SensorChain(SensorParameters(seed=None))
     d = SensorChain(SensorParameters(seed=c.seed))
-    np.testing.assert_array_equal(c.process(np.zeros(50)).raw_voltage_V, d.process(np.zeros(50)).raw_voltage_V)
+    np.testing.assert_array_equal(c.process(np.zeros(50)).raw_voltage_V,
+                                  d.process(np.zeros(50)).raw_voltage_V)
 
 
 def test_undo_decay_recovers_a_ramp():

@@ -47,7 +47,8 @@ PARAMETERS: tuple[ParameterSpec, ...] = _MODEL_ROWS + (
     P("sample_rate_Hz", DOUBLE, 1000.0, "Hz",
       "rate of the needle states the chain is stepped with (the stage's publish_rate_hz)",
       0.0, 1.0e6, lo_open=True),
-    P("seed", INTEGER, -1, "1", "noise seed; -1: fresh entropy, replaced at start-up by the seed drawn", -1, 2**31 - 1),
+    P("seed", INTEGER, -1, "1", "noise seed; -1: fresh entropy, replaced at start-up by the seed drawn",
+      -1, 2**31 - 1),
     P("frame_id", STRING, "needle", "", "frame_id of the published injection_force headers"),
 )
 

@@ -201,7 +201,8 @@ def read_log(path, required: Sequence[str] = ("needle_state", "injection_force")
             try:
                 msgs.append(dec(data))
             except Exception as e:                     # noqa: BLE001
-                raise LogReadError(p, f"a message on {ch.topic} cannot be decoded as {schema.name}: {e}") from e
+                raise LogReadError(p, f"a message on {ch.topic} cannot be decoded as "
+                                      f"{schema.name}: {e}") from e
         n_total += len(msgs)
         tname = _canonical(schema.name)
         topics[ch.topic] = TopicInfo(ch.topic, tname, len(msgs))

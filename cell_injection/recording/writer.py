@@ -64,7 +64,8 @@ def metadata_record(params: Mapping[str, Any]) -> Dict[str, str]:
                 out[prefix] = str(value)
 
     if not isinstance(params, Mapping):
-        raise ParameterError("metadata", params, "", "each record must be a mapping of parameter names to values")
+        raise ParameterError("metadata", params, "",
+                             "each record must be a mapping of parameter names to values")
     put("", params)
     return out
 

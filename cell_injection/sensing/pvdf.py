@@ -76,8 +76,8 @@ class SensorParameters:
         order = self.lowpass_order
         if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or not 1 <= order <= 8:
             raise ParameterError("lowpass_order", order, "1", "must be an integer in [1, 8]")
-        if self.seed is not None and (isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer))
-                                      or self.seed < 0):
+        seed = self.seed
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
             raise ParameterError("seed", self.seed, "", "must be a non-negative integer or None")
 
     @property
