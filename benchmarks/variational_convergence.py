@@ -57,6 +57,8 @@ def run(ns, repeats):
         for delta in deltas:
             entries = []
             for n in ns:
+                if sum(not e["converged"] for e in entries) >= 2:
+                    break            # no state on two meshes: the formulation has none here
                 sol, t_cold = _timed(lambda: solve_energy(TIP, LAW, delta, n_elements=n,
                                                           tension_field=tf, fields=False), 1)
                 if not sol.converged:

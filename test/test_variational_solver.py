@@ -48,6 +48,7 @@ def test_solution_reports_its_formulation_and_conserves_volume(state_04):
     assert s.formulation == Formulation.ENERGY.value
     assert abs(s.volume_error) < 1e-12
     assert s.residual < 1e-10
+    assert s.diagnostics["second_order_minimum"]          # a minimum, not a saddle
     assert 0.0 < s.psi_b < s.psi_c < s.psi_d < s.psi_e < math.pi
 
 

@@ -45,8 +45,9 @@ def energy_density(law, lm, lc, tension_field=False, slack_stiffness=1e-6):
     The relaxed density replaces w where a tension would be negative by the energy of the
     wrinkled (uniaxial) state: w(lm, nw(lm)) when the hoop direction is slack, w(nw(lc), lc)
     when the meridian is, zero when both are.  It is C1 across the state boundaries (the
-    tension of the slack direction vanishes there).  ``slack_stiffness`` adds that fraction of
-    the plain energy so a fully slack region keeps a non-singular Hessian.
+    tension of the slack direction vanishes there).  ``slack_stiffness`` blends in that
+    fraction of the plain energy, (1 - eps) w_relaxed + eps w, so that a fully slack region
+    keeps a non-singular Hessian.
     """
     w = law.w(lm, lc)
     w1, w2 = law.dw(lm, lc)

@@ -51,7 +51,7 @@ def _band_add_diagonal(mesh, band, tau):
     return out
 
 
-def _is_positive_definite(mesh, band):
+def positive_definite_band(mesh, band):
     """Banded Cholesky of the symmetric matrix (upper band rows of the LAPACK storage)."""
     try:
         cholesky_banded(band[: mesh.bw + 1], lower=False, check_finite=False)
@@ -89,7 +89,7 @@ def newton_step(mesh, asm, pressure, tau=0.0):
 def is_local_minimum(mesh, asm, pressure):
     """Second-order check: the Hessian of the Lagrangian restricted to the tangent space of the
     volume constraint is positive definite (inertia of the KKT matrix), in its banded form."""
-    if not _is_positive_definite(mesh, asm.band):
+    if not positive_definite_band(mesh, asm.band):
         # A indefinite: fall back to the dense reduced Hessian
         n, ns, bw = mesh.ny, mesh.ns, mesh.bw
         h = np.zeros((n + ns, n + ns))

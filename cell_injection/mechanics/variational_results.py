@@ -7,7 +7,9 @@ import numpy as np
 
 from .state import (DimensionlessSolution, MeridianFields, SolveStatus, WrinkleRegion, failure,
                     find_wrinkles)
-from .variational_elements import SLACK, STATE_NAMES, TAUT, WRINKLED_HOOP, WRINKLED_MERIDIONAL, energy_density
+from .variational_elements import (SLACK, STATE_NAMES, TAUT, WRINKLED_HOOP, WRINKLED_MERIDIONAL,
+                                   energy_density)
+from .variational_newton import newton_step, positive_definite_band
 
 
 def _vertex(x, f, i):
@@ -167,6 +169,9 @@ def build_solution(problem, outcome, deformation, *, formulation, fields=True):
         "volume_target": asm.v_target,
         "volume_target_vs_sphere": asm.v_target / (4.0 * np.pi / 3.0 * problem.volume_ratio) - 1.0,
         "newton_iterations": outcome.iterations,
+        # sufficient second-order condition: banded Hessian > 0 and KKT inertia of a minimum
+        "second_order_minimum": bool(positive_definite_band(mesh, asm.band)
+                                     and newton_step(mesh, asm, pressure)[3]),
         "n_elements": mesh.n_elements,
         "tension_field_states": {STATE_NAMES[k]: int(np.sum(asm.state == k))
                                  for k in (TAUT, WRINKLED_HOOP, WRINKLED_MERIDIONAL, SLACK)},
