@@ -152,3 +152,47 @@ def test_bad_step_inputs_are_named():
         cell.step(0.0, float("inf"), 0.0)
     with pytest.raises(ParameterError, match="model"):
         SimulatedCell(object(), TOP)
+
+
+# --- with the real cell model (the zebrafish preset's master curve, built once) ------------------
+
+@pytest.fixture(scope="module")
+def zebrafish():
+    from cell_injection.mechanics import CellModel
+
+    return CellModel.preset("zebrafish")
+
+
+def press_accelerating(cell, accel_m_s2, start_gap_m=20e-6, max_steps=20000):
+    for k in range(max_steps):
+        t = k * DT
+        r = cell.step(TOP + start_gap_m - 0.5 * accel_m_s2 * t * t, accel_m_s2 * t, accel_m_s2)
+        if r.punctured:
+            return r
+    return r
+
+
+def test_default_critical_stress_breaks_the_zebrafish_preset_in_the_paper_range(zebrafish):
+    depth = {}
+    for v in (0.5e-3, 1e-3, 2e-3):
+        cell = SimulatedCell(zebrafish, TOP)              # the default criterion
+        press(cell, v)
+        assert cell.punctured and cell.puncture_reason == REASON_CRITICAL_STRESS
+        depth[v] = cell.puncture_deformation_m
+    assert 150e-6 <= depth[1e-3] <= 250e-6
+    # the real model's stress grows with C1, so the faster injection breaks earlier
+    assert depth[2e-3] < depth[1e-3] < depth[0.5e-3]
+    # the force at breakage is the model's at that deformation and speed
+    cell = SimulatedCell(zebrafish, TOP)
+    press(cell, 1e-3)
+    assert cell.puncture_force_N == pytest.approx(zebrafish.force_N(cell.puncture_deformation_m, 1e-3), rel=1e-12)
+
+
+def test_accelerated_injections_break_earlier_the_harder_they_accelerate(zebrafish):
+    depth = []
+    for a in (2e-3, 5e-3, 10e-3):
+        cell = SimulatedCell(zebrafish, TOP)
+        r = press_accelerating(cell, a)
+        assert r.punctured and cell.puncture_reason == REASON_CRITICAL_STRESS
+        depth.append(cell.puncture_deformation_m)
+    assert depth[0] > depth[1] > depth[2]
