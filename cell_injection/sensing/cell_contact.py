@@ -35,8 +35,9 @@ from ..validation import finite, in_range, non_negative, positive
 #: The default puncture criterion is a material constant fixed by this calibration: the critical
 #: stress at which the zebrafish preset (r0 = 500 um, h = 3 um, rho0 = 50 um, Mooney-Rivlin
 #: alpha = 0.2, the paper's identified rate law, C1 = 0.19 MPa at 1 mm/s) breaks at
-#: d = 200 um when injected at 1 mm/s, the middle of the deformations the paper's zebrafish
-#: embryos reach before breaking (Fig. 9).  See :func:`default_critical_stress_Pa`.  With the
+#: d = 200 um (0.4 r0) when injected at 1 mm/s: a chosen calibration point in the middle of the
+#: 150-250 um window this simulation aims at (the paper gives no breaking deformation of its
+#: embryos in numbers).  See :func:`default_critical_stress_Pa`.  With the
 #: default (tension-field) formulation it is about 6.7e4 Pa; the same criterion then breaks the
 #: preset at about 307, 264, 200 and 128 um for 0.2, 0.5, 1 and 2 mm/s, and at 233, 195 and 164 um
 #: for constant accelerations of 2, 5 and 10 mm/s^2 from rest (40-47 uN at breakage).
