@@ -126,3 +126,32 @@ def test_unseeded_node_records_the_seed_it_uses(ros_context, spin):
     node = spin(make_node(ros_context, critical_stress_Pa=1e6))
     seed = node.get_parameter("seed").value
     assert seed >= 0 and node._setup.chain.seed == seed
+
+
+def test_sensor_node_process_with_the_real_model(node_process, ros_context, spin):
+    """The installed node in its own process, real zebrafish model and default criterion: the
+    membrane breaks near the calibrated 200 um at 1 mm/s, and SIGINT stops it cleanly."""
+    config = Path(__file__).resolve().parents[1] / "config" / "sensor.yaml"
+    proc = node_process([sys.executable, "-m", "cell_injection.nodes.sensor_node"],
+                        ros_args=["--params-file", str(config), "-p", f"cell_top_z_m:={TOP}",
+                                  "-p", "noise_std_V:=0.0", "-p", "seed:=3"])
+    probe = spin(Probe(context=ros_context))
+    # the node builds (or loads) the master curve before it subscribes
+    assert rosutil.wait_until(lambda: probe.pub.get_subscription_count() > 0, 60.0), "node not up"
+    assert rosutil.wait_until(lambda: probe.count_publishers("injection_force") > 0, 10.0)
+    k, sent = 0, 0
+    while k < 400:                                   # 1 um per sample at 1 mm/s, 1 kHz stamps
+        for _ in range(20):
+            probe.pub.publish(needle_msg(k, TOP + 20e-6 - k * 1e-6))
+            k += 1
+        sent = k
+        assert rosutil.wait_until(lambda: probe.count() >= sent, 10.0), f"{probe.count()} of {sent}"
+        if probe.got[-1].punctured:
+            break
+    got = sorted(probe.got, key=lambda m: m.header.stamp.nanosec)
+    assert all(m.true_force_n == 0.0 for m in got[:21])
+    broke = next(m for m in got if m.punctured)
+    assert broke.deformation_m == pytest.approx(200e-6, abs=2e-6)
+    assert 1e-5 < broke.true_force_n < 1e-3 and broke.c1_pa == pytest.approx(1.9e5, rel=0.01)
+    assert all(m.true_force_n > 0.0 and not m.punctured for m in got[21:got.index(broke)])
+    assert proc.running() and proc.stop() == 0
