@@ -45,7 +45,7 @@ class Events:
 
 def detect_events(time_s, force_N, *, source: str = "run", lag_s: float = 0.0,
                   k_sigma: float = 5.0, drop_fraction: float = 0.3, drop_within_s: float = 0.2,
-                  baseline_share: float = 0.2, min_rise_sigma: float = 10.0) -> Events:
+                  baseline_share: float = 0.2, min_rise_sigma: float = 6.0) -> Events:
     """Find B and C; raise :class:`RunError` when there is no contact or no puncture."""
     t = np.asarray(time_s, dtype=float)
     f = np.asarray(force_N, dtype=float)

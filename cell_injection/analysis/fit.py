@@ -300,6 +300,7 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
         span = min(max(20.0 * start.contact_position_stderr_m, 0.02 * depth0), 0.5 * depth0)
         grid = np.linspace(start.contact_position_m - span, start.contact_position_m + span, 11)
     prof = [profile(zb)[0] for zb in grid]
+    prof_c1 = [prob.solve(zb, profile(zb)[1])[1][0] for zb in grid]
     j = int(np.argmin(prof))
     lo, hi = grid[max(j - 1, 0)], grid[min(j + 1, grid.size - 1)]
     res = optimize.minimize_scalar(lambda zb: profile(zb)[0], bounds=(lo, hi), method="bounded",
@@ -364,6 +365,23 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
     scan = prob.scan_k(z_b, k_range)
     near = [k for k, v in scan.items() if (v - scan[k_c]) * hh / max(s2_noise, 1e-300) < 1.0] or [k_c]
     k_half = 0.5 * (max(near) - min(near))
+    # Profile check of z_B: where the force rises softly the residual is flat along a valley of
+    # (z_B, C1) pairs and the linearised errors understate the uncertainty.  The grid points within
+    # one unit of chi-square of the best bound z_B and C1; if they span more than the linearised
+    # interval, they are what is reported.
+    prof = np.asarray(prof)
+    near_z = (prof - min(prof.min(), rss)) * hh / max(s2_noise, 1e-300) < 1.0
+    if near_z.sum() >= 3:
+        zs, cs = grid[near_z], np.asarray(prof_c1)[near_z]
+        half_z = 0.5 * float(np.ptp(np.append(zs, z_b)))
+        half_c = 0.5 * float(np.ptp(np.append(cs, c1)))
+        if half_z > se[1] or half_c > se[0]:
+            warnings.append(f"the contact point is poorly determined by the force (profile interval "
+                            f"+-{1e6 * half_z:.3g} um): C1 and the deformation carry the profile's "
+                            f"uncertainty, not the linearised one")
+            se = se.copy()
+            se[1] = max(se[1], half_z)
+            se[0] = max(se[0], half_c)
     depth_se = float(math.sqrt(se[1] ** 2 + (v_c / fs) ** 2 * (k_half ** 2 + 1.0 / 12.0)))
     in_contact = (z < z_b)
     in_contact[k_c:] = False
