@@ -141,3 +141,16 @@ def test_bad_input_names_the_parameter(kwargs, name):
     with pytest.raises(ParameterError) as exc:
         solve_energy(args["tip_ratio"], args["law"], args["deformation"], **extra)
     assert exc.value.name == name
+
+
+def test_states_the_model_cannot_reach_are_typed_failures():
+    # plain membrane below the contact-edge transition: no stable state (needs tension field)
+    low = solve_energy(TIP, MR, 0.1, n_elements=60)
+    assert not low.converged
+    assert low.status in (SolveStatus.OUT_OF_REACH, SolveStatus.MAX_ITERATIONS)
+    assert "delta" in low.message and math.isnan(low.force)
+    # far beyond the reach: the crest folds onto the needle's side
+    high = solve_energy(TIP, MR, 1.4, n_elements=60)
+    assert not high.converged
+    assert high.status in (SolveStatus.CONTACT_VIOLATED, SolveStatus.OUT_OF_REACH)
+    assert high.message

@@ -42,7 +42,6 @@ PRESTRESS = 0.05
 COARSE_ELEMENTS = 40
 MAX_STEP = 0.05
 MIN_STEP = 2e-3
-MAX_DEFORMATION = 1.95
 
 
 @dataclass
@@ -191,7 +190,7 @@ def _deflate(problem, deformation, out, vr):
             step = min(1.5 * step, PRESTRESS / 4.0)
         else:
             step *= 0.5
-            if step < 1e-6:
+            if step < PRESTRESS / 200.0:
                 return out, None
     return out, last
 
@@ -262,6 +261,9 @@ def _march(problem, start, targets):
             else:
                 step *= 0.5
                 if step < MIN_STEP:
+                    out.stopped_at = last.deformation
+                    out.message = (f"continuation stopped at delta = {last.deformation:g} "
+                                   f"({out.message})")
                     break
         yield target, out
         if not out.converged:
@@ -307,7 +309,11 @@ def _finish(problem, deformation, out, t0, fields):
     elapsed = time.perf_counter() - t0
     if out is None or not out.converged:
         why = out.message if out is not None else "continuation did not start"
-        status = SolveStatus.SINGULAR if (out is not None and out.singular) else SolveStatus.MAX_ITERATIONS
+        status = SolveStatus.MAX_ITERATIONS
+        if out is not None and out.singular:
+            status = SolveStatus.SINGULAR
+        elif out is not None and np.isfinite(out.stopped_at):
+            status = SolveStatus.OUT_OF_REACH
         return failure(problem.formulation, status, f"energy solver at delta = {deformation:g}: {why}",
                        problem.tip_ratio, problem.law, deformation=deformation,
                        residual=(out.residual if out is not None else float("nan")),

@@ -18,6 +18,10 @@ from scipy.linalg import LinAlgError, cholesky_banded, solve_banded
 
 from .variational_mesh import assemble
 
+#: a run of STALL_WINDOW iterations that reduces the squared residual by less than this factor
+STALL_WINDOW = 20
+STALL_FACTOR = 0.8
+
 
 @dataclass
 class NewtonOutcome:
@@ -30,6 +34,7 @@ class NewtonOutcome:
     converged: bool
     singular: bool
     message: str
+    stopped_at: float = float("nan")      # set when a continuation gave up before its target
 
 
 def kkt_residual(asm, pressure):
@@ -129,6 +134,7 @@ def newton(mesh, law, y, s, pressure, eta_needle, *, admissible, tension_field=F
         return float(r_y @ r_y + r_s @ r_s + (r_v / a.v_target) ** 2)
 
     phi = res2(asm, pressure)
+    history = []
     for it in range(max_iter + 1):
         f_res, v_res = residual_norms(asm, pressure)
         if f_res <= tol and v_res <= tol:
@@ -136,6 +142,11 @@ def newton(mesh, law, y, s, pressure, eta_needle, *, admissible, tension_field=F
                                  "converged")
         if it == max_iter:
             break
+        history.append(phi)
+        if it >= STALL_WINDOW and phi > STALL_FACTOR * history[it - STALL_WINDOW]:
+            # the damped iteration has stopped making progress (no nearby stationary state)
+            return NewtonOutcome(y, s, pressure, asm, it, max(f_res, v_res), False, False,
+                                 f"Newton stalled at iteration {it} (residual {max(f_res, v_res):.3e})")
         try:
             dy, ds, dp, _ = newton_step(mesh, asm, pressure)
         except (LinAlgError, ValueError) as exc:
