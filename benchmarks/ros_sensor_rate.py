@@ -79,9 +79,21 @@ def interval_stats(t_s, period_s):
 
 
 # ------------------------------------------------------------------------------ reference
-def reference_publisher(duration_s: float):
-    """A NeedleState publisher on a dedicated thread with absolute 1 ms deadlines."""
+#: rclpy.experimental.EventsExecutor is left out: in this Jazzy build its spin() did not return
+#: after the context shut down (the process had to be killed).
+REFERENCE_MODES = ("thread", "timer-single", "timer-multi")
+
+
+def reference_publisher(mode: str, duration_s: float):
+    """A NeedleState publisher at 1 kHz on ``reference_state``, driven in one of three ways.
+
+    - ``thread``: a dedicated thread sleeping to absolute 1 ms deadlines (no executor involved);
+    - ``timer-single`` / ``timer-multi``: an rclpy timer spun by the SingleThreadedExecutor or
+      the MultiThreadedExecutor.
+    """
     import rclpy
+    from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
+                                 SingleThreadedExecutor)
     from rclpy.node import Node
 
     from cell_injection_msgs.msg import NeedleState
@@ -89,51 +101,176 @@ def reference_publisher(duration_s: float):
     rclpy.init()
     node = Node("reference_publisher")
     pub = node.create_publisher(NeedleState, "reference_state", 10)
+    msg = NeedleState()
+
+    def publish():
+        msg.header.stamp = node.get_clock().now().to_msg()
+        pub.publish(msg)
+
     stop_flag = threading.Event()
+    if mode == "thread":
+        def loop():
+            period = 1.0 / RATE_HZ
+            next_t = time.perf_counter()
+            while not stop_flag.is_set():
+                next_t += period
+                delay = next_t - time.perf_counter()
+                if delay > 0:
+                    time.sleep(delay)
+                publish()
 
-    def loop():
-        period = 1.0 / RATE_HZ
-        next_t = time.perf_counter()
-        msg = NeedleState()
-        while not stop_flag.is_set():
-            next_t += period
-            delay = next_t - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
-            msg.header.stamp = node.get_clock().now().to_msg()
-            pub.publish(msg)
-
-    th = threading.Thread(target=loop, daemon=True)
-    th.start()
-    try:
-        time.sleep(duration_s)
-    except KeyboardInterrupt:
-        pass
-    stop_flag.set()
-    th.join(timeout=1.0)
+        th = threading.Thread(target=loop, daemon=True)
+        th.start()
+        try:
+            time.sleep(duration_s)
+        except KeyboardInterrupt:
+            pass
+        stop_flag.set()
+        th.join(timeout=1.0)
+    else:
+        if mode == "timer-multi":
+            ex = MultiThreadedExecutor()
+        else:
+            ex = SingleThreadedExecutor()
+        node.create_timer(1.0 / RATE_HZ, publish)
+        ex.add_node(node)
+        # spin in the main thread; the context's shutdown (by this timer, or rclpy's SIGINT
+        # handler) ends spin()
+        killer = threading.Timer(duration_s, rclpy.try_shutdown)
+        killer.daemon = True
+        killer.start()
+        try:
+            ex.spin()
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        killer.cancel()
+        rclpy.try_shutdown()
+        return
     node.destroy_node()
     rclpy.try_shutdown()
 
 
 # ------------------------------------------------------------------------------ measurement
+class Recorder:
+    """Arrival times and raw bytes of the topics it subscribes to, while ``recording`` is set."""
+
+    def __init__(self, domain):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from rclpy.qos import QoSProfile
+
+        from cell_injection_msgs.msg import InjectionForce, NeedleState
+
+        self.types = {"needle_state": NeedleState, "injection_force": InjectionForce,
+                      "reference_state": NeedleState}
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = Node("rate_bench", context=self.ctx)
+        self.lock = threading.Lock()
+        self.recording = threading.Event()
+        self.data = {k: [] for k in self.types}
+        self.counts = {k: 0 for k in self.types}
+        for topic, typ in self.types.items():
+            self.node.create_subscription(typ, topic, self._callback(topic), QoSProfile(depth=1000),
+                                          raw=True)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.thread = threading.Thread(target=self.ex.spin, daemon=True)
+        self.thread.start()
+
+    def _callback(self, topic):
+        def cb(raw):
+            t = time.perf_counter()
+            self.counts[topic] += 1
+            if self.recording.is_set():
+                with self.lock:
+                    self.data[topic].append((t, raw))
+        return cb
+
+    def wait_first(self, topic, procs, log_dir, timeout_s):
+        t0 = time.monotonic()
+        while self.counts[topic] == 0:
+            for name, (p, _) in procs.items():
+                if p.poll() is not None:
+                    raise RuntimeError(f"{name} exited: "
+                                       + (Path(log_dir) / f"{name}.out").read_text()[-3000:])
+            if time.monotonic() - t0 > timeout_s:
+                raise RuntimeError(f"no {topic} message after {timeout_s:g} s (counts {self.counts}, "
+                                   f"spin thread alive: {self.thread.is_alive()})")
+            time.sleep(0.05)
+        return time.monotonic() - t0
+
+    def record(self, topics, warmup_s, duration_s):
+        for k in topics:
+            self.data[k] = []
+        time.sleep(warmup_s)
+        self.recording.set()
+        time.sleep(duration_s)
+        self.recording.clear()
+        return {k: self.analyse(k) for k in topics if self.data[k]}
+
+    def analyse(self, topic):
+        from rclpy.serialization import deserialize_message
+
+        samples = self.data[topic]
+        msgs = [deserialize_message(raw, self.types[topic]) for _, raw in samples]
+        stamps = sorted(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in msgs)
+        period = 1.0 / RATE_HZ
+        out = {"arrival": interval_stats([t for t, _ in samples], period),
+               "stamps": interval_stats(stamps, period)}
+        if topic == "injection_force" and msgs:
+            last = msgs[-1]
+            out.update(in_contact=bool(last.in_contact), deformation_m=last.deformation_m,
+                       true_force_N=last.true_force_n, c1_Pa=last.c1_pa,
+                       max_stress_Pa=last.max_stress_pa)
+        return out
+
+    def close(self):
+        self.ex.shutdown(timeout_sec=2.0)
+        self.node.destroy_node()
+        self.ctx.try_shutdown()
+        self.thread.join(timeout=2.0)
+
+
+def print_rows(title, topics):
+    print(title)
+    print(f"  {'topic':26s} {'clock':8s} {'msgs':>6s} {'rate Hz':>8s} {'p50 ms':>7s} {'p99 ms':>7s} "
+          f"{'max ms':>7s} {'jit p99':>8s} {'gaps>2ms':>8s}")
+    for topic, r in topics.items():
+        if "error" in r:
+            print(f"  {topic:26s} not measured: {r['error']}")
+            continue
+        for clock in ("arrival", "stamps"):
+            s = r.get(clock)
+            if s is None:
+                continue
+            print(f"  {topic:26s} {clock:8s} {s['messages']:6d} {s['rate_hz']:8.1f} "
+                  f"{s['interval_p50_ms']:7.3f} {s['interval_p99_ms']:7.3f} {s['interval_max_ms']:7.2f} "
+                  f"{s['jitter_p99_ms']:8.3f} {s['gaps_over_2ms']:8d}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration-s", type=float, default=10.0)
-    ap.add_argument("--warmup-s", type=float, default=3.0)
+    ap.add_argument("--warmup-s", type=float, default=2.0)
     ap.add_argument("--ready-timeout-s", type=float, default=900.0)
     ap.add_argument("--domain-id", type=int, default=96)
     ap.add_argument("--depth-um", type=float, default=100.0,
                     help="needle held this far inside the cell (model in the loop)")
     ap.add_argument("--without-sensor", action="store_true",
                     help="stage_node alone (isolates the 1 kHz timer of the stage)")
-    ap.add_argument("--reference", action="store_true", help="also measure a dedicated-thread publisher")
+    ap.add_argument("--reference", action="store_true",
+                    help="then measure reference publishers: a dedicated thread, and a timer under "
+                         "each rclpy executor")
     ap.add_argument("--stage-param", action="append", default=[], metavar="NAME:=VALUE")
     ap.add_argument("--sensor-param", action="append", default=[], metavar="NAME:=VALUE")
-    ap.add_argument("--run-reference-publisher", type=float, help=argparse.SUPPRESS)
+    ap.add_argument("--run-reference-publisher", nargs=2, metavar=("MODE", "SECONDS"),
+                    help=argparse.SUPPRESS)
     ap.add_argument("--out", default=str(HERE / "results" / "ros_sensor_rate.json"))
     args = ap.parse_args(argv)
     if args.run_reference_publisher:
-        reference_publisher(args.run_reference_publisher)
+        reference_publisher(args.run_reference_publisher[0], float(args.run_reference_publisher[1]))
         return 0
 
     os.environ.update(ROS_DOMAIN_ID=str(args.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
@@ -141,125 +278,63 @@ def main(argv=None) -> int:
     log_dir = tempfile.mkdtemp(prefix="bench_rate_")
     os.environ["ROS_LOG_DIR"] = log_dir
 
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from rclpy.qos import QoSProfile
-    from rclpy.serialization import deserialize_message
-
-    from cell_injection_msgs.msg import InjectionForce, NeedleState
-
     cell_top_z = 0.0
     tip_z = cell_top_z - args.depth_um * 1e-6
     stage_params = [f"publish_rate_hz:={RATE_HZ}", f"initial_position_m:=[0.0, 0.0, {tip_z!r}]"]
     stage_params += args.stage_param
     sensor_params = [f"cell_top_z_m:={cell_top_z!r}"] + args.sensor_param
+    load_before = os.getloadavg()
 
+    rec = Recorder(args.domain_id)
     procs = {}
+    result = {"benchmark": "ros_sensor_rate",
+              "machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
+                          "platform": platform.platform(), "load_average_before": load_before},
+              "rate_hz": RATE_HZ, "duration_s": args.duration_s, "depth_um": args.depth_um,
+              "sensor": not args.without_sensor, "stage_params": stage_params,
+              "sensor_params": sensor_params, "reference": {}}
     try:
         procs["stage_node"] = start(node_argv("stage_node", stage_params), args.domain_id, log_dir,
                                     "stage_node")
+        topics = ["needle_state"]
         if not args.without_sensor:
             procs["sensor_node"] = start(node_argv("sensor_node", sensor_params), args.domain_id,
                                          log_dir, "sensor_node")
-        if args.reference:
-            total = args.ready_timeout_s + args.warmup_s + args.duration_s + 5
-            procs["reference"] = start([sys.executable, __file__, "--run-reference-publisher",
-                                        str(total)], args.domain_id, log_dir, "reference")
-
-        ctx = rclpy.Context()
-        rclpy.init(context=ctx, domain_id=args.domain_id)
-        node = Node("rate_bench", context=ctx)
-        lock = threading.Lock()
-        recording = threading.Event()
-        data = {"needle_state": [], "injection_force": [], "reference_state": []}
-        qos = QoSProfile(depth=1000)
-
-        def recorder(topic):
-            store = data[topic]
-
-            def cb(raw):
-                t = time.perf_counter()
-                if recording.is_set():
-                    with lock:
-                        store.append((t, raw))
-            return cb
-
-        node.create_subscription(NeedleState, "needle_state", recorder("needle_state"), qos, raw=True)
-        node.create_subscription(InjectionForce, "injection_force", recorder("injection_force"), qos,
-                                 raw=True)
-        if args.reference:
-            node.create_subscription(NeedleState, "reference_state", recorder("reference_state"),
-                                     qos, raw=True)
-        seen = {"first": 0}
-        ready_type, ready_topic = ((NeedleState, "needle_state") if args.without_sensor
-                                   else (InjectionForce, "injection_force"))
-        node.create_subscription(ready_type, ready_topic,
-                                 lambda _m: seen.__setitem__("first", seen["first"] + 1), 10)
-        ex = SingleThreadedExecutor(context=ctx)
-        ex.add_node(node)
-        th = threading.Thread(target=ex.spin, daemon=True)
-        th.start()
-
-        t0 = time.monotonic()
-        while seen["first"] == 0:
-            for name, (p, _) in procs.items():
-                if p.poll() is not None:
-                    raise RuntimeError(f"{name} exited: " + (Path(log_dir) / f"{name}.out").read_text()[-3000:])
-            if time.monotonic() - t0 > args.ready_timeout_s:
-                raise RuntimeError(f"no {ready_topic} message")
-            time.sleep(0.1)
-        startup_s = time.monotonic() - t0
-        time.sleep(args.warmup_s)
-        recording.set()
-        time.sleep(args.duration_s)
-        recording.clear()
-        ex.shutdown(timeout_sec=2.0)
-        node.destroy_node()
-        ctx.try_shutdown()
-    finally:
-        codes = {name: stop(p) for name, (p, _) in procs.items()}
+            topics.append("injection_force")
+        result["startup_s"] = rec.wait_first(topics[-1], procs, log_dir, args.ready_timeout_s)
+        result["topics"] = rec.record(topics, args.warmup_s, args.duration_s)
+        result["exit_codes"] = {name: stop(p) for name, (p, _) in procs.items()}
         for _, f in procs.values():
             f.close()
+        procs = {}
+        if args.reference:
+            for mode in REFERENCE_MODES:
+                total = args.warmup_s + args.duration_s + 30.0
+                procs = {"reference": start([sys.executable, __file__, "--run-reference-publisher",
+                                             mode, str(total)], args.domain_id, log_dir, "reference")}
+                try:
+                    rec.wait_first("reference_state", procs, log_dir, 60.0)
+                    got = rec.record(["reference_state"], args.warmup_s, args.duration_s)
+                    result["reference"][mode] = got.get("reference_state", {"error": "no messages"})
+                except RuntimeError as exc:
+                    result["reference"][mode] = {"error": str(exc)[:300]}
+                stop(procs["reference"][0])
+                procs["reference"][1].close()
+                procs = {}
+                rec.counts["reference_state"] = 0
+    finally:
+        for p, f in procs.values():
+            stop(p)
+            f.close()
+        rec.close()
+    result["machine"]["load_average_after"] = os.getloadavg()
 
-    period = 1.0 / RATE_HZ
-    result = {"benchmark": "ros_sensor_rate",
-              "machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
-                          "platform": platform.platform(),
-                          "load_average": os.getloadavg()},
-              "rate_hz": RATE_HZ, "duration_s": args.duration_s, "depth_um": args.depth_um,
-              "startup_s": startup_s, "sensor": not args.without_sensor,
-              "stage_params": stage_params, "sensor_params": sensor_params, "exit_codes": codes, "topics": {}}
-    types = {"needle_state": NeedleState, "injection_force": InjectionForce,
-             "reference_state": NeedleState}
-    for topic, samples in data.items():
-        if not samples:
-            continue
-        arrival = [t for t, _ in samples]
-        stamps = []
-        extra = {}
-        for _, raw in samples:
-            msg = deserialize_message(raw, types[topic])
-            stamps.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
-        if topic == "injection_force":
-            last = deserialize_message(samples[-1][1], InjectionForce)
-            extra = {"in_contact": bool(last.in_contact), "deformation_m": last.deformation_m,
-                     "true_force_N": last.true_force_n, "c1_Pa": last.c1_pa}
-        result["topics"][topic] = {"arrival": interval_stats(arrival, period),
-                                   "stamps": interval_stats(sorted(stamps), period), **extra}
-
-    print(f"1 kHz topics over {args.duration_s:g} s ({os.cpu_count()} CPUs, "
-          f"load {os.getloadavg()[0]:.1f}); jitter = |interval - 1 ms|")
-    print(f"{'topic':17s} {'clock':8s} {'msgs':>6s} {'rate Hz':>8s} {'p50 ms':>7s} {'p99 ms':>7s} "
-          f"{'max ms':>7s} {'jit p99':>8s} {'gaps>2ms':>8s}")
-    for topic, r in result["topics"].items():
-        for clock in ("arrival", "stamps"):
-            s = r[clock]
-            if s is None:
-                continue
-            print(f"{topic:17s} {clock:8s} {s['messages']:6d} {s['rate_hz']:8.1f} "
-                  f"{s['interval_p50_ms']:7.3f} {s['interval_p99_ms']:7.3f} {s['interval_max_ms']:7.2f} "
-                  f"{s['jitter_p99_ms']:8.3f} {s['gaps_over_2ms']:8d}")
+    print_rows(f"1 kHz topics over {args.duration_s:g} s ({os.cpu_count()} CPUs, load "
+               f"{load_before[0]:.1f}); jitter = |interval - 1 ms|; arrival: at this subscriber, "
+               f"stamps: the publisher's header stamps", result["topics"])
+    if result["reference"]:
+        print_rows("reference publishers (reference_state), one at a time:",
+                   {f"reference {m}": r for m, r in result["reference"].items()})
     f = result["topics"].get("injection_force", {}).get("arrival")
     if f:
         ok_rate = f["rate_hz"] >= 0.99 * RATE_HZ
