@@ -195,6 +195,19 @@ def test_truncated_file_recovers_every_complete_chunk(tmp_path):
         assert set(log.metadata) == set(METADATA)      # metadata comes before the first chunk
 
 
+def test_damaged_chunk_is_reported_and_the_chunks_before_it_are_kept(tmp_path):
+    n = 400
+    full = write_log(tmp_path / "full.mcap", n, chunk_size=2048, compression="none")
+    chunks = chunk_ends_and_counts(full)
+    data = bytearray(full.read_bytes())
+    data[chunks[4][0] - 200] ^= 0xFF             # flip a byte inside the fifth chunk's messages
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    log = read_log(bad)
+    assert log.recovered and "CRC" in log.note
+    assert len(log.force) == chunks[3][1]
+
+
 def test_writer_hands_each_chunk_to_the_os_at_once(tmp_path):
     path = tmp_path / "live.mcap"
     w = McapLogWriter(path, METADATA, chunk_size=2048)

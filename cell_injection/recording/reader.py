@@ -178,10 +178,16 @@ def read_log(path, required: Sequence[str] = ("needle_state", "injection_force")
 
     note = ""
     if not complete:
-        where = ("in the summary section; every message chunk is intact" if data_end_seen
-                 else "in the data section; read up to the last complete chunk")
-        cause = f" ({type(error).__name__})" if error is not None else ""
-        note = f"the file is incomplete (no footer, {size} bytes), cut {where}{cause}"
+        from mcap.stream_reader import CRCValidationError
+
+        if isinstance(error, CRCValidationError):
+            note = (f"the file is damaged (a chunk fails its CRC check, {size} bytes); "
+                    f"read up to the last intact chunk before it")
+        else:
+            where = ("in the summary section; every message chunk is intact" if data_end_seen
+                     else "in the data section; read up to the last complete chunk")
+            cause = f" ({type(error).__name__})" if error is not None else ""
+            note = f"the file is incomplete (no footer, {size} bytes), cut {where}{cause}"
 
     decoders = DecoderFactory()
     topics: Dict[str, TopicInfo] = {}
