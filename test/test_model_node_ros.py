@@ -1,9 +1,10 @@
 """The model node on a real ROS graph: predict_state in-process and across processes, bad
 requests, and parameter changes that must be rejected (keeping the old model) or applied.
 
-The node is the real adapter; its model is the stand-in of test/fake_cell_model.py (counted
-solves, no master-curve build), so these tests check the ROS side: message translation, the
-service staying up, parameter validation and rebuild, DDS across processes.
+The in-process tests run the real adapter over the stand-in model of test/fake_cell_model.py
+(counted solves, no master-curve build): they check the ROS side (message translation, the
+service staying up, parameter validation and rebuild).  The cross-process test runs the real
+model_node with the real zebrafish model over DDS.
 """
 
 from __future__ import annotations
@@ -118,20 +119,30 @@ def test_remote_parameter_change_is_validated_and_applied(ros_context, spin, mod
     assert r.success and r.c1_pa == 1.0e5          # the rebuilt model, rate-independent
 
 
-def test_cross_process_request_and_sigint_stop(node_process, ros_context, spin):
+def test_cross_process_real_node_and_sigint_stop(node_process, ros_context, spin):
+    """The real model_node (zebrafish cell, default formulation) in its own process."""
     config = os.path.join(os.path.dirname(HERE), "config", "model.yaml")
-    proc = node_process([sys.executable, os.path.join(HERE, "fake_model_node.py")],
-                        ros_args=["--params-file", config, "-p", "rate_law:=constant",
-                                  "-p", "c1_Pa:=12345.0"])
+    proc = node_process("-m cell_injection.nodes.model_node",
+                        ros_args=["--params-file", config, "-p", "shape_cache_size:=8"])
     caller = spin(Node("remote_caller", context=ros_context))
     cli = caller.create_client(PredictState, "predict_state")
-    assert cli.wait_for_service(timeout_sec=15.0), "node in the subprocess not discovered"
-    r = wait_future(cli.call_async(PredictState.Request(deformation_m=100e-6, velocity_m_s=1e-3)))
-    assert r.success and r.from_cache and r.force_n > 0
-    assert r.c1_pa == 12345.0                       # the command-line override reached the model
+    assert cli.wait_for_service(timeout_sec=120.0), "node in the subprocess not discovered"
+    slow = wait_future(cli.call_async(PredictState.Request(deformation_m=100e-6, velocity_m_s=0.5e-3)))
+    fast = wait_future(cli.call_async(PredictState.Request(deformation_m=100e-6, velocity_m_s=2e-3)))
+    assert slow.success and slow.from_cache and slow.force_n > 0, slow.message
+    assert fast.force_n > slow.force_n             # rate dependence, Eq. (27): stiffer when faster
     bad = wait_future(cli.call_async(PredictState.Request(deformation_m=-1.0)))
     assert not bad.success and "deformation_m" in bad.message
-    again = wait_future(cli.call_async(PredictState.Request(deformation_m=50e-6, want_shape=True)))
-    assert again.success and len(again.rho_m) > 0
+    shape = wait_future(cli.call_async(PredictState.Request(
+        deformation_m=100e-6, velocity_m_s=0.5e-3, want_shape=True, want_stresses=True)), 120.0)
+    assert shape.success, shape.message
+    assert len(shape.rho_m) == len(shape.stress_m_pa) > 10
+    # the needle presses the top down by d: the shape's highest point on the axis sits at 2 r0 - d
+    # or above it (the crest beside the needle may stand higher); nothing is below the substrate
+    assert min(shape.eta_m) >= -1e-9 and max(shape.eta_m) >= 2 * 500e-6 - 100e-6 - 1e-9
+    # the cached master curve and the direct solve are the same model within the curve's bound
+    assert 0 < slow.error_bound < 0.01
+    assert shape.force_n == pytest.approx(slow.force_n, rel=2 * slow.error_bound)
+    assert shape.c1_pa == slow.c1_pa and shape.error_bound == 0.0
     assert proc.running()
     assert proc.stop() == 0                         # SIGINT: a clean shutdown, exit code 0
