@@ -154,6 +154,74 @@ def test_cdr_bytes_are_written_as_they_are(tmp_path):
     np.testing.assert_array_equal(read_log(path).force.force_N, np.arange(5) * 1e-7)
 
 
+def test_vectorised_columns_equal_the_generic_decoder(tmp_path):
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+    from mcap_ros2.decoder import DecoderFactory
+
+    from cell_injection.recording.columns import FIELDS, columns_from_messages, decode_columns
+
+    rng = np.random.default_rng(4)
+    path = tmp_path / "mixed.mcap"
+    frames = ["", "a", "stage", "needle_tip_frame_7"]          # string lengths change the padding
+    with McapLogWriter(path, METADATA) as w:
+        for i in range(200):
+            t = T0_NS + i * 997
+            n = needle(i, t)
+            n["header"]["frame_id"] = frames[i % 4]
+            n["position_m"] = dict(zip("xyz", rng.normal(size=3)))
+            n["motion"], n["move_id"] = int(rng.integers(0, 5)), int(rng.integers(0, 2**32))
+            w.write("/needle_state", NEEDLE, n, t)
+            f = force(i, t)
+            f["header"]["frame_id"] = frames[(i // 3) % 4]
+            f.update(force_n=float(rng.normal()), c1_pa=float(rng.normal()), in_contact=bool(i % 3))
+            w.write("/injection_force", FORCE, f, t)
+    schemas, channels, payloads = {}, {}, {}
+    with open(path, "rb") as fh:
+        for r in StreamReader(fh).records:
+            if isinstance(r, Schema):
+                schemas[r.id] = r
+            elif isinstance(r, Channel):
+                channels[r.id] = r
+            elif isinstance(r, Message):
+                payloads.setdefault(r.channel_id, []).append(r.data)
+    for cid, datas in payloads.items():
+        schema = schemas[channels[cid].schema_id]
+        fast = decode_columns(schema.name, schema.data.decode(), datas)
+        assert fast is not None, schema.name
+        dec = DecoderFactory().decoder_for("cdr", schema)
+        slow = columns_from_messages(schema.name, [dec(d) for d in datas])
+        for name in ["header.stamp.sec", "header.stamp.nanosec", "header.frame_id"] + [
+                n for n, _ in FIELDS[schema.name]]:
+            np.testing.assert_array_equal(np.asarray(fast[name]), np.asarray(slow[name]), err_msg=name)
+
+
+def test_foreign_schema_is_read_through_the_generic_decoder(tmp_path):
+    from mcap.writer import Writer
+    from mcap_ros2._dynamic import serialize_dynamic
+
+    # an InjectionForce written by another version of the interface: one more field at the end
+    text = ros2msg_schema(FORCE).replace("bool punctured", "bool punctured\nfloat64 extra_n", 1)
+    encode = serialize_dynamic(FORCE, text)[FORCE]
+    path = tmp_path / "foreign.mcap"
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="ros2", library="other")
+        sid = w.register_schema(FORCE, "ros2msg", text.encode())
+        ch = w.register_channel("/injection_force", "cdr", sid)
+        nsid = w.register_schema(NEEDLE, "ros2msg", ros2msg_schema(NEEDLE).encode())
+        nch = w.register_channel("/needle_state", "cdr", nsid)
+        nenc = serialize_dynamic(NEEDLE, ros2msg_schema(NEEDLE))[NEEDLE]
+        for i in range(10):
+            t = T0_NS + i
+            w.add_message(ch, log_time=t, publish_time=t, data=encode({**force(i, t), "extra_n": 1.0}))
+            w.add_message(nch, log_time=t, publish_time=t, data=nenc(needle(i, t)))
+        w.finish()
+    log = read_log(path)
+    np.testing.assert_array_equal(log.force.force_N, np.arange(10) * 1e-7)
+    assert log.force.punctured.sum() == 0 and log.library == "other"
+
+
 def chunk_ends_and_counts(path):
     """(end offset, force messages in the chunks up to this one) per chunk, from mcap's own index."""
     from mcap.records import Chunk, Message

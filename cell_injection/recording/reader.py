@@ -21,6 +21,7 @@ from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 
 from ..errors import ParameterError
+from .columns import columns_from_messages, decode_columns, stamp_ns
 
 NEEDLE_STATE = "cell_injection_msgs/msg/NeedleState"
 INJECTION_FORCE = "cell_injection_msgs/msg/InjectionForce"
@@ -191,30 +192,40 @@ def read_log(path, required: Sequence[str] = ("needle_state", "injection_force")
 
     decoders = DecoderFactory()
     topics: Dict[str, TopicInfo] = {}
-    by_type: Dict[str, List[tuple]] = {}
+    by_type: Dict[str, List[tuple]] = {}              # type -> [(topic, columns)]
     other: Dict[str, list] = {}
     n_total = 0
     for cid, items in raw.items():
         ch = channels.get(cid)
         schema = schemas.get(ch.schema_id) if ch is not None else None
-        if ch is None or schema is None:
+        if ch is None or schema is None or ch.message_encoding != "cdr":
             continue
-        dec = decoders.decoder_for(ch.message_encoding, schema)
-        if dec is None:
-            continue
-        msgs = []
-        for _, data in items:
-            try:
-                msgs.append(dec(data))
-            except Exception as e:                     # noqa: BLE001
-                raise LogReadError(p, f"a message on {ch.topic} cannot be decoded as "
-                                      f"{schema.name}: {e}") from e
-        n_total += len(msgs)
         tname = _canonical(schema.name)
-        topics[ch.topic] = TopicInfo(ch.topic, tname, len(msgs))
-        by_type.setdefault(tname, []).append((ch.topic, msgs))
-        if tname not in TRACK_TYPES.values():
-            other[ch.topic] = msgs
+        payloads = [data for _, data in items]
+        cols = decode_columns(tname, schema.data.decode("utf-8", "replace"), payloads)
+        if cols is None:
+            dec = decoders.decoder_for(ch.message_encoding, schema)
+            if dec is None:
+                continue
+            msgs = []
+            for data in payloads:
+                try:
+                    msgs.append(dec(data))
+                except Exception as e:                     # noqa: BLE001
+                    raise LogReadError(p, f"a message on {ch.topic} cannot be decoded as "
+                                          f"{schema.name}: {e}") from e
+            if tname in TRACK_TYPES.values():
+                try:
+                    cols = columns_from_messages(tname, msgs)
+                except AttributeError as e:
+                    raise LogReadError(p, f"{ch.topic} carries {schema.name} without the fields "
+                                          f"this package reads ({e})") from e
+            else:
+                other[ch.topic] = msgs
+        n_total += len(payloads)
+        topics[ch.topic] = TopicInfo(ch.topic, tname, len(payloads))
+        if cols is not None:
+            by_type.setdefault(tname, []).append((ch.topic, cols))
 
     if n_total == 0:
         raise LogReadError(p, "the log holds no messages" + (f" ({note})" if note else ""))
@@ -226,14 +237,15 @@ def read_log(path, required: Sequence[str] = ("needle_state", "injection_force")
                            + (f" ({note})" if note else ""))
 
     picked = {t: _pick(by_type, TRACK_TYPES[t], t) for t in TRACK_TYPES}
-    stamps = [np.array([_stamp_ns(m) for m in msgs], dtype=np.int64) for _, msgs in picked.values() if msgs]
+    stamps = [stamp_ns(cols) for _, cols in picked.values() if cols is not None]
     t0 = int(min(s.min() for s in stamps if s.size)) if stamps else 0
 
     return InjectionLog(
         path=p, metadata=metadata, topics=topics, t0_ns=t0,
-        needle=_needle(*picked["needle_state"], t0) if picked["needle_state"][1] else None,
-        force=_force(*picked["injection_force"], t0) if picked["injection_force"][1] else None,
-        status=_status(*picked["supervisor_status"], t0) if picked["supervisor_status"][1] else None,
+        needle=_needle(*picked["needle_state"], t0) if picked["needle_state"][1] is not None else None,
+        force=_force(*picked["injection_force"], t0) if picked["injection_force"][1] is not None else None,
+        status=(_status(*picked["supervisor_status"], t0)
+                if picked["supervisor_status"][1] is not None else None),
         recovered=not complete, note=note, message_count=n_total, library=header.library,
         other_messages=other)
 
@@ -249,51 +261,41 @@ def _pick(by_type, type_name, track):
     """The channel of a type: the one named like the track if there are several."""
     found = by_type.get(type_name, [])
     if not found:
-        return "", []
-    for topic, msgs in found:
+        return "", None
+    for topic, cols in found:
         if topic.rstrip("/").split("/")[-1] == track:
-            return topic, msgs
-    return max(found, key=lambda tm: len(tm[1]))
+            return topic, cols
+    return max(found, key=lambda tc: len(tc[1]["header.stamp.sec"]))
 
 
-def _stamp_ns(m) -> int:
-    return int(m.header.stamp.sec) * 1_000_000_000 + int(m.header.stamp.nanosec)
-
-
-def _arr(msgs, get, dtype=float):
-    return np.array([get(m) for m in msgs], dtype=dtype)
-
-
-def _times(msgs, t0):
-    stamp = _arr(msgs, _stamp_ns, np.int64)
+def _times(cols, t0):
+    stamp = stamp_ns(cols)
     return stamp, (stamp - t0) * 1e-9
 
 
-def _needle(topic, msgs, t0) -> NeedleTrack:
-    stamp, t = _times(msgs, t0)
+def _f(cols, name, dtype=float):
+    return np.asarray(cols[name], dtype=dtype)
+
+
+def _needle(topic, c, t0) -> NeedleTrack:
+    stamp, t = _times(c, t0)
     return NeedleTrack(
-        topic, stamp, t,
-        _arr(msgs, lambda m: m.position_m.x), _arr(msgs, lambda m: m.position_m.y),
-        _arr(msgs, lambda m: m.position_m.z), _arr(msgs, lambda m: m.velocity_m_s.z),
-        _arr(msgs, lambda m: m.acceleration_m_s2.z), _arr(msgs, lambda m: m.motion, np.uint8),
-        _arr(msgs, lambda m: m.move_id, np.uint32))
+        topic, stamp, t, _f(c, "position_m.x"), _f(c, "position_m.y"), _f(c, "position_m.z"),
+        _f(c, "velocity_m_s.z"), _f(c, "acceleration_m_s2.z"), _f(c, "motion", np.uint8),
+        _f(c, "move_id", np.uint32))
 
 
-def _force(topic, msgs, t0) -> ForceTrack:
-    stamp, t = _times(msgs, t0)
+def _force(topic, c, t0) -> ForceTrack:
+    stamp, t = _times(c, t0)
     return ForceTrack(
-        topic, stamp, t,
-        _arr(msgs, lambda m: m.force_n), _arr(msgs, lambda m: m.voltage_v),
-        _arr(msgs, lambda m: m.filtered_voltage_v), _arr(msgs, lambda m: m.true_force_n),
-        _arr(msgs, lambda m: m.deformation_m), _arr(msgs, lambda m: m.c1_pa),
-        _arr(msgs, lambda m: m.max_stress_pa), _arr(msgs, lambda m: m.in_contact, bool),
-        _arr(msgs, lambda m: m.punctured, bool))
+        topic, stamp, t, _f(c, "force_n"), _f(c, "voltage_v"), _f(c, "filtered_voltage_v"),
+        _f(c, "true_force_n"), _f(c, "deformation_m"), _f(c, "c1_pa"), _f(c, "max_stress_pa"),
+        _f(c, "in_contact", bool), _f(c, "punctured", bool))
 
 
-def _status(topic, msgs, t0) -> StatusTrack:
-    stamp, t = _times(msgs, t0)
+def _status(topic, c, t0) -> StatusTrack:
+    stamp, t = _times(c, t0)
     return StatusTrack(
-        topic, stamp, t,
-        _arr(msgs, lambda m: m.phase, np.uint8), [m.phase_name for m in msgs], [m.reason for m in msgs],
-        _arr(msgs, lambda m: m.contact_position_m), _arr(msgs, lambda m: m.puncture_position_m),
-        _arr(msgs, lambda m: m.puncture_force_n), _arr(msgs, lambda m: m.peak_force_n))
+        topic, stamp, t, _f(c, "phase", np.uint8), list(c["phase_name"]), list(c["reason"]),
+        _f(c, "contact_position_m"), _f(c, "puncture_position_m"), _f(c, "puncture_force_n"),
+        _f(c, "peak_force_n"))

@@ -1,0 +1,119 @@
+"""Message fields as numpy columns: a vectorised CDR decoder for the fixed-layout track types.
+
+NeedleState and InjectionForce are a std_msgs/Header followed by fixed-size primitives, so once
+the length of ``header.frame_id`` is known every field sits at a fixed byte offset.  Messages with
+the same frame_id length are stacked into one byte array and each field is read with a single
+numpy view: about ten times faster than decoding message by message, which matters for a 1 kHz
+log of minutes.  The fast path is taken only when the file's schema is exactly this package's
+definition and the payload is little-endian CDR; anything else goes through mcap_ros2's generic
+decoder (:func:`columns_from_messages`), and a test checks that both give the same columns.
+
+CDR (XCDR1, as ROS 2 writes it): a 4-byte encapsulation header (``00 01 00 00`` for little
+endian), then each primitive aligned to its own size relative to the start of the payload;
+a string is a uint32 length (including the terminating NUL) and its bytes.
+"""
+
+from __future__ import annotations
+
+from typing import Dict, List, Optional, Sequence
+
+import numpy as np
+
+from .schemas import ros2msg_schema
+
+NEEDLE_STATE = "cell_injection_msgs/msg/NeedleState"
+INJECTION_FORCE = "cell_injection_msgs/msg/InjectionForce"
+SUPERVISOR_STATUS = "cell_injection_msgs/msg/SupervisorStatus"
+
+#: (field path, numpy dtype) after the header, in message order.
+FIELDS = {
+    NEEDLE_STATE: [("position_m.x", "<f8"), ("position_m.y", "<f8"), ("position_m.z", "<f8"),
+                   ("velocity_m_s.x", "<f8"), ("velocity_m_s.y", "<f8"), ("velocity_m_s.z", "<f8"),
+                   ("acceleration_m_s2.x", "<f8"), ("acceleration_m_s2.y", "<f8"),
+                   ("acceleration_m_s2.z", "<f8"), ("motion", "u1"), ("move_id", "<u4")],
+    INJECTION_FORCE: [("force_n", "<f8"), ("voltage_v", "<f8"), ("filtered_voltage_v", "<f8"),
+                      ("true_force_n", "<f8"), ("deformation_m", "<f8"), ("c1_pa", "<f8"),
+                      ("max_stress_pa", "<f8"), ("in_contact", "?"), ("punctured", "?")],
+    SUPERVISOR_STATUS: [("phase", "u1"), ("phase_name", "str"), ("reason", "str"),
+                        ("contact_position_m", "<f8"), ("puncture_position_m", "<f8"),
+                        ("puncture_force_n", "<f8"), ("peak_force_n", "<f8")],
+}
+_FIXED = (NEEDLE_STATE, INJECTION_FORCE)
+_CDR_LE = b"\x00\x01"
+_known_schema: Dict[str, str] = {}
+
+
+def _schema_is_ours(type_name: str, schema_text: str) -> bool:
+    if type_name not in _known_schema:
+        try:
+            _known_schema[type_name] = ros2msg_schema(type_name)
+        except FileNotFoundError:
+            _known_schema[type_name] = ""
+    return schema_text == _known_schema[type_name]
+
+
+def _layout(fields, frame_len: int):
+    """Byte offsets (into the payload after the encapsulation header) for one frame_id length."""
+    pos = 12 + frame_len                    # sec, nanosec, string length, string bytes
+    offsets = []
+    for name, dtype in fields:
+        size = np.dtype(dtype).itemsize
+        pos = (pos + size - 1) // size * size
+        offsets.append((name, dtype, pos))
+        pos += size
+    return offsets, pos
+
+
+def decode_columns(type_name: str, schema_text: str, payloads: Sequence[bytes]) -> Optional[dict]:
+    """Columns of a fixed-layout type, or None when the fast path does not apply."""
+    if type_name not in _FIXED or not payloads or not _schema_is_ours(type_name, schema_text):
+        return None
+    fields = FIELDS[type_name]
+    n = len(payloads)
+    sizes = np.fromiter((len(b) for b in payloads), dtype=np.int64, count=n)
+    if sizes.min() < 16:
+        return None
+    heads = np.frombuffer(b"".join(bytes(b[:16]) for b in payloads), dtype=np.uint8).reshape(n, 16)
+    if np.any(heads[:, 0:2] != np.frombuffer(_CDR_LE, np.uint8)):
+        return None                          # big-endian or another encoding: generic path
+    frame_len = heads[:, 12:16].copy().view("<u4").ravel().astype(np.int64)
+    out = {name: np.empty(n, dtype=dtype) for name, dtype in fields}
+    out["header.stamp.sec"] = heads[:, 4:8].copy().view("<i4").ravel().astype(np.int64)
+    out["header.stamp.nanosec"] = heads[:, 8:12].copy().view("<u4").ravel().astype(np.int64)
+    frame_ids: List[str] = [""] * n
+    for length in np.unique(frame_len):
+        idx = np.flatnonzero(frame_len == length)
+        offsets, end = _layout(fields, int(length))
+        if np.any(sizes[idx] < 4 + end):
+            return None                      # shorter than the layout says: not this type
+        block = np.frombuffer(b"".join(bytes(payloads[i][:4 + end]) for i in idx),
+                              dtype=np.uint8).reshape(idx.size, 4 + end)
+        for name, dtype, off in offsets:
+            size = np.dtype(dtype).itemsize
+            out[name][idx] = block[:, 4 + off:4 + off + size].copy().view(dtype).ravel()
+        stop = 16 + max(int(length) - 1, 0)          # the string's bytes without its NUL
+        for i in idx:
+            frame_ids[i] = bytes(payloads[i][16:stop]).decode("utf-8", "replace")
+    out["header.frame_id"] = frame_ids
+    return out
+
+
+def columns_from_messages(type_name: str, messages) -> dict:
+    """The same columns from decoded messages (any schema mcap_ros2 can parse)."""
+    def get(m, path):
+        for part in path.split("."):
+            m = getattr(m, part)
+        return m
+
+    out = {"header.stamp.sec": np.array([get(m, "header.stamp.sec") for m in messages], dtype=np.int64),
+           "header.stamp.nanosec": np.array([get(m, "header.stamp.nanosec") for m in messages],
+                                            dtype=np.int64),
+           "header.frame_id": [get(m, "header.frame_id") for m in messages]}
+    for name, dtype in FIELDS[type_name]:
+        values = [get(m, name) for m in messages]
+        out[name] = values if dtype == "str" else np.array(values, dtype=dtype)
+    return out
+
+
+def stamp_ns(cols: dict) -> np.ndarray:
+    return cols["header.stamp.sec"] * 1_000_000_000 + cols["header.stamp.nanosec"]
