@@ -21,6 +21,8 @@ from .variational_mesh import assemble
 #: a run of STALL_WINDOW iterations that reduces the squared residual by less than this factor
 STALL_WINDOW = 20
 STALL_FACTOR = 0.8
+#: a residual within this factor of the tolerance that stops decreasing is the round-off floor
+ROUND_OFF = 100.0
 
 
 @dataclass
@@ -143,6 +145,12 @@ def newton(mesh, law, y, s, pressure, eta_needle, *, admissible, tension_field=F
         if it == max_iter:
             break
         history.append(phi)
+        floor = max(f_res, v_res) <= ROUND_OFF * tol
+        if floor and it >= 3 and phi > 0.25 * history[it - 1]:
+            # no more quadratic progress within ROUND_OFF of the tolerance: the residual has
+            # reached the round-off floor of the assembled gradient (it grows with the mesh)
+            return NewtonOutcome(y, s, pressure, asm, it, max(f_res, v_res), True, False,
+                                 "converged to round-off")
         if it >= STALL_WINDOW and phi > STALL_FACTOR * history[it - STALL_WINDOW]:
             # the damped iteration has stopped making progress (no nearby stationary state)
             return NewtonOutcome(y, s, pressure, asm, it, max(f_res, v_res), False, False,
@@ -157,7 +165,8 @@ def newton(mesh, law, y, s, pressure, eta_needle, *, admissible, tension_field=F
         for _ in range(30):
             yt, st, pt = y + alpha * dy, s + alpha * ds, pressure + alpha * dp
             if admissible(yt, st):
-                at = assemble(mesh, law, yt, st, pt, eta_needle, hessian=False, **kw)
+                # the full step is usually accepted: assemble its Hessian at once
+                at = assemble(mesh, law, yt, st, pt, eta_needle, hessian=alpha == 1.0, **kw)
                 phit = res2(at, pt)
                 if np.isfinite(phit) and phit <= (1.0 - 1e-4 * alpha) * phi:
                     accepted = True
@@ -165,11 +174,14 @@ def newton(mesh, law, y, s, pressure, eta_needle, *, admissible, tension_field=F
             alpha *= 0.5
         if debug is not None:
             debug.append((it, f_res, v_res, alpha, accepted, float(pressure), s.copy()))
+        if not accepted and max(f_res, v_res) <= ROUND_OFF * tol:
+            return NewtonOutcome(y, s, pressure, asm, it, max(f_res, v_res), True, False,
+                                 "converged to round-off")
         if not accepted:
             msg = f"line search failed at iteration {it} (residual {max(f_res, v_res):.3e})"
             return NewtonOutcome(y, s, pressure, asm, it, max(f_res, v_res), False, False, msg)
         y, s, pressure, phi = yt, st, pt, phit
-        asm = assemble(mesh, law, y, s, pressure, eta_needle, **kw)
+        asm = at if at.band is not None else assemble(mesh, law, y, s, pressure, eta_needle, **kw)
     f_res, v_res = residual_norms(asm, pressure)
     return NewtonOutcome(y, s, pressure, asm, max_iter, max(f_res, v_res), False, False,
                          f"no convergence in {max_iter} Newton iterations")
