@@ -50,6 +50,26 @@ def test_schema_text_carries_every_dependency():
     assert text.startswith(own.rstrip("\n") + "\n")
 
 
+def test_project_definitions_found_outside_the_source_tree(tmp_path, monkeypatch):
+    import shutil
+
+    from cell_injection.recording import schemas
+
+    share = tmp_path / "prefix" / "share" / "cell_injection_msgs" / "msg"
+    share.mkdir(parents=True)
+    for f in (REPO / "msg_defs" / "msg").glob("*.msg"):
+        shutil.copy(f, share / f.name)
+    (share / "NeedleState.msg").write_text("float64 only_here\n")
+    monkeypatch.setenv("AMENT_PREFIX_PATH", str(tmp_path / "prefix"))
+    # the source tree wins; without it the installed share directory is used
+    assert "only_here" not in schemas.definition_text(NEEDLE)
+    monkeypatch.setattr(schemas, "project_msg_dirs",
+                        lambda: [tmp_path / "nowhere"] + list(schemas._share_dirs("cell_injection_msgs")))
+    assert schemas.definition_text(NEEDLE) == "float64 only_here\n"
+    with pytest.raises(FileNotFoundError, match="NoSuchType"):
+        schemas.definition_text("cell_injection_msgs/msg/NoSuchType")
+
+
 @pytest.mark.parametrize("type_name", LOGGED_TYPES)
 def test_schemas_parse_with_the_ros2_decoder(type_name):
     from mcap_ros2._dynamic import generate_dynamic

@@ -101,6 +101,8 @@ def project_msg_dirs() -> List[Path]:
     # the source tree (also what an editable install sees)
     dirs.append(Path(__file__).resolve().parents[2] / "msg_defs" / "msg")
     dirs.extend(_share_dirs(MSG_PACKAGE))
+    # a copy installed with cell_injection itself (data_files share/cell_injection/msg)
+    dirs.extend(_share_dirs("cell_injection"))
     return dirs
 
 
