@@ -13,6 +13,7 @@ options.
 
 from __future__ import annotations
 
+import collections
 import json
 import math
 import os
@@ -35,6 +36,9 @@ DEMO_DOMAIN_ID = 5
 NODES = ("model_node", "stage_node", "sensor_node", "supervisor_node")
 STOP_ORDER = ("supervisor_node", "sensor_node", "stage_node", "model_node")   # the log closes first
 _PHASE_DONE, _PHASE_ABORTED = 6, 7     # SupervisorStatus.PHASE_DONE / PHASE_ABORTED
+#: stage z of the top of the cell (the needle starts 2 mm above it, stage default)
+CELL_TOP_Z_M = 0.0
+DEMO_FORCE_TIMEOUT_S = 0.5
 
 
 def add_parser(subparsers):
@@ -67,7 +71,11 @@ def _scenario(args) -> dict:
     """Per-node ROS parameters of the run (``name:=value`` strings)."""
     timeout = positive("timeout_s", args.timeout_s, "s")
     sup = {"autostart": "true", "log_dir": str(Path(args.log_dir).expanduser().resolve()),
-           "log_name": datetime.now(timezone.utc).strftime("demo_%Y%m%dT%H%M%S_%fZ.mcap")}
+           "log_name": datetime.now(timezone.utc).strftime("demo_%Y%m%dT%H%M%S_%fZ.mcap"),
+           "expected_cell_top_z_m": repr(CELL_TOP_Z_M),
+           # the nodes share a desktop with everything else (Python timers at 1 kHz on a busy
+           # machine can pause for tens of ms); a rig keeps the supervisor's 0.1 s default
+           "force_timeout_s": repr(DEMO_FORCE_TIMEOUT_S)}
     if args.acceleration_mm_s2 is not None:
         a = positive("acceleration_mm_s2", args.acceleration_mm_s2, "mm/s^2")
         in_range("acceleration_mm_s2", a, 1e-3, 1e4, "mm/s^2")
@@ -79,6 +87,7 @@ def _scenario(args) -> dict:
         sup.update(pierce_mode="velocity", pierce_velocity_m_s=repr(v * 1e-3))
     out = {name: {} for name in NODES}
     out["supervisor_node"] = sup
+    out["sensor_node"] = {"cell_top_z_m": repr(CELL_TOP_Z_M)}
     for item in args.node_param:
         node, sep, rest = item.partition(":")
         name, sep2, value = rest.partition(":=")
@@ -180,13 +189,16 @@ class _Observer:
         self.lock = threading.Lock()
         self.status = None                 # last SupervisorStatus
         self.final = None                  # the first done/aborted status
-        self.last_needle = None
-        self.puncture_sample = None        # (force msg, needle msg) at the last in-contact sample
+        self.recent_needles = collections.deque(maxlen=400)   # raw bytes of the latest states
+        self.last_intact = None            # (force msg, raw needle state) of the last intact contact
+        self.punctured = False
         self.n_force = 0
         qos = QoSProfile(depth=100)
+        self._NeedleState = NeedleState
         self.node.create_subscription(SupervisorStatus, "supervisor_status", self._on_status, qos)
         self.node.create_subscription(InjectionForce, "injection_force", self._on_force, qos)
-        self.node.create_subscription(NeedleState, "needle_state", self._on_needle, qos)
+        # 1 kHz: keep the bytes of the latest state only, decode the one that matters at the end
+        self.node.create_subscription(NeedleState, "needle_state", self._on_needle, qos, raw=True)
         self.client = self.node.create_client(PredictState, "predict_state")
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
@@ -199,16 +211,35 @@ class _Observer:
             if self.final is None and msg.phase in (_PHASE_DONE, _PHASE_ABORTED):
                 self.final = msg
 
-    def _on_needle(self, msg):
-        with self.lock:
-            self.last_needle = msg
+    def _on_needle(self, raw: bytes):
+        self.recent_needles.append(raw)     # deque.append is atomic: no lock at 1 kHz
 
     def _on_force(self, msg):
         with self.lock:
             self.n_force += 1
-            # the simulated truth just before the membrane broke: the C1 the cell used there
-            if msg.in_contact and not msg.punctured:
-                self.puncture_sample = (msg, self.last_needle)
+            # the simulated truth just before the membrane broke (the last intact sample in
+            # contact): the puncture force, deformation and the C1 the cell used there
+            if self.punctured:
+                return
+            if msg.punctured:
+                self.punctured = self.last_intact is not None
+            elif msg.in_contact:
+                self.last_intact = (msg, tuple(self.recent_needles))
+
+    @property
+    def puncture_sample(self):
+        return self.last_intact if self.punctured else None
+
+    def needle_at(self, stamp, candidates):
+        """The needle state with this header stamp (the sensor stamps a force sample with the
+        stamp of the needle state it was computed from), or None."""
+        from rclpy.serialization import deserialize_message
+
+        for raw in reversed(candidates):
+            msg = deserialize_message(raw, self._NeedleState)
+            if msg.header.stamp.sec == stamp.sec and msg.header.stamp.nanosec == stamp.nanosec:
+                return msg
+        return None
 
     def predict(self, deformation_m, velocity_m_s, acceleration_m_s2, timeout_s=10.0):
         if not self.client.wait_for_service(timeout_sec=timeout_s):
@@ -267,6 +298,7 @@ def run(args) -> int:
         if observer is not None:
             observer.close()
         bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT)}
+        _progress("exit codes: " + ", ".join(f"{n} {c}" for n, c in codes.items()))
         if bad or summary["status"] not in ("done", "aborted"):
             for name in NODES:
                 text = nodes.tail(name)
@@ -329,36 +361,52 @@ def _nan_to_none(x):
 
 
 def _from_status(status, observer: _Observer, keep_status=True) -> dict:
-    out = {"contact_position_m": None, "puncture_position_m": None, "puncture_force_N": None,
-           "puncture_deformation_m": None, "peak_force_N": None}
+    """The summary: the simulated cell's truth first, the supervisor's detections beside it.
+
+    Truth (from the sensor node's injection_force, which carries the model's noise-free force,
+    deformation and C1): the cell top is the contact point, the last intact sample is the
+    puncture.  Detected (supervisor_status): what the force signal showed, with the 20 Hz
+    filter's lag and the noise floor (a soft cell is detected well after the first touch).
+    """
+    out = {"contact_position_m": CELL_TOP_Z_M, "puncture_force_N": None,
+           "puncture_deformation_m": None, "c1_Pa": None, "velocity_mm_s": None,
+           "acceleration_mm_s2": None}
+    detected = {"contact_position_m": None, "puncture_position_m": None, "puncture_force_N": None,
+                "puncture_deformation_m": None, "peak_force_N": None}
     if status is not None:
         contact, puncture = status.contact_position_m, status.puncture_position_m
-        out.update(contact_position_m=_nan_to_none(contact),
-                   puncture_position_m=_nan_to_none(puncture),
-                   puncture_force_N=_nan_to_none(status.puncture_force_n),
-                   peak_force_N=_nan_to_none(status.peak_force_n),
-                   # stage frame: the needle pierces towards -z, d = z_contact - z_tip
-                   puncture_deformation_m=_nan_to_none(contact - puncture))
+        detected.update(contact_position_m=_nan_to_none(contact),
+                        puncture_position_m=_nan_to_none(puncture),
+                        puncture_force_N=_nan_to_none(status.puncture_force_n),
+                        peak_force_N=_nan_to_none(status.peak_force_n),
+                        # stage frame: the needle pierces towards -z, d = z_contact - z_tip
+                        puncture_deformation_m=_nan_to_none(contact - puncture))
         if keep_status:
             out["status"] = status.phase_name
             out["reason"] = status.reason
     with observer.lock:
         sample = observer.puncture_sample
         out["force_samples"] = observer.n_force
-    velocity = acceleration = None
     if sample is not None:
-        force, needle = sample
-        out.update(true_puncture_force_N=float(force.true_force_n),
-                   true_puncture_deformation_m=float(force.deformation_m),
-                   c1_Pa=float(force.c1_pa), max_stress_Pa=float(force.max_stress_pa))
+        force, candidates = sample
+        out.update(puncture_force_N=float(force.true_force_n),
+                   puncture_deformation_m=float(force.deformation_m),
+                   c1_Pa=float(force.c1_pa), max_stress_at_puncture_Pa=float(force.max_stress_pa))
+        needle = observer.needle_at(force.header.stamp, candidates)
         if needle is not None:
-            velocity = abs(needle.velocity_m_s.z) * 1e3
-            acceleration = abs(needle.acceleration_m_s2.z) * 1e3
-    out.update(velocity_mm_s=velocity, acceleration_mm_s2=acceleration)
+            from .sensing.cell_contact import injection_rate
+
+            # the speed and the rate of speed increase the simulated cell used for C1 (the
+            # injection direction is -z)
+            speed, acc = injection_rate(-needle.velocity_m_s.z, -needle.acceleration_m_s2.z)
+            out["velocity_mm_s"] = speed * 1e3
+            out["acceleration_mm_s2"] = acc * 1e3
+    out["detected"] = detected
     return out
 
 
 def _add_model_answer(observer: _Observer, summary: dict):
+    """Peak pressure: the model node's state at the puncture deformation, speed and acceleration."""
     d = summary.get("puncture_deformation_m")
     summary.setdefault("peak_pressure_Pa", None)
     if d is None:
@@ -374,6 +422,7 @@ def _add_model_answer(observer: _Observer, summary: dict):
         return
     summary["peak_pressure_Pa"] = float(r.pressure_pa)
     summary["model_force_at_puncture_N"] = float(r.force_n)
+    summary["model_c1_Pa"] = float(r.c1_pa)
     if summary.get("c1_Pa") is None:
         summary["c1_Pa"] = float(r.c1_pa)
 
@@ -391,17 +440,24 @@ def _print_summary(summary: dict, as_json: bool):
         print(json.dumps(ordered, indent=2))
         return
 
-    def fmt(key, scale=1.0, unit="", digits=4):
-        v = summary.get(key)
-        return "n/a" if v is None else f"{v * scale:.{digits}g} {unit}".rstrip()
+    detected = summary.get("detected") or {}
+
+    def fmt(value, scale=1.0, unit="", digits=4):
+        return "n/a" if value is None else f"{value * scale:.{digits}g} {unit}".rstrip()
+
+    def row(label, key, scale, unit, digits=4):
+        return (f"  {label:24s} {fmt(summary.get(key), scale, unit, digits):>16s}   "
+                f"{fmt(detected.get(key), scale, unit, digits):>16s}")
 
     lines = [f"injection {summary['status']}" + (f": {summary['reason']}" if summary["reason"] else ""),
-             f"  contact point (needle z)   {fmt('contact_position_m', 1e3, 'mm', 6)}",
-             f"  puncture force             {fmt('puncture_force_N', 1e3, 'mN')}",
-             f"  puncture deformation       {fmt('puncture_deformation_m', 1e6, 'um')}",
-             f"  peak pressure              {fmt('peak_pressure_Pa', 1.0, 'Pa')}",
-             f"  C1 at puncture             {fmt('c1_Pa', 1e-3, 'kPa')}",
-             f"  velocity at puncture       {fmt('velocity_mm_s', 1.0, 'mm/s')}",
-             f"  acceleration at puncture   {fmt('acceleration_mm_s2', 1.0, 'mm/s^2')}",
-             f"  log                        {summary['log_path'] or 'none'}"]
+             f"  {'':24s} {'simulated cell':>16s}   {'detected':>16s}",
+             row("contact point (z)", "contact_position_m", 1e3, "mm", 6),
+             row("puncture force", "puncture_force_N", 1e3, "mN"),
+             row("puncture deformation", "puncture_deformation_m", 1e6, "um"),
+             f"  {'peak pressure (model)':24s} {fmt(summary.get('peak_pressure_Pa'), 1.0, 'Pa'):>16s}",
+             f"  {'C1 at puncture':24s} {fmt(summary.get('c1_Pa'), 1e-3, 'kPa'):>16s}",
+             f"  {'velocity at puncture':24s} {fmt(summary.get('velocity_mm_s'), 1.0, 'mm/s'):>16s}",
+             f"  {'acceleration at puncture':24s} "
+             f"{fmt(summary.get('acceleration_mm_s2'), 1.0, 'mm/s^2'):>16s}",
+             f"  log {summary['log_path'] or 'none'}"]
     print("\n".join(lines))

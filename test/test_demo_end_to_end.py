@@ -1,0 +1,100 @@
+"""``cell-injection demo`` end to end: the four real nodes in their own processes, one injection.
+
+The demo is run as a user runs it (a subprocess, JSON on stdout, progress on stderr) on this
+test's own DDS domain.  The checks are what the run must show whatever the timing of the machine:
+it ends done, the summary's numbers agree with the rate law (Eq. (27)) and with the model node,
+and the log is a standard MCAP that an independent reader (rosbags) opens.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("rclpy")
+pytest.importorskip("cell_injection_msgs")
+
+from cell_injection.mechanics.rate_law import ZEBRAFISH  # noqa: E402
+
+KEYS = ("contact_position_m", "puncture_force_N", "puncture_deformation_m", "peak_pressure_Pa",
+        "c1_Pa", "velocity_mm_s", "acceleration_mm_s2", "log_path", "status")
+
+
+def run_demo(tmp_path, domain, *extra, timeout_s=240):
+    env = dict(os.environ, ROS_LOG_DIR=str(tmp_path / "roslog"))
+    env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)       # the demo must default it itself
+    cmd = [sys.executable, "-m", "cell_injection.cli", "demo", "--json", "--log-dir",
+           str(tmp_path / "logs"), "--domain-id", str(domain), "--timeout-s", "120", *extra]
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout_s)
+    return proc
+
+
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory):
+    from rosutil import domain_id
+
+    tmp = tmp_path_factory.mktemp("demo")
+    proc = run_demo(tmp, domain_id())
+    assert proc.returncode == 0, f"demo failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr[-4000:]}"
+    return json.loads(proc.stdout), proc.stderr
+
+
+def test_summary_has_every_key_with_units(demo_run):
+    summary, stderr = demo_run
+    for key in KEYS:
+        assert key in summary, key
+    assert summary["status"] == "done"
+    assert "[demo" in stderr and "supervisor: done" in stderr      # progress lines on stderr
+
+
+def test_puncture_follows_the_rate_law_and_the_model(demo_run):
+    s, _ = demo_run
+    assert s["contact_position_m"] == 0.0                  # the cell top of the demo's scenario
+    assert 0.0 < s["puncture_deformation_m"] < 2 * 500e-6
+    assert s["puncture_force_N"] > 0 and s["peak_pressure_Pa"] > 0
+    # Eq. (27) with the zebrafish coefficients, in the paper's units (mm/s, mm/s^2, MPa)
+    v, a = s["velocity_mm_s"], s["acceleration_mm_s2"]
+    c1 = 1e6 * (ZEBRAFISH.k2 * v * v + ZEBRAFISH.k1 * v + ZEBRAFISH.k0) * (
+        ZEBRAFISH.g0 + 1.0 / (ZEBRAFISH.g1 + ZEBRAFISH.g2 * a))
+    assert s["c1_Pa"] == pytest.approx(c1, rel=1e-9)
+    # the model node and the sensor node describe the same cell: same C1, same force
+    assert s["model_c1_Pa"] == pytest.approx(s["c1_Pa"], rel=1e-12)
+    assert s["model_force_at_puncture_N"] == pytest.approx(s["puncture_force_N"], rel=1e-9)
+
+
+def test_supervisor_detection_is_consistent_with_the_truth(demo_run):
+    d = demo_run[0]["detected"]
+    # contact cannot be detected before the needle touches the cell (z decreases into it)
+    assert d["contact_position_m"] <= demo_run[0]["contact_position_m"] + 1e-6
+    assert d["puncture_position_m"] < d["contact_position_m"]
+    assert 0 < d["puncture_force_N"] <= d["peak_force_N"] * (1 + 1e-12)
+
+
+def test_log_opens_with_an_independent_reader(demo_run):
+    rosbags = pytest.importorskip("rosbags.highlevel")
+    from rosbags.typesys import Stores, get_typestore
+
+    path = Path(demo_run[0]["log_path"])
+    assert path.is_file() and path.suffix == ".mcap"
+    counts, phases = {}, []
+    with rosbags.AnyReader([path], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        for conn, _, raw in reader.messages():
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            if conn.topic == "/supervisor_status":
+                phases.append(reader.deserialize(raw, conn.msgtype).phase_name)
+    assert counts.get("/needle_state", 0) > 100 and counts.get("/injection_force", 0) > 100
+    assert "pierce" in phases and phases[-1] == "done"
+
+
+def test_bad_option_is_refused_before_anything_starts(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "cell_injection.cli", "demo", "--velocity-mm-s",
+                           "-2", "--log-dir", str(tmp_path)], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2
+    assert "velocity_mm_s" in proc.stderr and "mm/s" in proc.stderr
+    assert not any(tmp_path.iterdir())                # no log, no node started
