@@ -150,6 +150,13 @@ def test_start_is_refused_while_a_run_is_in_progress_and_bad_parameters_are_refu
     assert wait_until(lambda: sv.sm.phase is Phase.ABORTED, 10.0)
     results = sv.set_parameters([Parameter("pierce_mode", value="jerk")])
     assert not results[0].successful and "pierce_mode" in results[0].reason
+    # a second run logs to a new file, next to the first one
+    first = sv.log_path
+    assert wait_until(lambda: sv._writer is None, 10.0)
+    force.force_N = 0.0
+    start_run(watcher)
+    assert sv.log_path != first and sv.log_path.endswith("run_2.mcap")
+    assert read_log(first).status.phase_name[-1] == "aborted"
 
 
 def _supervisor_process_mid_run(ros_context, spin, node_process, tmp_path, name):

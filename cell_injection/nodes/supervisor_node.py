@@ -359,6 +359,11 @@ class SupervisorNode(Node):
         log_dir.mkdir(parents=True, exist_ok=True)
         name = self._values["log_name"] or datetime.now(timezone.utc).strftime(
             "injection_%Y%m%dT%H%M%S_%fZ.mcap")
+        path, n = log_dir / name, 1
+        while path.exists():              # a second run never overwrites the first one's log
+            n += 1
+            path = log_dir / f"{Path(name).stem}_{n}{Path(name).suffix or '.mcap'}"
+        name = path.name
         metadata = {"supervisor": self.parameters_dict()}
         if self._values["extra_metadata_json"]:
             metadata.update(_parse_metadata_json(self._values["extra_metadata_json"]))
