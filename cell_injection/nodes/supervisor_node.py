@@ -1,7 +1,9 @@
 """Supervisor node: a thin rclpy adapter over :class:`~cell_injection.supervision.state_machine.InjectionSupervisor`.
 
 - subscribes ``needle_state`` and ``injection_force`` (raw CDR, so the log holds the bytes exactly
-  as published; they are decoded once for the state machine);
+  as published; they are decoded once for the state machine).  The sensor stamps each force
+  sample with the stamp of the needle state it was computed from; the node looks the needle z up
+  by that stamp, so a sample that arrives late still places contact and puncture where they were;
 - drives the stage through the ``move_stage`` action and its ``/stage_node/stop`` service;
 - publishes ``supervisor_status`` on every phase change and at ``status_rate_hz``;
 - logs every topic it sees to one MCAP file per run (:class:`~cell_injection.recording.writer.McapLogWriter`)
