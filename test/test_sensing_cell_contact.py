@@ -9,7 +9,8 @@ import pytest
 
 from cell_injection.errors import ParameterError
 from cell_injection.sensing.cell_contact import (REASON_CRITICAL_STRESS, REASON_OUT_OF_REACH,
-                                                 SimulatedCell, critical_stress_for, injection_rate)
+                                                 SimulatedCell, critical_stress_for, injection_rate,
+                                                 rate_law_acceleration)
 
 sys.path.insert(0, str(Path(__file__).parent))
 from sensing_fakes import FakeCellModel  # noqa: E402
@@ -117,10 +118,15 @@ def test_rate_law_policy_speed_and_clipped_acceleration():
     # speeding up lowers C1 (epsilon < 1 for a > 0); braking is treated as a = 0
     assert c_accel == pytest.approx(model.c1_Pa(1e-3, 0.2)) and c_accel < c_const
     assert c_brake == c_const
-    # the rate law sees |v| and d|v|/dt: flipping both signs changes nothing
-    assert injection_rate(-1e-3, -0.2) == injection_rate(1e-3, 0.2) == (1e-3, 0.2)
+    # the rate law sees the speed into the cell: a withdrawn needle does not stiffen the cell
+    assert injection_rate(1e-3, 0.2) == (1e-3, 0.2)
+    assert injection_rate(-1e-3, 0.2) == (0.0, 0.2)
     assert injection_rate(0.0, 0.3) == (0.0, 0.3)      # from rest, into the cell
-    assert injection_rate(-1e-3, 0.2) == (1e-3, 0.0)   # moving out and braking
+    assert injection_rate(1e-3, -0.2) == (1e-3, 0.0)   # braking: not calibrated, clipped
+    # only a constant-acceleration injection feeds its acceleration to Eq. (27)
+    assert rate_law_acceleration(0.05, 2) == 0.05
+    for motion in (0, 1, 3, 4):                        # idle, cruise, ramp, stopping
+        assert rate_law_acceleration(0.05, motion) == 0.0
 
 
 def test_critical_stress_for_inverts_the_breakage():

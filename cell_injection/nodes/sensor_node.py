@@ -34,7 +34,7 @@ from std_srvs.srv import Trigger
 from cell_injection_msgs.msg import InjectionForce, NeedleState
 
 from ..errors import ParameterError
-from ..sensing.cell_contact import default_critical_stress_Pa
+from ..sensing.cell_contact import default_critical_stress_Pa, rate_law_acceleration
 from . import sensor_parameters as params
 
 _ROS_TYPES = {params.DOUBLE: ParameterType.PARAMETER_DOUBLE,
@@ -131,7 +131,8 @@ class SensorNode(Node):
             setup = self._setup
             try:
                 # stage z components -> along the injection direction (the needle pierces towards -z)
-                r = setup.cell.step(msg.position_m.z, -msg.velocity_m_s.z, -msg.acceleration_m_s2.z,
+                r = setup.cell.step(msg.position_m.z, -msg.velocity_m_s.z,
+                                    rate_law_acceleration(-msg.acceleration_m_s2.z, msg.motion),
                                     time_s=t_s)
                 s = setup.chain.step(r.true_force_N)
             except ParameterError as exc:

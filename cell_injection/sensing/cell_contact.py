@@ -6,12 +6,14 @@ towards -z, so the deformation is ``d = cell_top_z_m - tip_z_m`` (> 0 once in co
 Velocity and acceleration are given along the injection direction (-z): positive while the
 needle moves into the cell (a caller holding stage z components passes ``-v_z, -a_z``).
 
-Rate law policy.  The paper's Eq. (27) is calibrated on injections at constant velocity and at
-constant acceleration from rest, i.e. for a speed that is constant or increasing (a >= 0).  The
-cell is therefore driven by the instantaneous speed ``|v|`` and by the rate of increase of that
-speed, ``d|v|/dt = a sign(v)`` (``a`` itself at rest), clipped at 0: a needle that brakes is
-treated as moving at its current speed, not as an extrapolation of the law to negative
-accelerations where it is not calibrated (and where ``1 / (g1 + g2 a)`` has a pole).
+Rate law policy.  The paper's Eq. (27) is calibrated on injections at constant velocity (a = 0)
+and at constant acceleration from rest (a >= 0, v the instantaneous velocity).  The cell is
+therefore driven by the speed into the cell, ``max(v, 0)`` (a needle that is withdrawn unloads the
+membrane and does not stiffen it), and by the acceleration only during a constant-acceleration
+injection: the short ramp to a cruise velocity is not an accelerated injection, and feeding its
+acceleration to Eq. (27) would make C1 jump by 1.6x when the ramp ends.  Callers pass the stage's
+motion code to :func:`rate_law_acceleration`.  Negative accelerations are clipped at 0 (the law is
+not calibrated there, and ``1 / (g1 + g2 a)`` has a pole).
 
 Breakage.  The membrane breaks when the model's largest principal stress (next to the needle tip)
 reaches ``critical_stress_Pa``.  The stress at a given deformation scales with C1, and C1 grows
@@ -60,12 +62,20 @@ class CellResponse:
     puncture_reason: str = ""
 
 
+#: NeedleState.MOTION_CONSTANT_ACCELERATION (= cell_injection.motion.Motion.CONSTANT_ACCELERATION)
+MOTION_CONSTANT_ACCELERATION = 2
+
+
+def rate_law_acceleration(acceleration_m_s2: float, motion_code: int) -> float:
+    """The acceleration Eq. (27) sees: the stage's in a constant-acceleration injection, else 0."""
+    return float(acceleration_m_s2) if int(motion_code) == MOTION_CONSTANT_ACCELERATION else 0.0
+
+
 def injection_rate(velocity_m_s: float, acceleration_m_s2: float):
-    """(speed |v|, acceleration d|v|/dt clipped at 0) fed to the rate law; see the module notes."""
+    """(speed into the cell, acceleration clipped at 0) fed to the rate law; see the module notes."""
     v = finite("velocity_m_s", velocity_m_s, "m/s")
     a = finite("acceleration_m_s2", acceleration_m_s2, "m/s^2")
-    a_speed = -a if v < 0.0 else a
-    return abs(v), max(a_speed, 0.0)
+    return max(v, 0.0), max(a, 0.0)
 
 
 def critical_stress_for(model, deformation_m: float, velocity_m_s: float,
