@@ -93,28 +93,6 @@ def newton_step(mesh, asm, pressure, tau=0.0):
     return dy, dw[:ns], dw[ns], good
 
 
-def is_local_minimum(mesh, asm, pressure):
-    """Second-order check: the Hessian of the Lagrangian restricted to the tangent space of the
-    volume constraint is positive definite (inertia of the KKT matrix), in its banded form."""
-    if not positive_definite_band(mesh, asm.band):
-        # A indefinite: fall back to the dense reduced Hessian
-        n, ns, bw = mesh.ny, mesh.ns, mesh.bw
-        h = np.zeros((n + ns, n + ns))
-        for d in range(-bw, bw + 1):
-            i = np.arange(max(0, d), min(n, n + d))       # row index i, column j = i - d
-            h[i, i - d] = asm.band[bw + d, i - d]
-        h[:n, n:] = asm.h_ys
-        h[n:, :n] = asm.h_ys.T
-        h[n:, n:] = asm.h_ss + pressure * asm.hess_vt_s
-        g = np.r_[asm.grad_v_y, -asm.grad_vt_s]
-        q, _ = np.linalg.qr(np.column_stack([g, np.eye(n + ns)[:, : n + ns - 1]]))
-        z = q[:, 1:]
-        ev = np.linalg.eigvalsh(z.T @ h @ z)
-        return bool(ev[0] > 0.0), float(ev[0])
-    _, _, _, good = newton_step(mesh, asm, pressure)
-    return good, float("nan")
-
-
 def newton(mesh, law, y, s, pressure, eta_needle, *, admissible, tension_field=False,
            slack_stiffness=1e-6, tol=1e-10, max_iter=60, volume_ratio=1.0,
            reference_volume_target=True, debug=None):
@@ -123,7 +101,8 @@ def newton(mesh, law, y, s, pressure, eta_needle, *, admissible, tension_field=F
     Globalised by backtracking on the squared KKT residual; trial points must pass
     ``admissible(y, s)`` (positive stretches, no penetration).  ``tol`` bounds the nodal force
     residual (absolute, in units of C1 h r0) and the relative volume error.  Whether the result
-    is a minimum (not a saddle) is checked separately by :func:`is_local_minimum`.
+    is a minimum (not a saddle) is checked afterwards (``positive_definite_band`` and the
+    inertia returned by :func:`newton_step`).
     """
     y = np.array(y, dtype=float)
     s = np.array(s, dtype=float)
