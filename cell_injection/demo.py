@@ -13,7 +13,6 @@ options.
 
 from __future__ import annotations
 
-import collections
 import json
 import math
 import os
@@ -39,6 +38,7 @@ _PHASE_DONE, _PHASE_ABORTED = 6, 7     # SupervisorStatus.PHASE_DONE / PHASE_ABO
 #: stage z of the top of the cell (the needle starts 2 mm above it, stage default)
 CELL_TOP_Z_M = 0.0
 DEMO_FORCE_TIMEOUT_S = 0.5
+_LOG_TAIL_S = 0.5          # the supervisor keeps logging log_tail_s (0.3 s) after the run ends
 
 
 def add_parser(subparsers):
@@ -142,9 +142,9 @@ class _Nodes:
     def exited(self):
         return {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}
 
-    def stop(self, timeout_s: float = 10.0) -> dict:
+    def stop(self, names=STOP_ORDER, timeout_s: float = 10.0) -> dict:
         codes = {}
-        for name in STOP_ORDER:
+        for name in names:
             p = self.procs.get(name)
             if p is None:
                 continue
@@ -157,9 +157,11 @@ class _Nodes:
                     p.kill()
                     p.wait(timeout=timeout_s)
             codes[name] = p.returncode
+        return codes
+
+    def close(self):
         for f in self._files:
             f.close()
-        return codes
 
     def tail(self, name: str, lines: int = 15) -> str:
         try:
@@ -171,7 +173,11 @@ class _Nodes:
 
 # ------------------------------------------------------------------------------ the observer
 class _Observer:
-    """The demo's own node: watches the run and asks the model node at the end."""
+    """The demo's own node: watches supervisor_status and asks the model node at the end.
+
+    It subscribes to nothing at 1 kHz (the nodes need the CPU): the needle and force samples
+    are read back from the supervisor's log once the run is over.
+    """
 
     def __init__(self, domain: int):
         import rclpy
@@ -179,7 +185,7 @@ class _Observer:
         from rclpy.node import Node
         from rclpy.qos import QoSProfile
 
-        from cell_injection_msgs.msg import InjectionForce, NeedleState, SupervisorStatus
+        from cell_injection_msgs.msg import SupervisorStatus
         from cell_injection_msgs.srv import PredictState
 
         self._PredictState = PredictState
@@ -189,16 +195,8 @@ class _Observer:
         self.lock = threading.Lock()
         self.status = None                 # last SupervisorStatus
         self.final = None                  # the first done/aborted status
-        self.recent_needles = collections.deque(maxlen=400)   # raw bytes of the latest states
-        self.last_intact = None            # (force msg, raw needle state) of the last intact contact
-        self.punctured = False
-        self.n_force = 0
-        qos = QoSProfile(depth=100)
-        self._NeedleState = NeedleState
-        self.node.create_subscription(SupervisorStatus, "supervisor_status", self._on_status, qos)
-        self.node.create_subscription(InjectionForce, "injection_force", self._on_force, qos)
-        # 1 kHz: keep the bytes of the latest state only, decode the one that matters at the end
-        self.node.create_subscription(NeedleState, "needle_state", self._on_needle, qos, raw=True)
+        self.node.create_subscription(SupervisorStatus, "supervisor_status", self._on_status,
+                                      QoSProfile(depth=100))
         self.client = self.node.create_client(PredictState, "predict_state")
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
@@ -210,36 +208,6 @@ class _Observer:
             self.status = msg
             if self.final is None and msg.phase in (_PHASE_DONE, _PHASE_ABORTED):
                 self.final = msg
-
-    def _on_needle(self, raw: bytes):
-        self.recent_needles.append(raw)     # deque.append is atomic: no lock at 1 kHz
-
-    def _on_force(self, msg):
-        with self.lock:
-            self.n_force += 1
-            # the simulated truth just before the membrane broke (the last intact sample in
-            # contact): the puncture force, deformation and the C1 the cell used there
-            if self.punctured:
-                return
-            if msg.punctured:
-                self.punctured = self.last_intact is not None
-            elif msg.in_contact:
-                self.last_intact = (msg, tuple(self.recent_needles))
-
-    @property
-    def puncture_sample(self):
-        return self.last_intact if self.punctured else None
-
-    def needle_at(self, stamp, candidates):
-        """The needle state with this header stamp (the sensor stamps a force sample with the
-        stamp of the needle state it was computed from), or None."""
-        from rclpy.serialization import deserialize_message
-
-        for raw in reversed(candidates):
-            msg = deserialize_message(raw, self._NeedleState)
-            if msg.header.stamp.sec == stamp.sec and msg.header.stamp.nanosec == stamp.nanosec:
-                return msg
-        return None
 
     def predict(self, deformation_m, velocity_m_s, acceleration_m_s2, timeout_s=10.0):
         if not self.client.wait_for_service(timeout_sec=timeout_s):
@@ -274,31 +242,39 @@ def run(args) -> int:
                                            "ROS_LOG_DIR")})
     os.environ.pop("ROS_LOCALHOST_ONLY", None)
     out_dir = Path(tempfile.mkdtemp(prefix="cell_injection_demo_out_"))
-    Path(scenario["log_path"]).parent.mkdir(parents=True, exist_ok=True)
+    log_path = Path(scenario["log_path"])
+    log_path.parent.mkdir(parents=True, exist_ok=True)
 
     _progress(f"ROS_DOMAIN_ID={domain}, discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']}, "
-              f"log {scenario['log_path']}")
+              f"log {log_path}")
     _prepare_master_curve()
     nodes = _Nodes(env, out_dir)
     observer = None
-    summary = {"status": "failed", "reason": "", "log_path": None}
+    summary = {"status": "failed", "reason": ""}
+    codes = {}
     try:
         observer = _Observer(domain)
         for name in NODES:
             nodes.start(name, scenario["params"][name])
         _progress("started " + ", ".join(NODES))
         summary = _wait_for_run(observer, nodes, scenario["timeout_s"])
-        if summary["status"] in ("done", "aborted"):
+        # the supervisor closes its log on SIGINT; the model node keeps serving for the summary
+        time.sleep(_LOG_TAIL_S)
+        codes.update(nodes.stop(["supervisor_node"]))
+        if log_path.is_file():
+            summary.update(_from_log(log_path))
+        if summary.get("puncture_deformation_m") is not None:
             _add_model_answer(observer, summary)
     except KeyboardInterrupt:
         summary.update(status="interrupted", reason="interrupted by the user")
     finally:
         _progress("stopping the nodes (SIGINT)")
-        codes = nodes.stop()
+        codes.update(nodes.stop())
+        nodes.close()
         if observer is not None:
             observer.close()
-        bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT)}
         _progress("exit codes: " + ", ".join(f"{n} {c}" for n, c in codes.items()))
+        bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT)}
         if bad or summary["status"] not in ("done", "aborted"):
             for name in NODES:
                 text = nodes.tail(name)
@@ -307,7 +283,6 @@ def run(args) -> int:
         shutil.rmtree(out_dir, ignore_errors=True)
         if own_log_dir:
             shutil.rmtree(env["ROS_LOG_DIR"], ignore_errors=True)
-    log_path = Path(scenario["log_path"])
     summary["log_path"] = str(log_path) if log_path.is_file() else None
     if summary["log_path"] is None and summary["status"] == "done":
         summary.update(status="failed", reason="the supervisor wrote no log")
@@ -344,64 +319,79 @@ def _wait_for_run(observer: _Observer, nodes: _Nodes, timeout_s: float) -> dict:
             last_phase = status.phase_name
             _progress(f"supervisor: {last_phase}" + (f" ({status.reason})" if status.reason else ""))
         if final is not None:
-            return _from_status(final, observer)
+            return {"status": final.phase_name, "reason": final.reason, "detected": _detected(final)}
         exited = nodes.exited()
         if exited:
             name, code = next(iter(exited.items()))
             return {"status": "failed", "reason": f"{name} exited with code {code}",
-                    **_from_status(status, observer, keep_status=False)}
+                    "detected": _detected(status)}
         time.sleep(0.05)
     return {"status": "timeout", "reason": f"no done/aborted status after {timeout_s:g} s "
                                            f"(last phase: {last_phase})",
-            **_from_status(status, observer, keep_status=False)}
+            "detected": _detected(status)}
 
 
 def _nan_to_none(x):
     return None if x is None or not math.isfinite(x) else float(x)
 
 
-def _from_status(status, observer: _Observer, keep_status=True) -> dict:
-    """The summary: the simulated cell's truth first, the supervisor's detections beside it.
+def _detected(status) -> dict:
+    """What the supervisor detected in the force signal (with the 20 Hz filter's lag and the
+    noise floor: a soft cell is detected well after the first touch)."""
+    out = {"contact_position_m": None, "puncture_position_m": None, "puncture_force_N": None,
+           "puncture_deformation_m": None, "peak_force_N": None}
+    if status is not None:
+        contact, puncture = status.contact_position_m, status.puncture_position_m
+        out.update(contact_position_m=_nan_to_none(contact),
+                   puncture_position_m=_nan_to_none(puncture),
+                   puncture_force_N=_nan_to_none(status.puncture_force_n),
+                   peak_force_N=_nan_to_none(status.peak_force_n),
+                   # stage frame: the needle pierces towards -z, d = z_contact - z_tip
+                   puncture_deformation_m=_nan_to_none(contact - puncture))
+    return out
 
-    Truth (from the sensor node's injection_force, which carries the model's noise-free force,
-    deformation and C1): the cell top is the contact point, the last intact sample is the
-    puncture.  Detected (supervisor_status): what the force signal showed, with the 20 Hz
-    filter's lag and the noise floor (a soft cell is detected well after the first touch).
+
+def _from_log(path: Path) -> dict:
+    """The simulated cell's truth at the puncture, read back from the run's log.
+
+    injection_force carries the model's noise-free force, the deformation and the C1 of every
+    sample; the puncture is the last intact sample in contact before the first broken one, and
+    its needle state (same header stamp: the sensor stamps a force sample with the stamp of the
+    needle state it was computed from) gives the speed and acceleration the cell saw.
     """
+    import numpy as np
+
+    from .recording.reader import read_log
+    from .sensing.cell_contact import injection_rate, rate_law_acceleration
+
     out = {"contact_position_m": CELL_TOP_Z_M, "puncture_force_N": None,
            "puncture_deformation_m": None, "c1_Pa": None, "velocity_mm_s": None,
            "acceleration_mm_s2": None}
-    detected = {"contact_position_m": None, "puncture_position_m": None, "puncture_force_N": None,
-                "puncture_deformation_m": None, "peak_force_N": None}
-    if status is not None:
-        contact, puncture = status.contact_position_m, status.puncture_position_m
-        detected.update(contact_position_m=_nan_to_none(contact),
-                        puncture_position_m=_nan_to_none(puncture),
-                        puncture_force_N=_nan_to_none(status.puncture_force_n),
-                        peak_force_N=_nan_to_none(status.peak_force_n),
-                        # stage frame: the needle pierces towards -z, d = z_contact - z_tip
-                        puncture_deformation_m=_nan_to_none(contact - puncture))
-        if keep_status:
-            out["status"] = status.phase_name
-            out["reason"] = status.reason
-    with observer.lock:
-        sample = observer.puncture_sample
-        out["force_samples"] = observer.n_force
-    if sample is not None:
-        force, candidates = sample
-        out.update(puncture_force_N=float(force.true_force_n),
-                   puncture_deformation_m=float(force.deformation_m),
-                   c1_Pa=float(force.c1_pa), max_stress_at_puncture_Pa=float(force.max_stress_pa))
-        needle = observer.needle_at(force.header.stamp, candidates)
-        if needle is not None:
-            from .sensing.cell_contact import injection_rate
-
-            # the speed and the rate of speed increase the simulated cell used for C1 (the
-            # injection direction is -z)
-            speed, acc = injection_rate(-needle.velocity_m_s.z, -needle.acceleration_m_s2.z)
-            out["velocity_mm_s"] = speed * 1e3
-            out["acceleration_mm_s2"] = acc * 1e3
-    out["detected"] = detected
+    try:
+        log = read_log(path)
+    except ParameterError as exc:
+        _progress(f"cannot read the log: {exc}")
+        return out
+    f, n = log.force, log.needle
+    out["force_samples"] = len(f)
+    out["needle_samples"] = len(n)
+    broken = np.flatnonzero(f.punctured)
+    if broken.size == 0:
+        return out
+    intact = np.flatnonzero(f.in_contact[:broken[0]] & ~f.punctured[:broken[0]])
+    if intact.size == 0:
+        return out
+    i = int(intact[-1])
+    out.update(puncture_force_N=float(f.true_force_N[i]),
+               puncture_deformation_m=float(f.deformation_m[i]), c1_Pa=float(f.c1_Pa[i]),
+               max_stress_at_puncture_Pa=float(f.max_stress_Pa[i]))
+    j = np.flatnonzero(n.stamp_ns == f.stamp_ns[i])
+    if j.size:
+        # what the sensor node feeds the rate law (the injection direction is -z)
+        k = int(j[0])
+        acc = rate_law_acceleration(-float(n.acceleration_z_m_s2[k]), int(n.motion[k]))
+        speed, acc = injection_rate(-float(n.velocity_z_m_s[k]), acc)
+        out.update(velocity_mm_s=speed * 1e3, acceleration_mm_s2=acc * 1e3)
     return out
 
 
