@@ -34,18 +34,21 @@ def run_demo(tmp_path, domain, *extra, timeout_s=240):
     return proc
 
 
-@pytest.fixture(scope="module")
-def demo_run(tmp_path_factory):
+MODES = {"velocity": ("--velocity-mm-s", "1.0"), "acceleration": ("--acceleration-mm-s2", "5.0")}
+
+
+@pytest.fixture(scope="module", params=sorted(MODES))
+def demo_run(request, tmp_path_factory):
     from rosutil import domain_id
 
     tmp = tmp_path_factory.mktemp("demo")
-    proc = run_demo(tmp, domain_id())
+    proc = run_demo(tmp, domain_id(), *MODES[request.param])
     assert proc.returncode == 0, f"demo failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr[-4000:]}"
-    return json.loads(proc.stdout), proc.stderr
+    return json.loads(proc.stdout), proc.stderr, request.param
 
 
 def test_summary_has_every_key_with_units(demo_run):
-    summary, stderr = demo_run
+    summary, stderr, _ = demo_run
     for key in KEYS:
         assert key in summary, key
     assert summary["status"] == "done"
@@ -53,7 +56,7 @@ def test_summary_has_every_key_with_units(demo_run):
 
 
 def test_puncture_follows_the_rate_law_and_the_model(demo_run):
-    s, _ = demo_run
+    s, _, mode = demo_run
     assert s["contact_position_m"] == 0.0                  # the cell top of the demo's scenario
     assert 0.0 < s["puncture_deformation_m"] < 2 * 500e-6
     assert s["puncture_force_N"] > 0 and s["peak_pressure_Pa"] > 0
@@ -62,6 +65,12 @@ def test_puncture_follows_the_rate_law_and_the_model(demo_run):
     c1 = 1e6 * (ZEBRAFISH.k2 * v * v + ZEBRAFISH.k1 * v + ZEBRAFISH.k0) * (
         ZEBRAFISH.g0 + 1.0 / (ZEBRAFISH.g1 + ZEBRAFISH.g2 * a))
     assert s["c1_Pa"] == pytest.approx(c1, rel=1e-9)
+    if mode == "velocity":      # at (or, still in the ramp, below) the commanded 1 mm/s
+        assert 0 < v <= 1.0 + 1e-9 and a == 0.0
+    else:                       # the commanded constant acceleration; eps(a) < 1 lowers C1
+        assert a == pytest.approx(5.0) and v > 0
+        assert s["c1_Pa"] < 1e6 * (ZEBRAFISH.k2 * v * v + ZEBRAFISH.k1 * v + ZEBRAFISH.k0) * (
+            ZEBRAFISH.g0 + 1.0 / ZEBRAFISH.g1)
     # the model node and the sensor node describe the same cell: same C1, same force
     assert s["model_c1_Pa"] == pytest.approx(s["c1_Pa"], rel=1e-12)
     assert s["model_force_at_puncture_N"] == pytest.approx(s["puncture_force_N"], rel=1e-9)
