@@ -38,6 +38,8 @@ supervisor_node:
     puncture_drop_fraction: 0.5
     # smallest force peak above the baseline that a drop can count as a puncture from [N]; in [0, 1]
     puncture_min_peak_N: 5.0e-06
+    # the drop from the running peak must also exceed this many baseline noise deviations (a small early peak is not mistaken for a breakage by a noise dip); in [0, 1000]
+    puncture_drop_k_sigma: 6.0
     # consecutive samples below the drop threshold needed to declare a puncture; in [1, 10000]
     puncture_samples: 3
     # the retract (normal or after an abort) goes to this height above the expected cell top [m]; in [1e-06, 0.03]

@@ -11,15 +11,17 @@ from cell_injection.supervision.parameters import SupervisorParameters
 from cell_injection.supervision.simulate import simulate_injection
 from cell_injection.supervision.state_machine import Phase
 
-from supervision_fakes import fake_cell
+from cell_injection.mechanics import CellModel
+from cell_injection.sensing.cell_contact import SimulatedCell, default_critical_stress_Pa
 
 SENSOR = SensorParameters()
 DEFAULTS = SupervisorParameters()
 
 
 def make_cell():
-    """The simulated cell over a stand-in master curve (see supervision_fakes)."""
-    return fake_cell()
+    """The simulated zebrafish cell over the real default model (its master curve is cached)."""
+    return SimulatedCell(CellModel.preset("zebrafish"), cell_top_z_m=0.0,
+                         critical_stress_Pa=default_critical_stress_Pa())
 
 
 @pytest.fixture(scope="module")
@@ -134,15 +136,14 @@ def test_abort_on_force_timeout_retracts():
 
 
 def test_abort_on_force_above_the_safety_limit_before_puncture():
-    limit = 0.2e-3          # half the puncture force of this cell at 1 mm/s
-    r = simulate_injection(cell=make_cell(), velocity_mm_s=1.0, seed=1,
+    cell = make_cell()
+    limit = 0.5 * cell.model.force_N(200e-6, 1e-3)     # half the puncture force at 1 mm/s
+    r = simulate_injection(cell=cell, velocity_mm_s=1.0, seed=1,
                            supervisor={"max_force_N": limit})
     assert r.final_phase is Phase.ABORTED and "safety limit" in r.status.reason
-    # the membrane did not break while the needle went in: the stop came first.  (The simulated
-    # cell drives its rate law with |v|, so a fast retract of a deformed cell may "break" it on
-    # the way out; that is the cell model's unloading policy, not the supervisor's doing.)
-    k = r.true_puncture_index
-    assert k is None or r.velocity_m_s[k] > 0
+    # the membrane did not break: the stop came first (a withdrawn needle does not stiffen the
+    # simulated cell, so the retract cannot break it either)
+    assert r.true_puncture_index is None
     i = np.searchsorted(r.time_s, r.transition_time_s(Phase.ABORTED))
     assert r.force_N[i] > limit and np.all(r.force_N[:i] <= limit)
     # the true force overshoots the limit only by the filter lag and the braking distance

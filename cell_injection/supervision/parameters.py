@@ -111,6 +111,9 @@ SUPERVISOR_PARAMETERS: tuple = (
        0.01, 0.99),
     _P("puncture_min_peak_N", 5e-6, "N",
        "smallest force peak above the baseline that a drop can count as a puncture from", 0.0, 1.0),
+    _P("puncture_drop_k_sigma", 6.0, "1",
+       "the drop from the running peak must also exceed this many baseline noise deviations (a "
+       "small early peak is not mistaken for a breakage by a noise dip)", 0.0, 1000.0),
     _P("puncture_samples", 3, "1",
        "consecutive samples below the drop threshold needed to declare a puncture", 1, 10000),
     # --- retract --------------------------------------------------------------------------------

@@ -17,7 +17,7 @@ Sequence (stage frame: the needle pierces towards -z):
 - ``pierce``: constant velocity or constant acceleration (the paper's two modes) towards at most
   ``max_pierce_depth_m`` below the contact.
 - ``punctured``: the force above the baseline fell below ``puncture_drop_fraction`` of its running
-  peak for ``puncture_samples`` samples (the membrane broke, the force collapses).  The needle is
+  peak, by more than ``puncture_drop_k_sigma`` noise deviations, for ``puncture_samples`` samples (the membrane broke, the force collapses).  The needle is
   stopped and a retract is sent; ``retract`` once accepted, ``done`` once it completes.
 - ``aborted``: any safety condition (force timeout, force above ``max_force_N``, a move rejected or
   failed by the stage, no answer from the stage, pierce overrun, no contact within the search
@@ -439,8 +439,10 @@ class InjectionSupervisor:
         if rel > self._peak_rel:
             self._peak_rel, self._peak_z, self._drop_streak = rel, self._force_z, 0
             return []
+        sigma = self.noise_force_N if math.isfinite(self.noise_force_N) else 0.0
         if (self.phase is Phase.PIERCE and self._peak_rel >= self.p.puncture_min_peak_N
-                and rel < self.p.puncture_drop_fraction * self._peak_rel):
+                and rel < self.p.puncture_drop_fraction * self._peak_rel
+                and self._peak_rel - rel > self.p.puncture_drop_k_sigma * sigma):
             self._drop_streak += 1
         else:
             self._drop_streak = 0
