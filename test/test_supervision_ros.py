@@ -9,6 +9,8 @@ import time
 
 import pytest
 
+from cell_injection.sensing import SensorParameters
+
 rclpy = pytest.importorskip("rclpy")
 pytest.importorskip("cell_injection_msgs")
 
@@ -236,7 +238,17 @@ def test_full_injection_with_the_four_nodes(ros_context, spin, tmp_path):
     assert [tr.to_phase for tr in sv.sm.transitions] == [
         Phase.APPROACH, Phase.CONTACT, Phase.PIERCE, Phase.PUNCTURED, Phase.RETRACT, Phase.DONE]
     contact = sv.sm.contact_position_m
-    assert -60e-6 < contact < 0.0, sv.sm.transitions[1].reason   # the cell top is at z = 0
+    # the cell top is at z = 0; contact is seen where the (fake) model force first exceeds the
+    # threshold plus a few noise deviations, plus the 20 Hz filter's delay and message latency
+    # (20 ms at most here) travelled at the slow approach speed
+    need = sv.sm.contact_threshold_N + 4 * sv.sm.noise_force_N
+    v_slow = 0.5e-3
+    lo, hi = 0.0, 400e-6
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if FakeModel().force_N(mid, v_slow) < need else (lo, mid)
+    bound = hi + v_slow * (SensorParameters().lowpass_delay_s() + 0.02)
+    assert -bound < contact < 0.0, (bound, sv.sm.transitions[1].reason)
     depth = contact - sv.sm.puncture_position_m
     assert 100e-6 < depth < 300e-6                  # the stand-in cell breaks near 200 um at 1 mm/s
     assert wait_until(lambda: sv._writer is None, 10.0), "the log was not closed"
