@@ -65,6 +65,24 @@ def stats_ms(samples_s):
             "max_ms": float(a.max()), "mean_ms": float(a.mean())}
 
 
+def compute_stats(calls, reach_m):
+    """The model node's own work for a force-only request, in this process and without ROS."""
+    from cell_injection.nodes.model_parameters import build_model
+    from cell_injection.nodes.model_service import PredictionService, StateRequest
+
+    service = PredictionService(build_model({}))
+    service.warm_up()
+    rng = np.random.default_rng(7)
+    out = []
+    for _ in range(calls):
+        req = StateRequest(deformation_m=float(rng.uniform(0.01, 0.8) * reach_m),
+                           velocity_m_s=float(rng.uniform(0.0, 5e-3)))
+        t0 = time.perf_counter()
+        service.predict(req)
+        out.append(time.perf_counter() - t0)
+    return stats_ms(out)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--calls", type=int, default=1000)
@@ -88,6 +106,8 @@ def main(argv=None) -> int:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
 
+    from rcl_interfaces.srv import GetParameters
+
     from cell_injection_msgs.srv import PredictState
 
     proc, out = start_node(args.node_cmd, args.domain_id, args.param, log_dir)
@@ -95,14 +115,15 @@ def main(argv=None) -> int:
     rclpy.init(context=ctx, domain_id=args.domain_id)
     node = Node("latency_bench", context=ctx)
     cli = node.create_client(PredictState, "predict_state")
+    params_cli = node.create_client(GetParameters, "/model_node/get_parameters")
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     th = threading.Thread(target=ex.spin, daemon=True)
     th.start()
 
-    def call(**fields):
+    def call(client=cli, request_type=PredictState, **fields):
         t0 = time.perf_counter()
-        fut = cli.call_async(PredictState.Request(**fields))
+        fut = client.call_async(request_type.Request(**fields))
         done = threading.Event()
         fut.add_done_callback(lambda _f: done.set())
         if not done.wait(120.0):
@@ -124,12 +145,17 @@ def main(argv=None) -> int:
         if not probe.success:
             raise RuntimeError(f"model node refuses a force-only request: {probe.message}")
         # reach of the model: the master curve answers at growing depths until it refuses
-        reach = 1e-6
-        while True:
-            _, r = call(deformation_m=reach * 1.25)
-            if not r.success:
-                break
-            reach *= 1.25
+        reach, beyond = 1e-6, None
+        while beyond is None:
+            _, r = call(deformation_m=reach * 2.0)
+            if r.success:
+                reach *= 2.0
+            else:
+                beyond = reach * 2.0
+        for _ in range(12):                                   # bisect to 0.02 %
+            mid = 0.5 * (reach + beyond)
+            _, r = call(deformation_m=mid)
+            reach, beyond = (mid, beyond) if r.success else (reach, mid)
         for _ in range(20):                                   # warm-up
             call(deformation_m=0.5 * reach)
 
@@ -139,6 +165,11 @@ def main(argv=None) -> int:
                          velocity_m_s=float(rng.uniform(0.0, 5e-3)))
             assert r.success and r.from_cache, r.message
             force_t.append(dt)
+
+        # the floor: a trivial rclpy service of the same node process (its parameter service)
+        assert params_cli.wait_for_service(timeout_sec=10.0)
+        floor_t = [call(params_cli, GetParameters, names=["tip_radius_um"])[0]
+                   for _ in range(args.calls)]
 
         depths = np.linspace(0.2, 0.7, args.shape_depths) * reach
         shape_t, cold_t, failures = [], [], 0
@@ -164,6 +195,8 @@ def main(argv=None) -> int:
                         "platform": platform.platform()},
             "node_cmd": args.node_cmd, "model_params": args.param, "startup_s": startup_s, "reach_m": reach,
             "force_only": stats_ms(force_t),
+            "floor_get_parameters": stats_ms(floor_t),
+            "force_only_compute": compute_stats(args.calls, reach),
             "full_shape": {**stats_ms(shape_t), "samples_per_array": n_samples,
                            "distinct_depths": len(seen), "failed_calls": failures},
             "full_shape_warm": stats_ms(warm) if warm else None,
@@ -178,7 +211,9 @@ def main(argv=None) -> int:
         out.close()
     result["node_exit_code"] = code
 
-    rows = [("force-only (master curve)", result["force_only"], TARGET_P99_MS["force_only"]),
+    rows = [("floor: get_parameters", result["floor_get_parameters"], None),
+            ("force-only compute, no ROS", result["force_only_compute"], None),
+            ("force-only (master curve)", result["force_only"], TARGET_P99_MS["force_only"]),
             ("full-shape, all calls", result["full_shape"], TARGET_P99_MS["full_shape"])]
     if result["full_shape_warm"]:
         rows.append(("full-shape, LRU hits", result["full_shape_warm"], TARGET_P99_MS["full_shape"]))

@@ -116,7 +116,26 @@ class PredictionService:
 
     def warm_up(self):
         """Build the master curve now, not on the first request."""
-        self.model.force_N(0.5 * self.model.max_deformation_m, 0.0, 0.0)
+        self._reach_m = float(self.model.max_deformation_m)
+        self._error_bound = float(self.model.master_curve.error_bound)
+        self.model.force_N(0.5 * self._reach_m, 0.0, 0.0)
+
+    # the model of a service never changes (a parameter change builds a new service), so its
+    # reach and the curve's error bound are read once
+    _reach_m = None
+    _error_bound = None
+
+    @property
+    def reach_m(self) -> float:
+        if self._reach_m is None:
+            self._reach_m = float(self.model.max_deformation_m)
+        return self._reach_m
+
+    @property
+    def error_bound(self) -> float:
+        if self._error_bound is None:
+            self._error_bound = float(self.model.master_curve.error_bound)
+        return self._error_bound
 
     # --- steps ------------------------------------------------------------------------------
     def _answer(self, req: StateRequest, out: dict):
@@ -129,7 +148,7 @@ class PredictionService:
         samples = self._samples(req)
         if mode == BY_DEFORMATION:
             d = non_negative("deformation_m", req.deformation_m, "m")
-            reach = float(self.model.max_deformation_m)
+            reach = self.reach_m
             if d > reach:
                 raise ParameterError("deformation_m", d, "m",
                                      f"beyond the model's reach (max_deformation_m = {reach:.6g} m)")
@@ -179,7 +198,7 @@ class PredictionService:
         force = float(model.force_N(d, v, a))
         pressure = float(model.pressure_Pa(d, v, a))
         max_stress = float(model.max_stress_Pa(d, v, a))
-        bound = float(model.master_curve.error_bound)
+        bound = self.error_bound
         self.curve_answers += 1
         out.update(success=True, message="master curve", formulation=str(model.formulation),
                    from_cache=True, force_n=force, deformation_m=float(d), pressure_pa=pressure,
