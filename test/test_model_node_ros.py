@@ -101,6 +101,12 @@ def test_inconsistent_geometry_is_rejected(model_node):
     assert not res[0].successful and "rate_law" in res[0].reason
 
 
+def test_parameters_outside_the_table_are_left_to_rclpy(model_node, call):
+    res = model_node.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, False)])
+    assert res[0].successful
+    assert call(deformation_m=50e-6).success
+
+
 def test_remote_parameter_change_is_validated_and_applied(ros_context, spin, model_node, call):
     client = spin(Node("param_caller", context=ros_context)).create_client(
         SetParameters, "/model_node/set_parameters")

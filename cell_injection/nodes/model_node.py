@@ -71,8 +71,11 @@ class ModelNode(Node):
         return ", ".join(f"{k}={values[k]}" for k in params.MODEL_KEYS)
 
     def _validate_parameters(self, changed) -> SetParametersResult:
+        mine = [p for p in changed if p.name in params.SPECS]     # e.g. use_sim_time is rclpy's
+        if not mine:
+            return SetParametersResult(successful=True)
         values = dict(self._values)
-        values.update({p.name: p.value for p in changed})
+        values.update({p.name: p.value for p in mine})
         try:
             service = self._make_service(values)
         except ParameterError as exc:
@@ -84,6 +87,8 @@ class ModelNode(Node):
         return SetParametersResult(successful=True)
 
     def _commit_parameters(self, changed):
+        if not any(p.name in params.SPECS for p in changed):
+            return
         values = self._current_values()
         pending, self._pending = self._pending, None
         if pending is None or pending[0] != values:

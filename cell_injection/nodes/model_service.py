@@ -177,6 +177,10 @@ class PredictionService:
         out["error_bound"] = 0.0
         out["success"] = True
         out["message"] = "cached solve, rescaled to C1" if cached else "solved"
+        got = 0 if state.fields is None else len(state.fields.psi_rad)
+        if req.wants_fields and got != samples:
+            # say so rather than interpolate: the arrays are the solver's own nodes
+            out["message"] += f" ({got} samples: the {state.formulation} solver's own mesh)"
 
     def _samples(self, req) -> int:
         n = int(req.samples)
