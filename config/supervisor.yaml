@@ -12,6 +12,8 @@ supervisor_node:
     approach_velocity_m_s: 0.002
     # acceleration of the fast approach and of the retract [m/s^2]; in [1e-06, 10]
     approach_acceleration_m_s2: 0.02
+    # velocity mode: the slow approach already runs at the pierce velocity, so the cell deforms at the commanded rate from the first touch (the force clears the noise only well after it, at about F ~ d^2.5); false: slow_approach_velocity_m_s until contact, then the pierce
+    approach_at_pierce_velocity: true
     # speed of the slow approach towards the cell (sets how much the cell deforms before contact is detected) [m/s]; in [1e-07, 0.05]
     slow_approach_velocity_m_s: 0.0001
     # force samples needed during the approach before the baseline and noise are trusted; in [2, 100000]

@@ -65,10 +65,9 @@ def test_contact_is_detected_just_below_the_true_contact(run_1mm_s):
     true_z = 0.0                       # cell top
     assert r.time_s[i] < r.transition_time_s(Phase.CONTACT)
     z = r.status.contact_position_m
-    bound = contact_bound_m(r, make_cell().model, DEFAULTS.slow_approach_velocity_m_s)
+    # the slow approach runs at the pierce velocity (approach_at_pierce_velocity)
+    bound = contact_bound_m(r, make_cell().model, DEFAULTS.pierce_velocity_m_s)
     assert true_z - bound <= z < true_z
-    # and small against the puncture deformation
-    assert true_z - z < 0.2 * r.true_puncture_deformation_m
 
 
 def test_puncture_is_detected_after_the_true_breakage(run_1mm_s):
@@ -83,7 +82,13 @@ def test_puncture_is_detected_after_the_true_breakage(run_1mm_s):
     lag_m = 1e-3 * (SENSOR.lowpass_delay_s() + 0.01)
     contact_err = -r.status.contact_position_m
     assert d_true - contact_err - 2e-6 <= d_seen <= d_true + lag_m
-    assert r.status.puncture_force_N == pytest.approx(r.true_puncture_force_N, rel=0.15)
+    # the filtered peak trails the true force at breakage by the force gained over the filter
+    # delay, give or take a few noise deviations
+    model = make_cell().model
+    trail = model.force_N(d_true, 1e-3) - model.force_N(d_true - 1e-3 * SENSOR.lowpass_delay_s(), 1e-3)
+    sigma = r.status.noise_force_N
+    assert r.true_puncture_force_N - trail - 4 * sigma <= r.status.puncture_force_N \
+        <= r.true_puncture_force_N + 4 * sigma
 
 
 def test_pierce_runs_at_the_commanded_velocity(run_1mm_s):

@@ -123,7 +123,7 @@ def assert_safe_abort(rig, cmds, *words):
 def test_defaults_are_inside_their_own_bounds():
     for p in SUPERVISOR_PARAMETERS:
         assert p.validate(p.default) == p.default
-        assert p.description and (p.unit or p.choices or isinstance(p.default, str))
+        assert p.description and (p.unit or p.choices or isinstance(p.default, (str, bool)))
     assert len({p.name for p in SUPERVISOR_PARAMETERS}) == len(SUPERVISOR_PARAMETERS)
 
 
@@ -172,9 +172,17 @@ def test_standoff_reached_starts_the_slow_approach_below_the_expected_top():
     slow = rig.to_slow_approach()
     assert rig.sm.phase is Phase.APPROACH
     assert slow.profile is MoveProfile.CONSTANT_VELOCITY
-    assert slow.velocity_m_s == rig.sm.p.slow_approach_velocity_m_s
+    # velocity mode: the slow approach already runs at the pierce velocity (the default)
+    assert rig.sm.p.approach_at_pierce_velocity and rig.sm.p.pierce_mode == "velocity"
+    assert slow.velocity_m_s == rig.sm.p.pierce_velocity_m_s
     assert slow.velocity_m_s < rig.sm.p.approach_velocity_m_s
     assert slow.target_m[2] == pytest.approx(TOP - rig.sm.p.search_depth_m)
+
+
+def test_slow_approach_at_its_own_speed_when_asked():
+    rig = Rig(approach_at_pierce_velocity=False)
+    slow = rig.to_slow_approach()
+    assert slow.velocity_m_s == rig.sm.p.slow_approach_velocity_m_s != rig.sm.p.pierce_velocity_m_s
 
 
 def test_needle_already_below_the_standoff_skips_the_fast_approach():

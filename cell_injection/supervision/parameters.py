@@ -77,6 +77,10 @@ SUPERVISOR_PARAMETERS: tuple = (
     _P("approach_velocity_m_s", 2e-3, "m/s", "cruise speed of the fast approach", 1e-6, 0.05),
     _P("approach_acceleration_m_s2", 20e-3, "m/s^2",
        "acceleration of the fast approach and of the retract", 1e-6, 10.0),
+    _P("approach_at_pierce_velocity", True, "",
+       "velocity mode: the slow approach already runs at the pierce velocity, so the cell deforms "
+       "at the commanded rate from the first touch (the force clears the noise only well after "
+       "it, at about F ~ d^2.5); false: slow_approach_velocity_m_s until contact, then the pierce"),
     _P("slow_approach_velocity_m_s", 0.1e-3, "m/s",
        "speed of the slow approach towards the cell (sets how much the cell deforms before contact "
        "is detected)", 1e-7, 0.05),
@@ -167,7 +171,7 @@ def defaults_yaml(node_name: str = "supervisor_node") -> str:
     for p in SUPERVISOR_PARAMETERS + NODE_PARAMETERS:
         unit = f" [{p.unit}]" if p.unit and p.unit != "1" else ""
         if p.choices:
-            extra = "; one of " + ", ".join(p.choices)
+            extra = "; one of " + ", ".join(map(str, p.choices))
         elif isinstance(p.default, (bool, str)):
             extra = ""
         else:

@@ -362,6 +362,9 @@ class InjectionSupervisor:
 
     def _slow_approach(self, t) -> MoveCommand:
         bottom = self.p.expected_cell_top_z_m - self.p.search_depth_m
+        if self.p.approach_at_pierce_velocity and self.p.pierce_mode == "velocity":
+            return self._move(t, "approach_slow", MoveProfile.CONSTANT_VELOCITY, bottom,
+                              self.p.pierce_velocity_m_s, self.p.pierce_ramp_acceleration_m_s2)
         return self._move(t, "approach_slow", MoveProfile.CONSTANT_VELOCITY, bottom,
                           self.p.slow_approach_velocity_m_s, self.p.approach_acceleration_m_s2)
 
