@@ -107,3 +107,20 @@ def test_bad_option_is_refused_before_anything_starts(tmp_path):
     assert proc.returncode == 2
     assert "velocity_mm_s" in proc.stderr and "mm/s" in proc.stderr
     assert not any(tmp_path.iterdir())                # no log, no node started
+
+
+def test_timeout_stops_every_node_and_reports_it(tmp_path):
+    from rosutil import domain_id
+
+    env = dict(os.environ, ROS_LOG_DIR=str(tmp_path / "roslog"))
+    cmd = [sys.executable, "-m", "cell_injection.cli", "demo", "--json", "--log-dir",
+           str(tmp_path / "logs"), "--domain-id", str(domain_id()), "--timeout-s", "0.5"]
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1
+    summary = json.loads(proc.stdout)
+    assert summary["status"] == "timeout" and "0.5 s" in summary["reason"]
+    assert summary["puncture_force_N"] is None and summary["peak_pressure_Pa"] is None
+    exit_line = [line for line in proc.stderr.splitlines() if "exit codes:" in line]
+    assert exit_line, proc.stderr[-3000:]
+    for name in ("model_node", "stage_node", "sensor_node", "supervisor_node"):
+        assert name in exit_line[-1]                  # each one was stopped and reaped
