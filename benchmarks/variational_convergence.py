@@ -1,12 +1,12 @@
 """Convergence of the energy solver in the number of elements: force error against a
-Richardson-extrapolated fine solution, observed order, and time per state.
+Richardson-extrapolated fine solution, observed order, and time per state (from nothing, and
+inside a continuation).
 
     PYTHONPATH=. python3 benchmarks/variational_convergence.py [--quick]
 
 Writes benchmarks/results/variational_convergence.json and .md.  The simulation-like cell:
 tip_ratio = 0.08, Mooney-Rivlin alpha = 0.2.  Both energy formulations are measured: the plain
-membrane ("energy") and the tension-field membrane ("tension-field").  Times: a cold solve (no
-previous state) and a warm-started continuation step (from delta - 0.01), median of repeats.
+membrane ("energy") and the tension-field membrane ("tension-field").
 """
 
 from __future__ import annotations
@@ -20,21 +20,20 @@ import time
 import numpy as np
 
 from cell_injection.mechanics.constitutive import MooneyRivlin
+from cell_injection.mechanics import variational
 from cell_injection.mechanics.variational import solve_energy
 
 TIP = 0.08
 LAW = MooneyRivlin(0.2)
 CASES = {"energy": (0.1, 0.2, 0.3, 0.5), "tension-field": (0.1, 0.2, 0.3)}
+STEPS = 20
 
 
-def _timed(fn, repeats):
-    best = []
-    out = None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        best.append(time.perf_counter() - t0)
-    return out, float(np.median(best))
+def _timed(fn):
+    """(result, wall seconds, CPU seconds of this process): the machine may be shared."""
+    w0, c0 = time.perf_counter(), time.process_time()
+    out = fn()
+    return out, time.perf_counter() - w0, time.process_time() - c0
 
 
 def _reference(ns, forces):
@@ -49,7 +48,7 @@ def _reference(ns, forces):
     return ref, p, abs(ref - f3)
 
 
-def run(ns, repeats):
+def run(ns):
     rows = []
     summary = {}
     for formulation, deltas in CASES.items():
@@ -59,23 +58,29 @@ def run(ns, repeats):
             for n in ns:
                 if sum(not e["converged"] for e in entries) >= 2:
                     break            # no state on two meshes: the formulation has none here
-                sol, t_cold = _timed(lambda: solve_energy(TIP, LAW, delta, n_elements=n,
-                                                          tension_field=tf, fields=False), 1)
+                sol, t_cold, c_cold = _timed(lambda: solve_energy(
+                    TIP, LAW, delta, n_elements=n, tension_field=tf, fields=False))
                 if not sol.converged:
                     entries.append(dict(n_elements=n, converged=False, status=sol.status.value,
-                                        message=sol.message, cold_time_s=t_cold))
+                                        message=sol.message, cold_time_s=t_cold,
+                                        cold_cpu_s=c_cold))
                     continue
-                prev = solve_energy(TIP, LAW, delta - 0.01, n_elements=n, tension_field=tf,
-                                    initial=sol, fields=False)
-                warm, t_warm = _timed(lambda: solve_energy(TIP, LAW, delta, n_elements=n,
-                                                           tension_field=tf, initial=prev,
-                                                           fields=False), repeats)
+                # cost of a state inside a continuation: STEPS steps of 0.005 upwards from the
+                # converged state (the solver's own continuation, linear predictor)
+                problem = variational._problem(TIP, LAW, n, tf, variational.DEFAULT_TOL, 1e-6, 60)
+                start = variational._warm_state(problem, sol)
+                grid = list(delta + 0.005 * np.arange(1, STEPS + 1))
+                outs, t_curve, c_curve = _timed(
+                    lambda: [o for _, o in variational._march(problem, start, grid)])
+                ok = sum(o.converged for o in outs)
                 entries.append(dict(n_elements=n, converged=True, force=sol.force,
                                     pressure=sol.pressure, energy=sol.energy, psi_b=sol.psi_b,
                                     tension_m_at_b=sol.diagnostics["tension_m_at_b"],
                                     kink_angle_b_rad=sol.diagnostics["kink_angle_b_rad"],
-                                    cold_time_s=t_cold, warm_time_s=t_warm,
-                                    warm_iterations=warm.iterations))
+                                    cold_time_s=t_cold, cold_cpu_s=c_cold,
+                                    step_time_s=t_curve / len(outs), step_cpu_s=c_curve / len(outs),
+                                    step_iterations=float(np.mean([o.iterations for o in outs])),
+                                    steps_converged=ok))
             good = [e for e in entries if e["converged"]]
             key = f"{formulation}@{delta:g}"
             if len(good) < 3:
@@ -101,18 +106,24 @@ def _markdown(rows, summary, meta):
     out = ["# Energy solver: force convergence in the number of elements", "",
            f"Cell: tip_ratio = {TIP}, {LAW!r}.  {meta['machine']}; load average at start "
            f"{meta['load_average']}.  Error against a Richardson extrapolation of the three finest "
-           "meshes with their observed order.  Warm = one continuation step from delta - 0.01.", "",
-           "| formulation | delta | n_elements | F / (C1 h r0) | rel. error | cold [s] | warm [ms] | Newton it. |",
+           "meshes with their observed order.  Cold: one state from nothing.  Step: one state inside "
+           "a continuation (steps of 0.005 in delta), wall and CPU time of this process (the "
+           "machine is shared; CPU time is the cost).", "",
+           "| formulation | delta | n_elements | F / (C1 h r0) | rel. error | cold wall / CPU [s] "
+           "| step wall / CPU [ms] | Newton it. per step |",
            "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if not r["converged"]:
             out.append(f"| {r['formulation']} | {r['deformation']:g} | {r['n_elements']} | "
-                       f"no solution ({r['status']}) | | {r['cold_time_s']:.2f} | | |")
+                       f"no state ({r['status']}) | | {r['cold_time_s']:.2f} / "
+                       f"{r['cold_cpu_s']:.2f} | | |")
             continue
         err = r.get("force_rel_error")
+        err = "" if err is None else f"{err:.2e}"
         out.append(f"| {r['formulation']} | {r['deformation']:g} | {r['n_elements']} | "
-                   f"{r['force']:.8f} | {err:.2e} | {r['cold_time_s']:.2f} | "
-                   f"{1e3 * r['warm_time_s']:.1f} | {r['warm_iterations']} |")
+                   f"{r['force']:.8f} | {err} | {r['cold_time_s']:.2f} / {r['cold_cpu_s']:.2f} | "
+                   f"{1e3 * r['step_time_s']:.1f} / {1e3 * r['step_cpu_s']:.1f} | "
+                   f"{r['step_iterations']:.1f} |")
     out += ["", "| case | reference F | observed order | n for 0.1 % |", "|---|---|---|---|"]
     for key, s in summary.items():
         if s.get("reference_force") is None:
@@ -126,13 +137,22 @@ def _markdown(rows, summary, meta):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer meshes and repeats")
+    ap.add_argument("--markdown-only", action="store_true",
+                    help="rewrite the .md from an existing .json")
     args = ap.parse_args()
+    res = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
+    if args.markdown_only:
+        with open(os.path.join(res, "variational_convergence.json")) as fh:
+            data = json.load(fh)
+        md = _markdown(data["rows"], data["summary"], data["meta"])
+        with open(os.path.join(res, "variational_convergence.md"), "w") as fh:
+            fh.write(md)
+        print(md)
+        return
     ns = [50, 100, 200, 400] if args.quick else [50, 100, 200, 400, 800, 1600]
     meta = dict(machine=f"{platform.machine()} {platform.python_version()}",
                 load_average=" ".join(f"{x:.1f}" for x in os.getloadavg()), meshes=ns)
-    rows, summary = run(ns, repeats=3 if args.quick else 5)
-    here = os.path.dirname(os.path.abspath(__file__))
-    res = os.path.join(here, "results")
+    rows, summary = run(ns)
     os.makedirs(res, exist_ok=True)
     with open(os.path.join(res, "variational_convergence.json"), "w") as fh:
         json.dump(dict(meta=meta, rows=rows, summary=summary), fh, indent=1)
