@@ -414,14 +414,16 @@ def envelope_check(solution, law, *, step=1e-4):
 
 def solve_energy_at_psi_b(tip_ratio, law, psi_b, *, n_elements=DEFAULT_ELEMENTS,
                           tension_field=False, tol=DEFAULT_TOL, psi_tol=1e-9, fields=True,
-                          max_deformation=1.2):
+                          max_deformation=1.2, slack_stiffness=1e-6, max_iter=60,
+                          volume_target="reference"):
     """Energy minimum whose substrate contact edge is at the material angle ``psi_b`` (the
     paper's way of prescribing a state): continuation in delta on a grid to bracket it, then
     secant steps on delta, each a warm-started solve."""
     target = in_range("psi_b", psi_b, 0.0, np.pi / 2, "rad", lo_open=True, hi_open=True)
     top = in_range("max_deformation", max_deformation, 0.0, 2.0, "r0", lo_open=True, hi_open=True)
     t0 = time.perf_counter()
-    problem = _problem(tip_ratio, law, n_elements, tension_field, tol, 1e-6, 60)
+    problem = _problem(tip_ratio, law, n_elements, tension_field, tol, slack_stiffness, max_iter,
+                       volume_target=volume_target)
     grid = list(np.arange(0.025, top + 1e-12, 0.025))
     outcomes = _curve(problem, grid)
     states = [(t, outcomes[t]) for t in grid if outcomes[t] is not None and outcomes[t].converged]
@@ -437,7 +439,8 @@ def solve_energy_at_psi_b(tip_ratio, law, psi_b, *, n_elements=DEFAULT_ELEMENTS,
         return failure(problem.formulation, SolveStatus.OUT_OF_REACH,
                        f"psi_B = {target:g} rad outside the reached range [{lo:.4g}, {hi:.4g}] rad "
                        f"(delta up to {top:g})", problem.tip_ratio, law, psi_b=target)
-    kw = dict(n_elements=n_elements, tension_field=tension_field, tol=tol)
+    kw = dict(n_elements=n_elements, tension_field=tension_field, tol=tol,
+              slack_stiffness=slack_stiffness, max_iter=max_iter, volume_target=volume_target)
     a = _finish(problem, states[bracket][0], states[bracket][1], t0, False)
     b = _finish(problem, states[bracket + 1][0], states[bracket + 1][1], t0, False)
     for _ in range(40):
