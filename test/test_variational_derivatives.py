@@ -13,7 +13,8 @@ def _kkt_vector(mesh, law, z, eta_n, tf):
     ny, ns = mesh.ny, mesh.ns
     y, s, p = z[:ny], z[ny:ny + ns], z[-1]
     a = assemble(mesh, law, y, s, p, eta_n, tension_field=tf)
-    return np.r_[a.grad_u_y - p * a.grad_v_y, a.grad_u_s + p * a.grad_vt_s, a.v_target - a.volume], a
+    r = np.r_[a.grad_u_y - p * a.grad_v_y, a.grad_u_s + p * a.grad_vt_s, a.v_target - a.volume]
+    return r, a
 
 
 def _dense_kkt(mesh, a, p):

@@ -314,7 +314,8 @@ def _finish(problem, deformation, out, t0, fields):
             status = SolveStatus.SINGULAR
         elif out is not None and np.isfinite(out.stopped_at):
             status = SolveStatus.OUT_OF_REACH
-        return failure(problem.formulation, status, f"energy solver at delta = {deformation:g}: {why}",
+        return failure(problem.formulation, status,
+                       f"energy solver at delta = {deformation:g}: {why}",
                        problem.tip_ratio, problem.law, deformation=deformation,
                        residual=(out.residual if out is not None else float("nan")),
                        solve_time_s=elapsed)
@@ -379,7 +380,8 @@ def energy_curve(tip_ratio, law, deformations, *, n_elements=DEFAULT_ELEMENTS, t
                                 f"continuation stopped before delta = {t:g}", problem.tip_ratio,
                                 law, deformation=t))
         else:
-            sols.append(_finish(problem, t, out, time.perf_counter(), fields).with_timing(per_state))
+            sol = _finish(problem, t, out, time.perf_counter(), fields)
+            sols.append(sol.with_timing(per_state))
     _attach_envelope(sols)
     by_value = dict(zip(uniq, sols))
     return [by_value[float(v)] for v in d]

@@ -132,8 +132,9 @@ def newton(mesh, law, y, s, pressure, eta_needle, *, admissible, tension_field=F
                                  "converged to round-off")
         if it >= STALL_WINDOW and phi > STALL_FACTOR * history[it - STALL_WINDOW]:
             # the damped iteration has stopped making progress (no nearby stationary state)
-            return NewtonOutcome(y, s, pressure, asm, it, max(f_res, v_res), False, False,
-                                 f"Newton stalled at iteration {it} (residual {max(f_res, v_res):.3e})")
+            res = max(f_res, v_res)
+            return NewtonOutcome(y, s, pressure, asm, it, res, False, False,
+                                 f"Newton stalled at iteration {it} (residual {res:.3e})")
         try:
             dy, ds, dp, _ = newton_step(mesh, asm, pressure)
         except (LinAlgError, ValueError) as exc:

@@ -30,6 +30,15 @@ def _vertex(x, f, i):
     return float(xv), float(a * xv**2 + b * xv + c)
 
 
+def _disc_pressure_ratio(f_eta, disc_area, ib, pressure):
+    """Smallest substrate contact pressure of the interior disc nodes, over P (1 in the
+    continuum: a flat disc transmits the pressure; it must be > 0 by KKT)."""
+    if ib <= 1 or pressure == 0.0:
+        return float("nan")
+    share = 0.5 * (disc_area[:-1] + disc_area[1:])
+    return float(np.min(f_eta[1: ib] / share) / pressure)
+
+
 def contact_reactions(mesh, asm, pressure):
     """Generalised forces the obstacles exert on the nodes: dL/dx at the constrained nodes."""
     g = asm.grad_u_nodes - pressure * asm.grad_v_nodes
@@ -66,7 +75,8 @@ def tension_field_regions(law, fields, state):
         idx = np.flatnonzero(bad)
         splits = np.flatnonzero(np.diff(idx) > 1)
         for i0, i1 in zip(np.r_[idx[0], idx[splits + 1]], np.r_[idx[splits], idx[-1]]):
-            out.append(WrinkleRegion(direction, float(fields.psi_rad[i0]), float(fields.psi_rad[i1]),
+            out.append(WrinkleRegion(direction, float(fields.psi_rad[i0]),
+                                     float(fields.psi_rad[i1]),
                                      float(fields.rho[i0]), float(fields.rho[i1]),
                                      float(np.min(s[i0:i1 + 1]))))
     return tuple(out)
@@ -131,7 +141,10 @@ def build_solution(problem, outcome, deformation, *, formulation, fields=True):
     psi_c, rho_c = _vertex(psi, rho, i_c)
     seg = np.arange(ib, ie + 1)
     j = int(np.argmax(eta[seg]))
-    psi_d, eta_d = _vertex(psi[seg], eta[seg], j) if 0 < j < len(seg) - 1 else (float(psi[ie]), eta_n)
+    if 0 < j < len(seg) - 1:
+        psi_d, eta_d = _vertex(psi[seg], eta[seg], j)
+    else:                            # no crest: the free membrane is highest at the edge E
+        psi_d, eta_d = float(psi[ie]), eta_n
 
     # the edges: kink angles from the first free element at B and the last one at E
     ang_b = float(np.arctan2(eta[ib + 1] - eta[ib], rho[ib + 1] - rho[ib]))
@@ -139,7 +152,9 @@ def build_solution(problem, outcome, deformation, *, formulation, fields=True):
     ang_e = float(np.arctan2(eta[ie - 1] - eta[ie], rho[ie - 1] - rho[ie]))
     tm_el, tc_el = fl.tension_m, fl.tension_c
     rho_b = float(rho[ib])
-    outside = (mesh.region == "BE") & (fl.rho < rho0 + 0.5 * (rho_c - rho0)) & (fl.eta > 0.5 * eta_n)
+    # the free membrane between the needle edge and half-way to the equator, upper half
+    outside = ((mesh.region == "BE") & (fl.rho < rho0 + 0.5 * (rho_c - rho0))
+               & (fl.eta > 0.5 * eta_n))
     hoop_out = float(np.min(fl.stress_c[outside])) if outside.any() else float("nan")
     disc_area = np.pi * np.diff(rho[: ib + 1] ** 2)
     diag = {
@@ -164,8 +179,7 @@ def build_solution(problem, outcome, deformation, *, formulation, fields=True):
         "hoop_stress_min_outside_edge": hoop_out,
         "min_substrate_reaction": float(np.min(sub)),
         "min_needle_face_reaction": float(np.min(face)),
-        "disc_pressure_ratio_min": float(np.min(f_eta[1: ib] / (0.5 * (disc_area[:-1] + disc_area[1:])))
-                                         / pressure) if ib > 1 and pressure != 0 else float("nan"),
+        "disc_pressure_ratio_min": _disc_pressure_ratio(f_eta, disc_area, ib, pressure),
         "volume_target": asm.v_target,
         "volume_target_vs_sphere": asm.v_target / (4.0 * np.pi / 3.0 * problem.volume_ratio) - 1.0,
         "newton_iterations": outcome.iterations,
