@@ -27,7 +27,7 @@ from ..validation import in_range, positive
 from .constitutive import MembraneLaw
 from .state import Formulation, SolveStatus, failure
 from .variational_mesh import assemble, contact_mesh, free_sphere_mesh, transfer
-from .variational_newton import newton
+from .variational_newton import kkt_residual, newton, newton_step
 from .variational_results import build_solution
 
 DEFAULT_ELEMENTS = 200
@@ -294,6 +294,26 @@ def _curve(problem, targets):
     return results
 
 
+def _tangent_guess(problem, start, deformation):
+    """Euler predictor from one converged state: z + (delta - delta0) dz/d(delta), the tangent
+    from the KKT matrix at the state, K dz/d(delta) = -dr/d(delta) (the needle height enters r
+    linearly through the needle nodes; differenced)."""
+    kw = _kw(problem)
+    mesh, law = problem.mesh, problem.law
+    eta0 = 2.0 - start.deformation
+    a0 = assemble(mesh, law, start.y, start.s, start.pressure, eta0, **kw)
+    eps = 1e-6
+    a1 = assemble(mesh, law, start.y, start.s, start.pressure, eta0 - eps, hessian=False, **kw)
+    r0, r1 = kkt_residual(a0, start.pressure), kkt_residual(a1, start.pressure)
+    rhs = tuple((b - a) / eps for a, b in zip(r0, r1))
+    try:
+        dy, ds, dp, _ = newton_step(mesh, a0, start.pressure, rhs=rhs)
+    except Exception:                         # a singular matrix: fall back to the state itself
+        return replace(start, deformation=deformation)
+    h = deformation - start.deformation
+    return _State(start.y + h * dy, start.s + h * ds, start.pressure + h * dp, deformation)
+
+
 def _warm_state(problem, initial):
     """A starting state from a previous solution (its diagnostics['warm_start'])."""
     if initial is None:
@@ -346,7 +366,9 @@ def solve_energy(tip_ratio, law, deformation, *, n_elements=DEFAULT_ELEMENTS, te
     start = _warm_state(problem, initial)
     out = None
     if start is not None:
-        out = _solve_state(problem, replace(start, deformation=delta), delta)
+        out = _solve_state(problem, _tangent_guess(problem, start, delta), delta)
+        if not out.converged:
+            out = _solve_state(problem, replace(start, deformation=delta), delta)
         if not out.converged:
             for _, out in _march(problem, start, [delta]):
                 pass

@@ -67,10 +67,11 @@ def positive_definite_band(mesh, band):
         return False
 
 
-def newton_step(mesh, asm, pressure, tau=0.0):
-    """Solve the bordered KKT system for (dy, ds, dP), with ``tau`` added to the Hessian's
-    diagonal (inertia correction) when it is positive."""
-    r_y, r_s, r_v = kkt_residual(asm, pressure)
+def newton_step(mesh, asm, pressure, tau=0.0, rhs=None):
+    """Solve the bordered KKT system K (dy, ds, dP) = -r for the residual r of ``asm`` (or the
+    given ``rhs`` = (r_y, r_s, r_v)), with ``tau`` added to the Hessian's diagonal when it is
+    positive.  Also returns whether K has the inertia of a minimum."""
+    r_y, r_s, r_v = kkt_residual(asm, pressure) if rhs is None else rhs
     ns = mesh.ns
     band = _band_add_diagonal(mesh, asm.band, tau) if tau > 0.0 else asm.band
     border = np.column_stack([asm.h_ys, -asm.grad_v_y])            # (ny, ns + 1)
