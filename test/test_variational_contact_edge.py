@@ -32,7 +32,9 @@ def test_large_deformation_leaves_b_tangentially_with_tension():
     assert np.all(np.abs(ratio[1:] - 1) < 0.6 * np.abs(ratio[:-1] - 1))
 
 
-def test_small_deformation_has_a_kink_at_b_with_vanishing_meridional_tension():
+def test_at_the_lower_limit_b_becomes_a_kink_with_vanishing_meridional_tension():
+    # delta = 0.3 is at the lower limit of the plain formulation for this cell (about 0.31 on
+    # fine meshes; n <= 400 still holds a state): T_m(B) -> 0 and the departure is a kink
     sols = [solve_energy(TIP, MR, 0.3, n_elements=n) for n in (100, 200, 400)]
     tm_b = np.array([s.diagnostics["tension_m_at_b"] for s in sols])
     tc_b = sols[-1].diagnostics["tension_c_at_b"]
