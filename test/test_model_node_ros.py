@@ -10,6 +10,7 @@ model_node with the real zebrafish model over DDS.
 from __future__ import annotations
 
 import math
+import threading
 import os
 
 import pytest
@@ -151,3 +152,27 @@ def test_cross_process_real_node_and_sigint_stop(node_process, ros_context, spin
     assert shape.c1_pa == slow.c1_pa and shape.error_bound == 0.0
     assert proc.running()
     assert proc.stop() == 0                         # SIGINT: a clean shutdown, exit code 0
+
+
+def test_old_model_keeps_serving_while_a_new_one_is_built(ros_context, spin, call):
+    gate = threading.Event()
+
+    def slow_factory(values):
+        if values["rate_law"] == "constant":
+            assert gate.wait(10.0), "test never released the build"
+        return fake_model_factory(values)
+
+    spin(ModelNode(model_factory=slow_factory, context=ros_context))
+    client = spin(Node("param_caller", context=ros_context)).create_client(
+        SetParameters, "/model_node/set_parameters")
+    assert client.wait_for_service(timeout_sec=5.0)
+    req = SetParameters.Request(parameters=[
+        Parameter("rate_law", Parameter.Type.STRING, "constant").to_parameter_msg(),
+        Parameter("c1_Pa", Parameter.Type.DOUBLE, 1.0e5).to_parameter_msg()])
+    pending = client.call_async(req)
+    during = call(deformation_m=100e-6, velocity_m_s=1e-3)    # the build is still blocked
+    assert during.success and during.c1_pa != 1.0e5 and not pending.done()
+    gate.set()
+    assert all(r.successful for r in wait_future(pending).results)
+    after = call(deformation_m=100e-6, velocity_m_s=1e-3)
+    assert after.success and after.c1_pa == 1.0e5

@@ -17,7 +17,8 @@ import threading
 import numpy as np
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
-from rclpy.executors import ExternalShutdownException
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 
 from cell_injection_msgs.srv import PredictState
@@ -50,7 +51,10 @@ class ModelNode(Node):
         self._values = values
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._commit_parameters)
-        self.create_service(PredictState, "predict_state", self._on_predict)
+        # its own callback group: while a parameter change builds a new model (a new master
+        # curve can take minutes), the old model keeps answering on another executor thread
+        self.create_service(PredictState, "predict_state", self._on_predict,
+                            callback_group=MutuallyExclusiveCallbackGroup())
         self.get_logger().info(f"serving predict_state: {self._describe(values)}")
 
     # --- parameters -------------------------------------------------------------------------
@@ -123,15 +127,18 @@ class ModelNode(Node):
 def main(args=None) -> int:
     rclpy.init(args=args)
     node = None
+    executor = MultiThreadedExecutor(num_threads=2)
     try:
         node = ModelNode()
-        rclpy.spin(node)
+        executor.add_node(node)
+        executor.spin()
     except ParameterError as exc:
         print(f"model_node: bad parameters: {exc}", file=sys.stderr)
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
