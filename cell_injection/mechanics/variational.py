@@ -10,6 +10,15 @@ a moving mesh and the energy decides whether the membrane leaves them tangential
 Dimensionless (r0 = 1, C1 h = 1): energy U / (C1 h r0^2), force F / (C1 h r0), pressure
 P r0 / (C1 h).  The needle face is at eta_N = 2 - delta, delta = d / r0.
 
+What the energy decides (benchmarks/results/variational_contact_edge.md): above a deformation
+delta* (about 0.31 for rho0/r0 = 0.08 and alpha = 0.2) the plain membrane leaves B tangentially
+with T_m(B) > 0, and its minimum is the paper's state (the ODE solver agrees to 1e-7); as delta
+falls to delta*, T_m(B) -> 0 and the departure turns into a kink, sin(phi_B) = P rho_B / T_c(B);
+below delta* the plain membrane has no stable state (its contact disc is in meridional
+compression up to B) and only the tension-field option (``tension_field=True``) has one.
+The membrane always wraps the needle edge, with a crest above the face and a kink at E, and the
+model reaches delta of about 1.05 before the crest folds onto the needle's side.
+
 Public entry points: :func:`solve_energy`, :func:`energy_curve`, :func:`solve_energy_at_psi_b`,
 :func:`solve_free_sphere` (the inflated-sphere check) and :func:`envelope_check`.
 """

@@ -46,7 +46,9 @@ def contact_reactions(mesh, asm, pressure):
 
 
 def fields_from(mesh, law, asm, psi, rho, eta, tension_field, slack_stiffness):
-    """Element-midpoint distributions (stretches are element quantities of the discretisation)."""
+    """Element-midpoint distributions (stretches are element quantities of the discretisation;
+    the node coordinates are in the diagnostics).  With the tension field the tensions and
+    stresses are those of the relaxed energy (zero across a wrinkled direction)."""
     lm, lc = asm.lm, asm.lc
     psi_mid = 0.5 * (psi[:-1] + psi[1:])
     rho_mid = 0.5 * (rho[:-1] + rho[1:])
