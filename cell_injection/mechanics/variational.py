@@ -320,6 +320,10 @@ def _tangent_guess(problem, start, deformation):
     except Exception:                         # a singular matrix: fall back to the state itself
         return replace(start, deformation=deformation)
     h = deformation - start.deformation
+    if not np.all(np.isfinite(dy)) or np.max(np.abs(dy), initial=0.0) > 5.0:
+        # a near-singular direction (slack membrane): the tangent would throw nodes far
+        # away; the state itself is the safer guess
+        return replace(start, deformation=deformation)
     return _State(start.y + h * dy, start.s + h * ds, start.pressure + h * dp, deformation)
 
 
