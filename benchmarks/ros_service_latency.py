@@ -192,7 +192,7 @@ def main(argv=None) -> int:
         result = {
             "benchmark": "ros_service_latency",
             "machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
-                        "platform": platform.platform()},
+                        "platform": platform.platform(), "load_average": os.getloadavg()},
             "node_cmd": args.node_cmd, "model_params": args.param, "startup_s": startup_s, "reach_m": reach,
             "force_only": stats_ms(force_t),
             "floor_get_parameters": stats_ms(floor_t),
@@ -219,7 +219,8 @@ def main(argv=None) -> int:
         rows.append(("full-shape, LRU hits", result["full_shape_warm"], TARGET_P99_MS["full_shape"]))
     if result["full_shape_cold_solves"]:
         rows.append(("full-shape, cold solves", result["full_shape_cold_solves"], None))
-    print(f"predict_state round trip, cross-process, loopback DDS ({os.cpu_count()} CPUs)")
+    print(f"predict_state round trip, cross-process, loopback DDS ({os.cpu_count()} CPUs, "
+          f"load {os.getloadavg()[0]:.1f})")
     print(f"{'request':28s} {'n':>5s} {'p50 ms':>9s} {'p99 ms':>9s} {'max ms':>9s} {'target p99':>11s}")
     for label, s, target in rows:
         tgt = f"<= {target:g}" if target else "-"
