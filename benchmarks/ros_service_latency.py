@@ -156,7 +156,7 @@ def main(argv=None) -> int:
             mid = 0.5 * (reach + beyond)
             _, r = call(deformation_m=mid)
             reach, beyond = (mid, beyond) if r.success else (reach, mid)
-        for _ in range(20):                                   # warm-up
+        for _ in range(200):                                  # warm-up
             call(deformation_m=0.5 * reach)
 
         force_t = []
@@ -187,6 +187,11 @@ def main(argv=None) -> int:
                 seen.add(d)
                 cold_t.append(dt)
         n_samples = len(r.rho_m) if r.success else 0
+        force_t2 = []                     # force-only again, after the shape phase
+        for _ in range(args.calls):
+            dt, r = call(deformation_m=float(rng.uniform(0.01, 0.8) * reach),
+                         velocity_m_s=float(rng.uniform(0.0, 5e-3)))
+            force_t2.append(dt)
 
         warm = shape_t[len(cold_t):]
         result = {
@@ -195,6 +200,7 @@ def main(argv=None) -> int:
                         "platform": platform.platform(), "load_average": os.getloadavg()},
             "node_cmd": args.node_cmd, "model_params": args.param, "startup_s": startup_s, "reach_m": reach,
             "force_only": stats_ms(force_t),
+            "force_only_second_pass": stats_ms(force_t2),
             "floor_get_parameters": stats_ms(floor_t),
             "force_only_compute": compute_stats(args.calls, reach),
             "full_shape": {**stats_ms(shape_t), "samples_per_array": n_samples,
@@ -214,6 +220,7 @@ def main(argv=None) -> int:
     rows = [("floor: get_parameters", result["floor_get_parameters"], None),
             ("force-only compute, no ROS", result["force_only_compute"], None),
             ("force-only (master curve)", result["force_only"], TARGET_P99_MS["force_only"]),
+            ("force-only, second pass", result["force_only_second_pass"], TARGET_P99_MS["force_only"]),
             ("full-shape, all calls", result["full_shape"], TARGET_P99_MS["full_shape"])]
     if result["full_shape_warm"]:
         rows.append(("full-shape, LRU hits", result["full_shape_warm"], TARGET_P99_MS["full_shape"]))
