@@ -122,6 +122,14 @@ def _header(t_ns, frame):
     return {"stamp": {"sec": int(t_ns // 1_000_000_000), "nanosec": int(t_ns % 1_000_000_000)}, "frame_id": frame}
 
 
+def _motion(run, i):
+    """NeedleState.MOTION_*: constant acceleration where the needle accelerates, else constant
+    velocity while it moves, else idle."""
+    if run.acceleration_m_s2[i] != 0.0:
+        return 2
+    return 1 if run.velocity_m_s[i] != 0.0 else 0
+
+
 def write_mcap(run, path, *, needle=True, force=True, status=True, metadata=True, stamps_s=None,
                chunk_size=32 * 1024):
     """The run as a supervisor log (the three topics, metadata records), for the loader tests."""
@@ -142,7 +150,7 @@ def write_mcap(run, path, *, needle=True, force=True, status=True, metadata=True
                     "position_m": {"x": 0.0, "y": 0.0, "z": float(run.tip_z_m[i])},
                     "velocity_m_s": {"x": 0.0, "y": 0.0, "z": float(run.velocity_m_s[i])},
                     "acceleration_m_s2": {"x": 0.0, "y": 0.0, "z": float(run.acceleration_m_s2[i])},
-                    "motion": 1, "move_id": 1}, s)
+                    "motion": _motion(run, i), "move_id": 1}, s)
             if force:
                 w.write("/injection_force", "cell_injection_msgs/msg/InjectionForce", {
                     "header": _header(s, "needle"), "force_n": float(run.force_N[i]),

@@ -1,69 +1,133 @@
-"""End to end: a synthetic campaign with the zebrafish rate law through the real sensor chain.
+"""End to end: a campaign simulated by the supervisor with the REAL zebrafish model, then analysed.
 
-Tolerances come from the analysis' own standard errors, whose calibration is checked separately
-(test_analysis_fit.py, Monte Carlo): per-run C1 within 4.5 standard errors of the truth (12 runs:
-a 4.5-sigma miss has odds ~1e-4), the identified k and g inside their 99.7 % intervals around
-what the runs can identify (C1 at a = 0 is C1v(v) * epsilon(0): the identifiable coefficients are
-k * epsilon(0) and g rescaled so that epsilon(0) = 1, see analysis_synthetic.identifiable_truth).
-The raised-noise campaign doubles the sensor noise.
+``cell_injection.supervision.simulate.simulate_campaign`` runs each injection in simulated time
+(stage, the simulated cell over ``CellModel.preset("zebrafish")``, the PVDF chain with its default
+noise and 20 Hz low-pass, the supervisor's approach / pierce / retract) and writes the MCAP log;
+the analysis reads only the logs.  The truth is what the simulated cell published.
+
+Tolerances come from the analysis' own standard errors (the profile-likelihood ones where the
+contact point is poorly determined), whose calibration is checked separately by Monte Carlo
+(test_analysis_fit.py, and benchmarks/analysis_identifiability.py for the real model): each run's
+C1 and deformation within 4.5 standard errors of the truth (9 runs: a 4.5-sigma miss has odds
+~1e-4), k and g inside their 99.7 % intervals around what the runs can identify (C1 at a = 0 is
+C1v(v) * epsilon(0), see analysis_synthetic.identifiable_truth).
+
+What the default noise allows.  The puncture forces of the model are 30-50 uN against 2.2 uN rms
+noise, and the force rises as about d^2.5, so the first ~100 um of the contact are below the
+noise and the contact point trades off against C1: from the force alone C1 is known to 5-10 % at
+0.2 mm/s and to 20-100 % at 1-2 mm/s, and g is not identifiable.  An independent estimate of the
+cell top (``contact_prior_sigma_m``, e.g. the microscope image to a few um) removes the trade-off;
+with it the whole two-step identification is posed.  The raised-noise campaign doubles the noise.
 """
 
 import numpy as np
 import pytest
 
-from analysis_synthetic import fake_curve_factory, identifiable_truth, make_campaign
-from cell_injection.analysis.campaign import ACCELERATED, CONSTANT, analyze
-from cell_injection.analysis.curves import CurveCache
+from analysis_synthetic import identifiable_truth
+from cell_injection.analysis.campaign import ACCELERATED, CONSTANT, AnalysisOptions, analyze
+from cell_injection.analysis.loaders import load_mcap
 from cell_injection.analysis.report import report
+from cell_injection.sensing.pvdf import DEFAULT_NOISE_STD_V, SensorParameters
+from cell_injection.supervision.simulate import simulate_campaign
+
+SPEEDS_MM_S = (0.2, 0.5, 1.0, 1.5, 2.0)
+ACCELERATIONS_MM_S2 = (2.0, 5.0, 10.0, 20.0)
+PRIOR_SIGMA_M = 5e-6
 
 
-def _campaign(noise_std_V, seed):
-    runs = make_campaign(seed=seed, noise_std_V=noise_std_V)
-    loaders = [(r.source, (lambda r=r: r)) for r, _ in runs]
-    return runs, analyze(loaders, curves=CurveCache(fake_curve_factory), progress=None)
+def _simulate(folder, noise_std_V):
+    sims = simulate_campaign(folder, SPEEDS_MM_S, ACCELERATIONS_MM_S2, seed=0,
+                             sensor=SensorParameters(noise_std_V=noise_std_V))
+    for s in sims:
+        # a run the supervisor stopped on a noise spike is the supervisor's business, not tested here
+        assert s.true_puncture_index is not None, f"{s.log_path}: the membrane did not break"
+    return sims
+
+
+def _analyze(sims, prior_sigma_m=None):
+    loaders = [(s.log_path, (lambda p=s.log_path: load_mcap(p))) for s in sims]
+    return analyze(loaders, AnalysisOptions(contact_prior_sigma_m=prior_sigma_m), progress=None)
+
+
+def _truth(sim):
+    k = sim.true_puncture_index - 1              # last sample before the membrane broke
+    return {"c1_Pa": float(sim.c1_Pa[k]), "deformation_m": float(sim.deformation_m[k]),
+            "speed_mm_s": float(-1e3 * sim.velocity_m_s[k])}
 
 
 @pytest.fixture(scope="module")
-def nominal():
-    return _campaign(1e-3, seed=1)
+def logs(tmp_path_factory):
+    return _simulate(tmp_path_factory.mktemp("campaign"), DEFAULT_NOISE_STD_V)
 
 
 @pytest.fixture(scope="module")
-def noisy():
-    return _campaign(2e-3, seed=1)
+def noisy_logs(tmp_path_factory):
+    return _simulate(tmp_path_factory.mktemp("noisy"), 2.0 * DEFAULT_NOISE_STD_V)
 
 
-def test_every_run_is_analysed_and_classified(nominal):
-    runs, c = nominal
-    assert [e.status for e in c.runs] == ["ok"] * len(runs)
+@pytest.fixture(scope="module")
+def force_only(logs):
+    return logs, _analyze(logs)
+
+
+@pytest.fixture(scope="module")
+def with_prior(logs):
+    return logs, _analyze(logs, PRIOR_SIGMA_M)
+
+
+@pytest.fixture(scope="module")
+def noisy(noisy_logs):
+    return noisy_logs, _analyze(noisy_logs, PRIOR_SIGMA_M)
+
+
+def test_every_run_is_analysed_and_classified(force_only):
+    sims, c = force_only
+    assert [e.status for e in c.runs] == ["ok"] * len(sims), [e.error for e in c.runs]
     kinds = [e.kind for e in c.runs]
-    assert kinds.count(CONSTANT) == 7 and kinds.count(ACCELERATED) == 7
+    assert kinds == [CONSTANT] * len(SPEEDS_MM_S) + [ACCELERATED] * len(ACCELERATIONS_MM_S2)
 
 
-@pytest.mark.parametrize("which", ["nominal", "noisy"])
-def test_per_run_c1_within_its_error(which, request):
-    runs, c = request.getfixturevalue(which)
-    for e, (_, info) in zip(c.runs, runs):
-        f = e.fit
-        assert abs(f.c1_Pa - info["c1_Pa"]) < 4.5 * f.c1_stderr_Pa, e.source
-        # breakage speed: exact, or a few samples off where the noise blurs the drop (1 ms each)
-        assert abs(f.velocity_mm_s - info["speed_mm_s"]) <= 3e-3 * f.acceleration_mm_s2 * 1.001 + 1e-9
-        # the standard error is a few percent, not a vacuous 100 %
-        assert f.c1_stderr_Pa < 0.25 * f.c1_Pa
+@pytest.mark.parametrize("which", ["force_only", "with_prior", "noisy"])
+def test_per_run_c1_and_deformation_within_their_errors(which, request):
+    sims, c = request.getfixturevalue(which)
+    for e, sim in zip(c.runs, sims):
+        assert e.status == "ok", e.error
+        f, t = e.fit, _truth(sim)
+        assert abs(f.c1_Pa - t["c1_Pa"]) < 4.5 * f.c1_stderr_Pa, (e.source, f.c1_Pa, f.c1_stderr_Pa, t)
+        assert abs(f.puncture_deformation_m - t["deformation_m"]) < 4.5 * f.puncture_deformation_stderr_m, \
+            (e.source, f.puncture_deformation_m, f.puncture_deformation_stderr_m, t)
+        # breakage speed: a few samples off at most where the noise blurs the drop (1 ms each)
+        assert abs(f.velocity_mm_s - t["speed_mm_s"]) <= 3e-3 * f.acceleration_mm_s2 * 1.001 + 1e-9, e.source
 
 
-def test_per_run_deformation_and_puncture_at_nominal_noise(nominal):
-    runs, c = nominal
-    for e, (_, info) in zip(c.runs, runs):
-        f = e.fit
-        assert abs(f.puncture_index - info["puncture_index"]) <= 1, e.source
-        assert abs(f.puncture_deformation_m - info["deformation_m"]) < 4.5 * f.puncture_deformation_stderr_m
-        assert abs(f.puncture_force_N - info["force_N"]) < 4.5 * f.puncture_force_stderr_N
-        # the deformation is known to a few um, against ~150-250 um
-        assert f.puncture_deformation_stderr_m < 0.05 * info["deformation_m"]
+def test_force_alone_reports_the_contact_trade_off_honestly(force_only, with_prior):
+    _, alone = force_only
+    _, prior = with_prior
+    # a faster pierce breaks earlier at a larger force per um: less of the soft start is above the
+    # noise, so C1 is less determined; the fit says so instead of a tight, wrong number
+    rel = {e.source: e.fit.c1_stderr_Pa / e.fit.c1_Pa for e in alone.runs if e.kind == CONSTANT}
+    speeds = [e.fit.velocity_mm_s for e in alone.runs if e.kind == CONSTANT]
+    assert rel[alone.runs[int(np.argmax(speeds))].source] > 2.0 * rel[alone.runs[int(np.argmin(speeds))].source]
+    assert any("contact point is poorly determined" in w for e in alone.runs for w in e.fit.warnings)
+    # the contact prior adds information on z_B: every run's C1 and deformation get tighter
+    for a, b in zip(alone.runs, prior.runs):
+        assert b.fit.c1_stderr_Pa < a.fit.c1_stderr_Pa, a.source
+        assert b.fit.puncture_deformation_stderr_m < a.fit.puncture_deformation_stderr_m, a.source
+    # step 1 is posed from the force alone and covers the truth; step 2 is reported, never forced
+    k_true, g_true = identifiable_truth()
+    assert alone.k.ok, alone.k.reason
+    for name, value in k_true.items():
+        lo, hi = alone.k.interval(0.997)[name]
+        assert lo < value < hi, (name, value, lo, hi)
+    if alone.g.ok:
+        for name, value in g_true.items():
+            lo, hi = alone.g.interval(0.997)[name]
+            assert lo < value < hi, (name, value, lo, hi)
+    else:
+        assert alone.g.reason
 
 
-@pytest.mark.parametrize("which", ["nominal", "noisy"])
+@pytest.mark.parametrize("which", ["with_prior", "noisy"])
 def test_rate_law_recovered_within_intervals(which, request):
     _, c = request.getfixturevalue(which)
     k_true, g_true = identifiable_truth()
@@ -76,8 +140,8 @@ def test_rate_law_recovered_within_intervals(which, request):
             assert fit.ci95[name][0] > lo and fit.ci95[name][1] <= hi     # 95 % inside 99.7 %
 
 
-def test_more_noise_widens_the_intervals(nominal, noisy):
-    _, lo = nominal
+def test_more_noise_widens_the_intervals(with_prior, noisy):
+    _, lo = with_prior
     _, hi = noisy
 
     def width(fit, name):
@@ -85,22 +149,19 @@ def test_more_noise_widens_the_intervals(nominal, noisy):
         return b - a
 
     for name in ("k0", "k1", "k2"):
-        assert width(hi.k, name) > 1.3 * width(lo.k, name)
-    for name in ("g0", "g2"):
-        assert width(hi.g, name) > 1.3 * width(lo.g, name)
+        assert width(hi.k, name) > 1.3 * width(lo.k, name), name
+    # twice the noise: a larger relative error of C1 in every run (less than twice: the prior on
+    # the contact point does not change with the noise)
     c1_lo = np.array([e.fit.c1_stderr_Pa / e.fit.c1_Pa for e in lo.runs])
     c1_hi = np.array([e.fit.c1_stderr_Pa / e.fit.c1_Pa for e in hi.runs])
-    # twice the noise, about twice the relative error of every run
-    assert np.all(c1_hi > 1.4 * c1_lo) and np.median(c1_hi / c1_lo) < 3.0
+    assert np.all(c1_hi > c1_lo) and np.median(c1_hi / c1_lo) > 1.2, (c1_lo, c1_hi)
 
 
-def test_report_is_strict_json_with_units_in_keys(nominal):
+def test_report_is_strict_json_with_units_in_keys(with_prior):
     import json
 
-    _, c = nominal
-    rep = report(c)
-    text = json.dumps(rep, allow_nan=False)
-    back = json.loads(text)
+    sims, c = with_prior
+    back = json.loads(json.dumps(report(c), allow_nan=False))
     run0 = back["runs"][0]
     for key in ("file", "c1_Pa", "c1_stderr_Pa", "fit_residual_N", "puncture_force_N", "puncture_deformation_m",
                 "velocity_mm_s", "acceleration_mm_s2", "contact_time_s", "puncture_time_s", "warnings"):
@@ -108,4 +169,4 @@ def test_report_is_strict_json_with_units_in_keys(nominal):
     camp = back["campaign"]
     assert camp["k"]["status"] == "ok" and set(camp["k"]["ci95"]) == {"k0", "k1", "k2"}
     assert camp["g"]["status"] == "ok" and set(camp["g"]["values"]) == {"g0", "g1", "g2"}
-    assert camp["n_analysed"] == 14 and camp["n_failed"] == 0
+    assert camp["n_analysed"] == len(sims) and camp["n_failed"] == 0

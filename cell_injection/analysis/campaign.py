@@ -48,6 +48,10 @@ class AnalysisOptions:
     max_iterations: int = 4
     #: a RateLaw to shape C1 over the runs in the first refit (None: start from a constant C1)
     initial_law: object = None
+    #: standard deviation [m] of an independent estimate of the contact position, the cell top
+    #: the supervisor expected (``expected_cell_top_z_m`` in the log, e.g. from the microscope
+    #: image): a Gaussian prior on z_B.  None: the contact point comes from the force alone.
+    contact_prior_sigma_m: Optional[float] = None
 
 
 @dataclass
@@ -104,11 +108,12 @@ def analyze(loaders, options: Optional[AnalysisOptions] = None, *, curves: Optio
             curve = curves(cspec)
             chain = ForwardChain(chain_spec(run.metadata, run.sample_rate_Hz, options.chain))
             taus = _post_taus(run.metadata)
-            e.fit = fit_run(run, curve, chain, post_taus_s=taus)
+            prior = _contact_prior(run.metadata, options.contact_prior_sigma_m, e.source)
+            e.fit = fit_run(run, curve, chain, post_taus_s=taus, contact_prior=prior)
             e.fit_time_s = time.perf_counter() - t1
             e.run, e.status = run, "ok"
             e.kind = _kind(run, e.fit, options)
-            contexts[id(e)] = (curve, chain, taus)
+            contexts[id(e)] = (curve, chain, taus, prior)
             cells[e.source] = curve.as_dict()
             chains[e.source] = chain.spec.as_dict()
             _progress(f"[{i}/{n}] {e.source}: {e.kind}, C1 = {e.fit.c1_Pa:.5g} +- {e.fit.c1_stderr_Pa:.2g} Pa",
@@ -177,6 +182,19 @@ def _converged(old, new, share=0.1):
                for n in new.parameters)
 
 
+def _contact_prior(metadata, sigma_m, source):
+    """(z, sigma) of the contact prior from the logged expected cell top, or None."""
+    if sigma_m is None:
+        return None
+    v = (metadata.get("supervisor") or {}).get("expected_cell_top_z_m")
+    try:
+        z = float(v)
+    except (TypeError, ValueError):
+        raise RunError(source, "a contact prior was asked for but the log has no supervisor "
+                               "expected_cell_top_z_m to centre it on") from None
+    return z, float(sigma_m)
+
+
 def _post_taus(metadata):
     """The cell's logged post-puncture relaxation time, if any (else the fit tries a grid)."""
     v = (metadata.get("cell") or {}).get("relaxation_time_s")
@@ -205,10 +223,11 @@ def _fit_k(ok):
 
 def _refit(ok, shape, contexts, progress):
     for e in ok:
-        curve, chain, taus = contexts[id(e)]
+        curve, chain, taus, prior = contexts[id(e)]
         t1 = time.perf_counter()
         try:
-            e.fit = fit_run(e.run, curve, chain, shape, events=e.fit.events, post_taus_s=taus, start=e.fit)
+            e.fit = fit_run(e.run, curve, chain, shape, events=e.fit.events, post_taus_s=taus, start=e.fit,
+                            contact_prior=prior)
         except (RunError, ParameterError) as exc:
             e.status, e.error = "error", str(exc)
             _progress(f"{e.error}", progress)

@@ -83,43 +83,64 @@ class RunFit:
     true_model_force_N: np.ndarray   # unfiltered model on the window
     warnings: list = field(default_factory=list)
     truth: dict = field(default_factory=dict)
+    #: the profile of the residual in z_B: scanned z_m, C1 there, and the chi-square scale
+    profile: dict = field(default_factory=dict)
 
 
 class _Problem:
-    """The fit window of one run and the linear least squares for given (z_B, k_C)."""
+    """The fit window of one run and the linear least squares for given (z_B, k_C).
 
-    def __init__(self, t, z, f, speed, accel, cell: CellCurve, chain: ForwardChain, c1v):
-        self.t, self.z, self.f, self.speed, self.accel = t, z, f, speed, accel
-        self.cell, self.chain, self.c1v = cell, chain, c1v
+    The true force in contact is ``sum_j beta_j W_j(t) h r0 Phi(delta(t))``: one amplitude per
+    column of C1 weights ``W`` (m x n).  One column is a C1 of fixed shape over the run (constant,
+    or the rate law's, normalised at the breakage so that its amplitude IS C1 there); two columns
+    let C1 go from one value at the approach speed to another at the pierce speed (the first pass,
+    before any rate law is known).  ``c1_at(beta, k_C)`` is C1 at the last intact sample.
+    """
+
+    def __init__(self, t, z, f, weights, cell: CellCurve, chain: ForwardChain, normalise: bool):
+        self.t, self.z, self.f = t, z, f
+        self.w = np.atleast_2d(np.asarray(weights, float))
+        self.m = self.w.shape[0]
+        self.normalise = normalise
+        self.cell, self.chain = cell, chain
         self.n = f.size
         self.ones = np.ones(self.n)
 
-    def shape(self, k_c):
-        if self.c1v is None:
-            return self.ones
-        if not hasattr(self, "_c1_rel"):
-            self._c1_rel = np.asarray(self.c1v(self.speed, self.accel), float)
-        return self._c1_rel / self._c1_rel[k_c - 1]
+    def weights(self, k_c):
+        if self.normalise:
+            # a column that carries the breakage is scaled to 1 there; the others are left as they are
+            at = self.w[:, k_c - 1:k_c]
+            return self.w / np.where(at > 0, at, 1.0)
+        return self.w
+
+    def c1_weights(self, k_c):
+        """d C1(breakage) / d beta."""
+        return self.weights(k_c)[:, k_c - 1]
 
     def delta(self, z_b):
         return np.clip((z_b - self.z) / self.cell.radius_m, 0.0, None)
 
-    def g(self, z_b, k_c):
-        """Unit-C1 true force [N/Pa] on the window."""
+    def phi(self, z_b):
         c = self.cell
-        g = c.thickness_m * c.radius_m * np.asarray(c.phi(self.delta(z_b)), dtype=float)
-        g = g * self.shape(k_c)
-        g[k_c:] = 0.0
+        return c.thickness_m * c.radius_m * np.asarray(c.phi(self.delta(z_b)), dtype=float)
+
+    def dphi(self, z_b):
+        c = self.cell
+        d = self.delta(z_b)
+        lo = np.clip(d - _PHI_STEP, 0, None)
+        out = c.thickness_m * (np.asarray(c.phi(d + _PHI_STEP)) - np.asarray(c.phi(lo))) / (d + _PHI_STEP - lo)
+        out[d <= 0] = 0.0
+        return out
+
+    def g(self, z_b, k_c):
+        """Unit-amplitude true forces [N/Pa] on the window, one row per column."""
+        g = self.phi(z_b)[None, :] * self.weights(k_c)
+        g[:, k_c:] = 0.0
         return g
 
     def dg(self, z_b, k_c):
-        c = self.cell
-        d = self.delta(z_b)
-        dphi = (np.asarray(c.phi(d + _PHI_STEP)) - np.asarray(c.phi(np.clip(d - _PHI_STEP, 0, None)))) / \
-            (d + _PHI_STEP - np.clip(d - _PHI_STEP, 0, None))
-        out = c.thickness_m * dphi * self.shape(k_c)
-        out[d <= 0] = 0.0
-        out[k_c:] = 0.0
+        out = self.dphi(z_b)[None, :] * self.weights(k_c)
+        out[:, k_c:] = 0.0
         return out
 
     # --- after the puncture -----------------------------------------------------------------
@@ -145,32 +166,31 @@ class _Problem:
             self._step = self.chain.lowpass(self.ones)
         return self._shifted(self._step, k_c)
 
-    def g_at(self, z_b, k_c):
-        """Intact unit-C1 force at the last sample before the drop (what the membrane carried)."""
-        c = self.cell
-        j = min(k_c - 1, self.n - 1)
-        d = np.clip((z_b - self.z[j:j + 1]) / c.radius_m, 0.0, None)
-        return float(c.thickness_m * c.radius_m * np.asarray(c.phi(d))[0] * self.shape(k_c)[j])
-
     def columns(self, z_b, k_c):
         e = self._shifted(self._exp, k_c)
-        return np.column_stack((self.chain.lowpass(self.g(z_b, k_c)) + self.g_at(z_b, k_c) * e,
-                                self.step_column(k_c) - e, self.ones))
+        g = self.g(z_b, k_c)
+        cols = [self.chain.lowpass(g[j]) + g[j, k_c - 1] * e for j in range(self.m)]
+        return np.column_stack(cols + [self.step_column(k_c) - e, self.ones])
 
     def true_force(self, z_b, k_c, beta):
         """The fitted force before the filter (for figures)."""
         i = np.arange(self.n) - k_c
         e = np.where(i >= 0, self._shifted(self._exp_raw, k_c), 0.0)
-        post = np.where(i >= 0, beta[1] * (1.0 - e), 0.0)
-        return beta[0] * (self.g(z_b, k_c) + self.g_at(z_b, k_c) * e) + post
+        post = np.where(i >= 0, beta[self.m] * (1.0 - e), 0.0)
+        g = self.g(z_b, k_c)
+        intact = beta[:self.m] @ g
+        return intact + float(beta[:self.m] @ g[:, k_c - 1]) * e + post
 
     def _lsq(self, X):
         # normal equations scaled to unit diagonal (C1 is in Pa, the other amplitudes in N)
         G = X.T @ X
         scale = np.sqrt(np.diag(G))
-        scale[scale == 0] = 1.0
+        zero = scale == 0
+        scale[zero] = 1.0
+        Gs = G / np.outer(scale, scale)
+        Gs[zero, zero] = 1.0                          # a column that is zero: amplitude 0
         try:
-            beta = np.linalg.solve(G / np.outer(scale, scale), (X.T @ self.f) / scale) / scale
+            beta = np.linalg.solve(Gs, (X.T @ self.f) / scale) / scale
         except np.linalg.LinAlgError:
             beta = np.linalg.lstsq(X, self.f, rcond=None)[0]
         r = self.f - X @ beta
@@ -182,40 +202,46 @@ class _Problem:
         return rss, beta, X, r
 
     def scan_k(self, z_b, k_values):
-        """RSS for every candidate puncture sample at fixed z_B, by updating one filtered column.
+        """RSS for every candidate puncture sample at fixed z_B, by updating the filtered columns.
 
         Cutting the true force at k instead of k + 1 removes g_k times the impulse response
         shifted to k (the filter is linear), so the scan costs one filter pass, not one per k.
-        The shape's reference speed only rescales the column, which leaves the RSS unchanged.
+        A normalisation of the weights at the breakage only rescales a column, which leaves the
+        RSS unchanged, so the unnormalised weights are used here.
         """
         ks = sorted(k_values)
-        n = self.n
-        g_full = self.g(z_b, n)
+        n, m = self.n, self.m
+        g_full = self.phi(z_b)[None, :] * self.w
         h = self.chain.impulse_response(n)
         g_cut = g_full.copy()
-        g_cut[ks[-1]:] = 0.0
-        y = self.chain.lowpass(g_cut)
+        g_cut[:, ks[-1]:] = 0.0
+        y = np.stack([self.chain.lowpass(g_cut[j]) for j in range(m)])
         if not hasattr(self, "_step"):
             self._step = self.chain.lowpass(self.ones)
-        C = np.zeros((len(ks), 3, n))
-        C[:, 2, :] = 1.0
+        p = m + 2
+        C = np.zeros((len(ks), p, n))
+        C[:, p - 1, :] = 1.0
         k = ks[-1]
         for j in range(len(ks) - 1, -1, -1):
             while k > ks[j]:
                 k -= 1
-                y[k:] -= g_full[k] * h[:n - k]
+                y[:, k:] -= g_full[:, k:k + 1] * h[None, :n - k]
             kj = ks[j]
             e = self._exp[:n - kj]
-            C[j, 0] = y
-            C[j, 0, kj:] += g_full[kj - 1] * e
-            C[j, 1, kj:] = self._step[:n - kj] - e
+            C[j, :m] = y
+            C[j, :m, kj:] += g_full[:, kj - 1:kj] * e[None, :]
+            C[j, m, kj:] = self._step[:n - kj] - e
         f = self.f
-        # batched normal equations of the three columns for every k
+        # batched normal equations of the columns for every k
         G = np.einsum("kin,kjn->kij", C, C)
         rhs = np.einsum("kin,n->ki", C, f)
         d = np.sqrt(np.einsum("kii->ki", G))
         d[d == 0] = 1.0
         Gs = G / (d[:, :, None] * d[:, None, :])
+        zero = np.einsum("kii->ki", G) == 0           # a column that is zero for this z_B: amplitude 0
+        if zero.any():
+            kk, ii = np.nonzero(zero)
+            Gs[kk, ii, ii] = 1.0
         try:
             beta = np.linalg.solve(Gs, (rhs / d)[:, :, None])[:, :, 0] / d
         except np.linalg.LinAlgError:
@@ -227,22 +253,69 @@ class _Problem:
 #: relaxation times of the force after the puncture tried by the fit [s]
 POST_PUNCTURE_TAUS_S = (0.0, 0.002, 0.005, 0.012)
 
+#: NeedleState.MOTION_CONSTANT_ACCELERATION
+MOTION_CONSTANT_ACCELERATION = 2
 
-def injection_rate(velocity_m_s, acceleration_m_s2):
-    """Speed |v| and the rate of change of the speed, clipped at 0, as the rate law takes them."""
+#: how far before the detected onset the contact point is searched, in units of the feed from
+#: the onset to the peak.  A membrane's force rises as about d^2.5 (the zebrafish master curve),
+#: so the first part of the contact is below the noise: with a slow approach (0.1 mm/s) the
+#: detected onset of a 200 um deformation comes some 150 um after the true contact.
+EARLY_CONTACT_SPAN = 6.0
+
+
+def injection_rate(velocity_m_s, acceleration_m_s2, motion=None):
+    """Speed and acceleration as the rate law takes them (the simulated cell's policy).
+
+    Speed into the cell ``max(-v_z, 0)`` (the needle pierces towards -z); acceleration ``-a_z``
+    clipped at 0, and, where the stage's motion codes are known, only in a constant-acceleration
+    injection (a short ramp to a cruise speed is not an accelerated injection:
+    :mod:`cell_injection.sensing.cell_contact`).
+    """
     v = np.asarray(velocity_m_s, float)
     a = np.asarray(acceleration_m_s2, float)
-    return np.abs(v), np.clip(np.where(v < 0, -a, a), 0.0, None)
+    acc = np.clip(-a, 0.0, None)
+    if motion is not None:
+        acc = np.where(np.asarray(motion) == MOTION_CONSTANT_ACCELERATION, acc, 0.0)
+    return np.clip(-v, 0.0, None), acc
+
+
+def _first_pass_weights(speed, k_peak, in_reach, accelerating):
+    """C1 weights when no rate law is known yet.
+
+    A supervisor presses the cell first at its slow approach speed and pierces faster; C1 follows
+    the speed (Eq. (27)), so a constant C1 over such a run is the wrong model shape.  Without a
+    constant-acceleration pierce: C1 linear in the speed between the approach speed and the speed
+    at the peak (two amplitudes), or constant if the speed hardly changes.  With one: a C1 of its
+    own before the pierce, and C1 linear in the speed during it (three amplitudes; at the start of
+    an accelerated pierce C1 drops by epsilon(a), Eq. (27)).
+    """
+    if accelerating is not None and accelerating[k_peak] and not accelerating.all():
+        pierce = accelerating.astype(float)
+        v_start = float(speed[np.flatnonzero(accelerating)[0]])
+        span = max(float(speed[k_peak]) - v_start, 1e-12)
+        ramp = pierce * np.clip((speed - v_start) / span, 0.0, None)
+        return np.stack((1.0 - pierce, pierce, ramp)), "first pass: approach C1, pierce C1 linear in the speed"
+    v_hi = float(speed[k_peak])
+    moving = speed[:k_peak + 1][in_reach[:k_peak + 1] & (speed[:k_peak + 1] > 0)]
+    v_lo = float(moving.min()) if moving.size else v_hi
+    if not v_hi > 0 or v_hi - v_lo < 0.2 * v_hi:
+        return np.ones((1, speed.size)), "constant"
+    w = np.clip((speed - v_lo) / (v_hi - v_lo), 0.0, 1.0)
+    return np.stack((1.0 - w, w)), "first pass: C1 linear in the speed"
 
 
 def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callable] = None,
-            *, events: Optional[Events] = None, post_taus_s=None, start: Optional["RunFit"] = None) -> RunFit:
+            *, events: Optional[Events] = None, post_taus_s=None, start: Optional["RunFit"] = None,
+            contact_prior: Optional[tuple] = None) -> RunFit:
     """Fit C1 (and B, C) of one run.
 
     ``c1v(speed_m_s, acceleration_m_s2)`` gives the shape of C1 over the run (any scale: only
-    ratios matter); None: C1 constant.  ``post_taus_s``: relaxation times of the force after
-    the puncture to try (default :data:`POST_PUNCTURE_TAUS_S`).  ``start``: an earlier fit of the
-    same run (a refit with another C1 shape searches near it, with its relaxation time).
+    ratios matter); None: no rate law known yet, C1 linear in the speed between the approach and
+    the pierce (constant when the speed does not change).  ``post_taus_s``: relaxation times of
+    the force after the puncture to try (default :data:`POST_PUNCTURE_TAUS_S`).  ``start``: an
+    earlier fit of the same run (a refit with another C1 shape searches near it, with its
+    relaxation time).  ``contact_prior = (z_m, sigma_m)``: an independent estimate of the contact
+    position (e.g. the cell top measured in the microscope image), a Gaussian prior on z_B.
     """
     warnings = list(run.warnings) + list(chain.warnings)
     t_all = run.time_s
@@ -254,24 +327,62 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
                         "sampling): the filter model assumes one sample per period")
     lag = chain.delay_s
     ev = events or detect_events(t_all, f_all, source=run.source, lag_s=lag)
+    z_all = run.tip_z_m
 
     lag_n = int(math.ceil(lag * fs))
     pre = max(int(0.05 * fs), 10 * lag_n, 20)
-    i_b0 = int(np.searchsorted(t_all, ev.contact_time_s))
-    i0 = i_b0 - pre
+    z_b0 = float(np.interp(ev.contact_time_s, t_all, z_all))
+    z_pk = float(z_all[ev.peak_index])
+    depth0 = max(z_b0 - z_pk, 1e-12)
+    z_top = float(np.max(z_all[:ev.peak_index + 1]))
+    # the interval searched for z_B: from half the detected depth after the onset to well before it
+    if start is None:
+        z_lo, z_hi = z_b0 - 0.5 * depth0, min(z_b0 + EARLY_CONTACT_SPAN * depth0, z_top)
+    else:
+        span = max(20.0 * start.contact_position_stderr_m, 0.02 * depth0)
+        z_lo = start.contact_position_m - span
+        z_hi = min(start.contact_position_m + span, z_top)
+    if contact_prior is not None:
+        z_pr, s_pr = (float(x) for x in contact_prior)
+        if not (math.isfinite(z_pr) and s_pr > 0):
+            raise RunError(run.source, f"contact prior ({z_pr} m, {s_pr} m): needs a finite position and "
+                                       "a positive standard deviation")
+        z_lo, z_hi = min(z_lo, z_pr - 3.0 * s_pr), min(max(z_hi, z_pr + 3.0 * s_pr), z_top)
+    z_lo = max(z_lo, z_pk + 1e-3 * depth0)
+    above = np.flatnonzero(z_all[:ev.peak_index + 1] > z_hi)
+    i0 = (int(above[-1]) + 1 if above.size else 0) - pre
     if i0 < 0:
-        warnings.append("the record starts less than the fit lead-in before contact: the fit window is cut")
+        if above.size:
+            warnings.append("the record starts less than the fit lead-in before contact: the fit window is cut")
         i0 = 0
     i1 = min(ev.drop_index + max(5, 2 * lag_n), t_all.size)
     sl = slice(i0, i1)
-    speed, accel = injection_rate(run.velocity_m_s[sl], run.acceleration_m_s2[sl])
-    prob = _Problem(t_all[sl], run.tip_z_m[sl], f_all[sl], speed, accel, cell, chain, c1v)
-
-    z = prob.z
+    motion = None if run.motion is None else run.motion[sl]
+    speed, accel = injection_rate(run.velocity_m_s[sl], run.acceleration_m_s2[sl], motion)
+    z = z_all[sl]
     k_peak = ev.peak_index - i0
-    z_b0 = float(np.interp(ev.contact_time_s, prob.t, z))
-    depth0 = max(z_b0 - float(z[k_peak]), 1e-12)
-    lo_k = max(k_peak - 3 * lag_n - 3, i_b0 - i0 + 2)
+    accelerating = None if motion is None else (np.asarray(motion) == MOTION_CONSTANT_ACCELERATION)
+    if c1v is None:
+        weights, shape_name = _first_pass_weights(speed, k_peak, z < z_b0 + 0.5 * depth0, accelerating)
+        normalise = False
+    else:
+        w = np.asarray(c1v(speed, accel), float)
+        if not np.all(np.isfinite(w)) or np.any(w[:k_peak + 1] <= 0):
+            raise RunError(run.source, "the rate law gives a non-positive or non-finite C1 on this run")
+        shape_name, normalise = "rate law C1(v(t), a(t))", True
+        weights = w[None, :]
+        if accelerating is not None and accelerating[k_peak] and not accelerating.all():
+            # a constant-acceleration pierce after an approach: its C1 is epsilon(a) C1v(v), with
+            # epsilon constant at constant a; a free amplitude for each part makes the fit of
+            # this run depend on the shape of C1v(v) only, not on the step-2 law (what step 2
+            # then identifies is the ratio at the breakage, as the paper's epsilon)
+            weights = np.stack((w * ~accelerating, w * accelerating))
+            shape_name = "rate law: C1v(v(t)), separate amplitudes before and during the accelerated pierce"
+    prob = _Problem(t_all[sl], z, f_all[sl], weights, cell, chain, normalise)
+    m = prob.m
+
+    i_b0 = int(np.searchsorted(t_all, ev.contact_time_s)) - i0
+    lo_k = max(k_peak - 3 * lag_n - 3, min(i_b0 + 2, k_peak))
     hi_k = min(ev.drop_index - i0 + 1, prob.n)
     k_range = range(max(lo_k, 2), max(hi_k, lo_k + 1) + 1)
 
@@ -279,8 +390,19 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
     if start is not None:
         taus = [start.post_relaxation_s * fs]
 
+    # the prior enters the residual in its units: one unit of chi-square is sigma^2 / sum(h^2) of
+    # residual (the low-passed noise of marginal variance sigma^2 has 1 / sum(h^2) correlated
+    # samples per independent one), sigma from the baseline before the contact
+    hh_pre = float(np.sum(chain.impulse_response(chain.memory_samples() + 1) ** 2)) if chain.has_lowpass else 1.0
+    rss_per_chi2 = max(ev.noise_N, 1e-300) ** 2 / hh_pre
+
+    def penalty(z_b):
+        if contact_prior is None:
+            return 0.0
+        return rss_per_chi2 * ((z_b - z_pr) / s_pr) ** 2
+
     def profile(z_b):
-        """Residual minimised over the puncture sample and the post-puncture relaxation."""
+        """Residual (and prior) minimised over the puncture sample and the post-puncture relaxation."""
         best = (math.inf, None, None)
         for tau in taus:
             prob.set_tau(tau)
@@ -289,18 +411,18 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
             if rss[k] < best[0]:
                 best = (rss[k], k, tau)
         prob.set_tau(best[2])
-        return best[0], best[1]
+        return best[0] + penalty(z_b), best[1]
+
+    def c1_of(z_b, k_c):
+        """C1 and the true force at the breakage for the best fit at this z_B and puncture sample."""
+        beta = prob.solve(z_b, k_c)[1]
+        return float(beta[:m] @ prob.c1_weights(k_c)), float(beta[:m] @ prob.g(z_b, k_c)[:, k_c - 1])
 
     # z_B: coarse grid of the profile, then Brent's method between the neighbours of the best
     # point; the puncture sample is re-chosen at every z_B (the two trade off: alternating
     # searches stall in the wrong valley when the onset estimate is poor)
-    if start is None:
-        grid = np.linspace(z_b0 - 0.5 * depth0, z_b0 + 0.5 * depth0, 17)
-    else:
-        span = min(max(20.0 * start.contact_position_stderr_m, 0.02 * depth0), 0.5 * depth0)
-        grid = np.linspace(start.contact_position_m - span, start.contact_position_m + span, 11)
+    grid = np.linspace(z_lo, z_hi, 31 if start is None else 11)
     prof = [profile(zb)[0] for zb in grid]
-    prof_c1 = [prob.solve(zb, profile(zb)[1])[1][0] for zb in grid]
     j = int(np.argmin(prof))
     lo, hi = grid[max(j - 1, 0)], grid[min(j + 1, grid.size - 1)]
     res = optimize.minimize_scalar(lambda zb: profile(zb)[0], bounds=(lo, hi), method="bounded",
@@ -308,21 +430,27 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
     z_b = float(res.x)
     k_c = profile(z_b)[1]
     # final polish of z_B at the chosen puncture sample (smooth in z_B there)
-    res = optimize.minimize_scalar(lambda zb: prob.solve(zb, k_c)[0],
+    res = optimize.minimize_scalar(lambda zb: prob.solve(zb, k_c)[0] + penalty(zb),
                                    bounds=(z_b - 0.02 * depth0, z_b + 0.02 * depth0), method="bounded",
                                    options={"xatol": 1e-7 * depth0})
-    if res.fun <= prob.solve(z_b, k_c)[0]:
+    if res.fun <= prob.solve(z_b, k_c)[0] + penalty(z_b):
         z_b = float(res.x)
+    if z_b >= z_hi - 1e-3 * (z_hi - z_lo) and z_hi < z_top:
+        warnings.append("the best contact point is at the early end of the searched interval: "
+                        "the contact may be earlier still")
 
     rss, beta, X, r = prob.solve(z_b, k_c)
-    c1, f_post, b = (float(x) for x in beta)
+    cw = prob.c1_weights(k_c)
+    c1 = float(beta[:m] @ cw)
+    f_post, b = float(beta[m]), float(beta[m + 1])
     if not c1 > 0:
         raise RunError(run.source, f"the fit gives a non-positive C1 = {c1:.4g} Pa: the force record "
                                    "does not look like an indentation")
-    # Jacobian in (C1, z_B, F_post, b) and the sandwich covariance
+    # Jacobian in (amplitudes, z_B, F_post, b) and the sandwich covariance
     dg_full = prob.dg(z_b, k_c)
-    d_col = chain.lowpass(dg_full) + dg_full[k_c - 1] * prob._shifted(prob._exp, k_c)
-    J = np.column_stack((X[:, 0], c1 * d_col, X[:, 1], X[:, 2]))
+    e_sh = prob._shifted(prob._exp, k_c)
+    d_col = sum(beta[j] * (chain.lowpass(dg_full[j]) + dg_full[j, k_c - 1] * e_sh) for j in range(m))
+    J = np.column_stack([X[:, :m], d_col, X[:, m], X[:, m + 1]])
     p = J.shape[1]
     dof = max(prob.n - p, 1)
     s2_out = rss / dof
@@ -347,48 +475,55 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
         cov_s = s2_out * A_inv
     s2_noise = s2
     cov = cov_s / np.outer(scale, scale)
-    se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    if contact_prior is not None:
+        # the prior's information on z_B added to the data's (a rank-one update of the covariance)
+        cz = cov[:, m].copy()
+        cov = cov - np.outer(cz, cz) / (cz[m] + s_pr ** 2)
+    a_c1 = np.concatenate((cw, np.zeros(p - m)))
+    c1_se = float(math.sqrt(max(a_c1 @ cov @ a_c1, 0.0)))
+    zb_se = float(math.sqrt(max(cov[m, m], 0.0)))
 
     # derived quantities at breakage (last sample before the drop)
     kc1 = k_c - 1
     g_true = prob.g(z_b, k_c)
-    dg = prob.dg(z_b, k_c)
-    f_punct = c1 * g_true[kc1]
-    grad = np.array([g_true[kc1], c1 * dg[kc1]])
-    f_punct_se = float(math.sqrt(max(grad @ cov[:2, :2] @ grad, 0.0)))
+    f_punct = float(beta[:m] @ g_true[:, kc1])
     depth = z_b - float(z[kc1])
     v_c = float(speed[kc1])
     # the puncture sample is chosen by a scan, so its uncertainty is not in the Jacobian: the
     # samples whose residual is within one unit of chi-square of the best (the low-passed noise
     # has about 1 / sum(h^2) correlated samples per independent one) bound it
     hh = float(h @ h) if chain.has_lowpass else 1.0
+    dchi = hh / max(s2_noise, 1e-300)
     scan = prob.scan_k(z_b, k_range)
-    near = [k for k, v in scan.items() if (v - scan[k_c]) * hh / max(s2_noise, 1e-300) < 1.0] or [k_c]
+    near = [k for k, v in scan.items() if (v - scan[k_c]) * dchi < 1.0] or [k_c]
     k_half = 0.5 * (max(near) - min(near))
-    # Profile check of z_B: where the force rises softly the residual is flat along a valley of
-    # (z_B, C1) pairs and the linearised errors understate the uncertainty.  The grid points within
-    # one unit of chi-square of the best bound z_B and C1; if they span more than the linearised
-    # interval, they are what is reported.
-    prof = np.asarray(prof)
-    near_z = (prof - min(prof.min(), rss)) * hh / max(s2_noise, 1e-300) < 1.0
-    if near_z.sum() >= 3:
-        zs, cs = grid[near_z], np.asarray(prof_c1)[near_z]
-        half_z = 0.5 * float(np.ptp(np.append(zs, z_b)))
-        half_c = 0.5 * float(np.ptp(np.append(cs, c1)))
-        if half_z > se[1] or half_c > se[0]:
-            warnings.append(f"the contact point is poorly determined by the force (profile interval "
-                            f"+-{1e6 * half_z:.3g} um): C1 and the deformation carry the profile's "
-                            f"uncertainty, not the linearised one")
-            se = se.copy()
-            se[1] = max(se[1], half_z)
-            se[0] = max(se[0], half_c)
-    depth_se = float(math.sqrt(se[1] ** 2 + (v_c / fs) ** 2 * (k_half ** 2 + 1.0 / 12.0)))
+    # Profile likelihood in z_B: where the force rises softly the residual is flat along a valley
+    # of (z_B, C1) pairs, and the linearised errors can understate the uncertainty.  The profile
+    # (every other parameter, the puncture sample included, re-fitted at each z_B) is scanned out
+    # to where it rises by one unit of chi-square; if that interval is wider than the linearised
+    # one, it is what is reported, for z_B, C1 and the deformation.
+    prof_z, prof_c, prof_d, half_z, half_c, half_f = _profile_interval(profile, c1_of, z_b, rss + penalty(z_b), zb_se,
+                                                                        dchi, z_top)
+    profile_info = {"z_m": prof_z, "c1_Pa": prof_c, "delta_chi2": prof_d}
+    if half_z > zb_se or half_c > c1_se:
+        warnings.append(f"the contact point is poorly determined by the force (profile interval "
+                        f"+-{1e6 * half_z:.3g} um against +-{1e6 * zb_se:.3g} um linearised): C1 and the "
+                        f"deformation carry the profile's uncertainty")
+        zb_se = max(zb_se, half_z)
+        c1_se = max(c1_se, half_c)
+    grad = np.zeros(p)
+    grad[:m] = g_true[:, kc1]
+    grad[m] = float(beta[:m] @ dg_full[:, kc1])
+    f_punct_se = float(math.sqrt(max(grad @ cov @ grad, 0.0)))
+    if zb_se > math.sqrt(max(cov[m, m], 0.0)):
+        f_punct_se = max(f_punct_se, half_f)
+    depth_se = float(math.sqrt(zb_se ** 2 + (v_c / fs) ** 2 * (k_half ** 2 + 1.0 / 12.0)))
     in_contact = (z < z_b)
     in_contact[k_c:] = False
-    # the acceleration of the pierce: the last third of the contact (an approach at constant
-    # speed can take the first part, and what matters is the rate near the breakage)
+    # the acceleration of the pierce at the breakage (an approach at constant speed can take most
+    # of the contact; Eq. (27) is evaluated at the rate when the membrane breaks)
     idx = np.flatnonzero(in_contact)
-    acc = accel[idx[(2 * idx.size) // 3:]]
+    acc = accel[idx[-5:]]
     acc_mm = 1e3 * float(np.median(acc)) if acc.size else 0.0
     rev = slice(None, None, -1)
     t_b = float(np.interp(z_b, z[:k_c][rev], prob.t[:k_c][rev]))
@@ -406,15 +541,50 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
                           ("deformation_m", "true_deformation_m")):
             if key in run.truth:
                 truth[name] = float(np.asarray(run.truth[key])[j])
-    return RunFit(source=run.source, c1_Pa=c1, c1_stderr_Pa=float(se[0]), contact_position_m=z_b,
-                  contact_position_stderr_m=float(se[1]), contact_time_s=t_b, puncture_index=i0 + kc1,
-                  puncture_time_s=float(prob.t[kc1]), puncture_force_N=float(f_punct),
+    return RunFit(source=run.source, c1_Pa=c1, c1_stderr_Pa=c1_se, contact_position_m=z_b,
+                  contact_position_stderr_m=zb_se, contact_time_s=t_b, puncture_index=i0 + kc1,
+                  puncture_time_s=float(prob.t[kc1]), puncture_force_N=f_punct,
                   puncture_force_stderr_N=f_punct_se, puncture_deformation_m=float(depth),
                   puncture_deformation_stderr_m=depth_se, measured_peak_force_N=ev.peak_force_N,
                   uncorrected_deformation_m=ev.uncorrected_deformation_m(t_all, run.tip_z_m),
                   velocity_mm_s=1e3 * v_c, acceleration_mm_s2=acc_mm, post_puncture_force_N=f_post,
                   post_relaxation_s=prob.tau / fs,
                   baseline_N=b, fit_residual_N=resid, noise_N=ev.noise_N, window=(i0, i1),
-                  shape="constant" if c1v is None else "rate law C1(v(t), a(t))", events=ev,
+                  shape=shape_name, events=ev,
                   model_force_N=X @ beta, true_model_force_N=prob.true_force(z_b, k_c, beta),
-                  warnings=warnings, truth=truth)
+                  warnings=warnings, truth=truth, profile=profile_info)
+
+
+def _profile_interval(profile, c1_of, z_b, rss_min, se_lin, dchi, z_top, max_steps=12):
+    """Where the profile residual in z_B rises by one unit of chi-square on either side.
+
+    Steps out from the best z_B in multiples of the linearised error (doubling when the profile
+    stays flat) and interpolates the crossing.  Returns the scanned (z, C1) points and the
+    half-widths of the z_B, C1 and breakage-force intervals.
+    """
+    step0 = max(se_lin, 1e-9)
+    pts = {z_b: (0.0,) + c1_of(z_b, profile(z_b)[1])}
+    ends = []
+    for sign in (-1.0, 1.0):
+        prev_z, prev_d = z_b, 0.0
+        step, found = step0, None
+        for _ in range(max_steps):
+            zz = prev_z + sign * step
+            if sign > 0 and zz > z_top:
+                break
+            rss, k = profile(zz)
+            d = (rss - rss_min) * dchi
+            pts[zz] = (d,) + c1_of(zz, k)
+            if d >= 1.0:
+                frac = (1.0 - prev_d) / max(d - prev_d, 1e-300)
+                found = prev_z + sign * frac * abs(zz - prev_z)
+                break
+            prev_z, prev_d = zz, max(d, prev_d)
+            step *= 2.0 if d < 0.25 else 1.0
+        ends.append(found if found is not None else prev_z)
+    half_z = 0.5 * abs(ends[1] - ends[0])
+    inside = np.array([(c, f) for d, c, f in pts.values() if d < 1.0])
+    half_c, half_f = (0.5 * np.ptp(inside, axis=0)) if len(inside) > 1 else (0.0, 0.0)
+    zs = sorted(pts)
+    return (np.array(zs), np.array([pts[zz][1] for zz in zs]), np.array([pts[zz][0] for zz in zs]),
+            half_z, float(half_c), float(half_f))

@@ -173,6 +173,9 @@ def load_mcap(path) -> Run:
     z = np.interp(t, needle.t_s, needle.z_m)
     v = np.interp(t, needle.t_s, needle.velocity_z_m_s)
     a = np.interp(t, needle.t_s, needle.acceleration_z_m_s2)
+    # motion code of the latest needle state at or before each force sample (a code is not interpolated)
+    j = np.clip(np.searchsorted(needle.t_s, t, side="right") - 1, 0, len(needle) - 1)
+    motion = np.asarray(needle.motion)[j].astype(int)
     metadata = {name: dict(rec) for name, rec in log.metadata.items()}
     if not metadata:
         warnings.append("the log carries no metadata: cell and sensor parameters must come from options")
@@ -189,7 +192,7 @@ def load_mcap(path) -> Run:
     if np.any(tf != 0) and np.all(np.isfinite(tf)):
         truth = {"true_force_N": tf, "deformation_m": force.deformation_m[keep], "c1_Pa": force.c1_Pa[keep]}
     run = Run(source, t, z, v, a, force.force_N[keep], metadata=metadata, phases=phases, truth=truth,
-              warnings=warnings)
+              warnings=warnings, motion=motion)
     if math.isnan(run.sample_period_s):
         raise RunError(source, "no usable time stamps")
     return run

@@ -41,6 +41,9 @@ class Run:
     truth: dict = field(default_factory=dict)
     #: notes from the loader (e.g. "velocity estimated from the position")
     warnings: list = field(default_factory=list)
+    #: the stage's motion code per sample (NeedleState.MOTION_*), None if the file has none; it
+    #: says where the pierce is a constant-acceleration injection (what Eq. (27)'s a refers to)
+    motion: object = None
 
     def __post_init__(self):
         check_samples(self)
@@ -82,6 +85,11 @@ def check_samples(run: Run):
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             raise RunError(run.source, f"column {name} is not finite at sample {i}")
+    if run.motion is not None:
+        m = np.asarray(run.motion)
+        if m.shape != (n,):
+            raise RunError(run.source, f"motion codes: {m.size} samples, time_s has {n}")
+        run.motion = m.astype(int)
     if n < MIN_SAMPLES:
         raise RunError(run.source, f"only {n} samples (at least {MIN_SAMPLES} are needed): "
                                    "the log is truncated or empty")
