@@ -123,10 +123,22 @@ class MasterCurve:
         err = np.abs(coarse.vector(mid) / self.force_table[1:-1:2] - 1.0)
         return float(err.max())
 
+    #: a table that starts below this d/r0 continues to F = 0 as a power law; one that starts
+    #: higher (a formulation with no state at small deformation) refuses queries below its start
+    SMALL_DEFORMATION_LIMIT = 0.05
+
+    @property
+    def extends_to_zero(self) -> bool:
+        return self.delta_min <= self.SMALL_DEFORMATION_LIMIT
+
     def _check(self, delta):
         arr = np.asarray(delta, float)
         if not np.all(np.isfinite(arr)):
             raise ParameterError("deformation", delta, "r0", "must be finite")
+        if not self.extends_to_zero and np.any((arr > 0) & (arr < self.delta_min * (1 - 1e-12))):
+            raise ParameterError("deformation", float(np.min(arr[arr > 0])), "r0",
+                                 f"below the reach of formulation {self.formulation!r}: it has no "
+                                 f"state below {self.delta_min:.4g} r0")
         if np.any(arr > self.delta_max * (1 + 1e-12)):
             raise ParameterError("deformation", float(np.max(arr)), "r0",
                                  f"beyond the model's reach (largest deformation with an "
@@ -137,7 +149,8 @@ class MasterCurve:
     def _eval(self, spline, delta):
         if np.ndim(delta) == 0:
             d = float(delta)
-            if not math.isfinite(d) or d > self.delta_max * (1 + 1e-12):
+            if (not math.isfinite(d) or d > self.delta_max * (1 + 1e-12)
+                    or (0 < d < self.delta_min and not self.extends_to_zero)):
                 self._check(d)
             return spline.scalar(d)
         return spline.vector(self._check(delta))

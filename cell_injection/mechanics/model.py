@@ -59,6 +59,8 @@ class CellModel:
         self.table = DEFAULT_TABLE if table is None else np.asarray(table, float)
         self.solver_options = dict(solver_options or {})
         self._backend = None
+        self._curve = None              # the master curve, once fetched (queries are hot paths)
+        self._key_cached = None
 
     @classmethod
     def preset(cls, name: str, formulation: str = DEFAULT_FORMULATION, **kw) -> "CellModel":
@@ -91,12 +93,17 @@ class CellModel:
 
     @property
     def master_curve(self) -> MasterCurve:
-        key = self._key()
+        if self._curve is not None:
+            return self._curve
+        if self._key_cached is None:
+            self._key_cached = self._key()
+        key = self._key_cached
         curve = _CURVES.get(key)
         if curve is None:
             with _LOCK:
                 curve = _CURVES.get(key) or self._load_or_build(key)
                 _CURVES[key] = curve
+        self._curve = curve
         return curve
 
     def build_master_curve(self) -> MasterCurve:
@@ -154,9 +161,9 @@ class CellModel:
             r0 = self.geometry.radius_m
             value = exc.value * r0 if isinstance(exc.value, float) else exc.value
             raise ParameterError("deformation_m", value, "m",
-                                 f"beyond the model's reach: the largest deformation with an "
-                                 f"equilibrium is {self.max_deformation_m:.6g} m "
-                                 f"(formulation {self.formulation!r})") from None
+                                 f"outside the model's reach: formulation {self.formulation!r} has "
+                                 f"equilibria for d in [{self.master_curve.delta_min * r0:.6g}, "
+                                 f"{self.max_deformation_m:.6g}] m") from None
 
     def force_N(self, deformation_m, velocity_m_s=0.0, acceleration_m_s2=0.0):
         """Injection force (0 for d <= 0); vectorised over deformation_m."""

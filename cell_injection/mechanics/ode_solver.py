@@ -37,6 +37,9 @@ from .state import (DimensionlessSolution, Formulation, MeridianFields, SolveSta
                     find_wrinkles)
 
 V0 = 4.0 * np.pi / 3.0
+#: continuing towards smaller delta stops when T_m(B) / (C1 h) falls below this: the
+#: formulation ends where it reaches zero, and the collocation mesh explodes on the way
+TM_B_FLOOR = 2e-4
 #: nodes of the mesh a warm start begins from
 COARSE_NODES = 240
 #: collocation tolerance on the continuation path; the requested state is refined to ``tol``
@@ -209,6 +212,11 @@ class PaperSolver:
         current = start
         step = max_step
         while abs(current.deformation - deformation) > 1e-12:
+            tm_b = self.law.tensions(current.y[5, 0], current.y[2, 0] / np.sin(current.p[1]))[0]
+            if deformation < current.deformation and tm_b < TM_B_FLOOR:
+                return None, (f"no state below delta = {current.deformation:.6g}: T_m at B has "
+                              f"fallen to {tm_b:.3g} C1 h there, and the tangential departure of "
+                              f"Eq. (33) needs a positive tension")
             gap = deformation - current.deformation
             trial_d = current.deformation + np.clip(gap, -step, step)
             raw, why = self._bvp(current, needle_height=2.0 - trial_d)
