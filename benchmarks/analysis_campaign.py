@@ -1,12 +1,13 @@
 """Benchmark: analysing a campaign of 50 injection logs (MCAP), time per log, reading vs fitting.
 
-    python benchmarks/analysis_campaign.py [--n 50] [--logs DIR]
+    python benchmarks/analysis_campaign.py [--n 50] [--logs DIR] [--contact-prior-um SIGMA]
 
-Without ``--logs`` it writes a synthetic campaign first (the zebrafish rate law through the PVDF
-sensor chain, half constant-velocity runs from 0.2 to 2 mm/s, half accelerated from 0.25 to
-12 mm/s^2; the test fixture test/analysis_synthetic.py, with its stand-in master curve), then
-analyses it as ``cell-injection analyze`` does.  With ``--logs DIR`` it analyses the *.mcap files
-there with the real CellModel master curve.  Prints a table and writes
+Without ``--logs`` it simulates a campaign first with the supervisor in simulated time and the
+REAL zebrafish model (cell_injection.supervision.simulate.simulate_campaign, default sensor noise
+and low-pass): half constant-velocity runs from 0.2 to 2 mm/s, half accelerated from 2 to
+20 mm/s^2.  Then it analyses the logs as ``cell-injection analyze`` does, from the force alone
+and again with a prior on the contact point (the cell top known to ``--contact-prior-um``,
+default 5 um).  With ``--logs DIR`` it analyses the *.mcap files there.  Prints a table and writes
 benchmarks/results/analysis_campaign.json.
 """
 
@@ -30,47 +31,64 @@ sys.path.insert(0, str(ROOT / "test"))
 from cell_injection.analysis.campaign import AnalysisOptions, analyze      # noqa: E402
 from cell_injection.analysis.curves import CurveCache                     # noqa: E402
 from cell_injection.analysis.loaders import load_mcap                     # noqa: E402
+from cell_injection.analysis.specs import cell_spec                       # noqa: E402
 
 
-def write_synthetic(folder: Path, n: int):
-    from analysis_synthetic import make_run, write_mcap
+def write_campaign(folder: Path, n: int):
+    from cell_injection.supervision.simulate import simulate_campaign
 
     n_v = n // 2
-    speeds = np.linspace(0.2, 2.0, n_v)
-    accels = np.geomspace(0.25, 12.0, n - n_v)
-    paths = []
-    for i, v in enumerate(speeds):
-        run, _ = make_run(velocity_mm_s=float(v), seed=i, source=f"v{i:02d}")
-        paths.append(write_mcap(run, folder / f"v{i:02d}_{v:.3f}mm_s.mcap"))
-    for i, a in enumerate(accels):
-        run, _ = make_run(acceleration_mm_s2=float(a), seed=100 + i, source=f"a{i:02d}")
-        paths.append(write_mcap(run, folder / f"a{i:02d}_{a:.3f}mm_s2.mcap"))
-    return paths
+    speeds = np.round(np.linspace(0.2, 2.0, n_v), 4)
+    accels = np.round(np.geomspace(2.0, 20.0, n - n_v), 4)
+    sims = simulate_campaign(folder, tuple(float(v) for v in speeds), tuple(float(a) for a in accels), seed=0)
+    return [Path(s.log_path) for s in sims], sims
+
+
+def _analysis(paths, curves, prior_sigma_m):
+    t0 = time.perf_counter()
+    c = analyze([(str(p), (lambda p=p: load_mcap(p))) for p in paths],
+                AnalysisOptions(contact_prior_sigma_m=prior_sigma_m), curves=curves, progress=None)
+    return c, time.perf_counter() - t0
+
+
+def _accuracy(c, sims):
+    """Per-run error of C1 against the simulated truth, in the fit's standard errors."""
+    if sims is None:
+        return None
+    z = []
+    for e, s in zip(c.runs, sims):
+        k = s.true_puncture_index
+        if e.status == "ok" and k is not None:
+            z.append((e.fit.c1_Pa - s.c1_Pa[k]) / e.fit.c1_stderr_Pa)        # k: the breaking sample (C)
+    z = np.abs(np.array(z))
+    return {"n": int(z.size), "abs_z_median": float(np.median(z)), "abs_z_max": float(z.max()),
+            "share_within_2_stderr": float(np.mean(z < 2)), "share_within_3_stderr": float(np.mean(z < 3))}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--n", type=int, default=50, help="number of synthetic logs")
+    ap.add_argument("--n", type=int, default=50, help="number of simulated logs")
     ap.add_argument("--logs", help="analyse the *.mcap files in this directory instead")
+    ap.add_argument("--contact-prior-um", type=float, default=5.0,
+                    help="standard deviation of the contact prior of the second analysis [um]")
     ap.add_argument("--output", default=str(ROOT / "benchmarks" / "results" / "analysis_campaign.json"))
     args = ap.parse_args(argv)
 
+    sims = None
     with tempfile.TemporaryDirectory() as tmp:
         if args.logs:
             paths = sorted(Path(args.logs).glob("*.mcap"))
-            curves, source = CurveCache(), f"logs in {args.logs}, CellModel master curve"
+            source = f"logs in {args.logs}, CellModel master curve"
         else:
-            from analysis_synthetic import fake_curve_factory
-
             t0 = time.perf_counter()
-            paths = write_synthetic(Path(tmp), args.n)
-            print(f"wrote {len(paths)} synthetic logs in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
-            curves, source = CurveCache(fake_curve_factory), "synthetic (test fixture), stand-in master curve"
+            paths, sims = write_campaign(Path(tmp), args.n)
+            print(f"simulated {len(paths)} injections in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+            source = "simulate_campaign, real zebrafish model (tension-field), default sensor noise"
         sizes = [p.stat().st_size for p in paths]
-        t0 = time.perf_counter()
-        c = analyze([(str(p), (lambda p=p: load_mcap(p))) for p in paths], AnalysisOptions(),
-                    curves=curves, progress=None)
-        total = time.perf_counter() - t0
+        curves = CurveCache()
+        curves(cell_spec(load_mcap(paths[0]).metadata, str(paths[0])))      # build the curve outside the timing
+        c, total = _analysis(paths, curves, None)
+        c_prior, total_prior = _analysis(paths, curves, 1e-6 * args.contact_prior_um)
 
     read = np.array([e.read_time_s for e in c.runs])
     fit = np.array([e.fit_time_s for e in c.runs])
@@ -91,8 +109,14 @@ def main(argv=None) -> int:
         "identification_s": float(ident),
         "share_read": float(read.sum() / total), "share_fit": float(fit.sum() / total),
         "share_identification": float(ident / total),
-        "fit_passes": "first fit with constant C1, then refits with the identified rate law until k and g settle",
+        "fit_passes": "first fit with C1 following the speed (no law yet), then refits with the identified C1v(v) until k and g settle",
+        "n_failed": len(c.runs) - n_ok,
+        "errors": [e.error for e in c.runs if e.status != "ok"],
         "k": c.k.as_dict(), "g": c.g.as_dict(),
+        "c1_accuracy": _accuracy(c, sims),
+        "with_contact_prior": {"sigma_um": args.contact_prior_um, "total_s": total_prior,
+                               "n_analysed": len(c_prior.ok_runs), "k": c_prior.k.as_dict(),
+                               "g": c_prior.g.as_dict(), "c1_accuracy": _accuracy(c_prior, sims)},
         "machine": {"python": platform.python_version(), "cpu_count": os.cpu_count(),
                     "platform": platform.platform()},
     }

@@ -50,7 +50,10 @@ def _analyze(sims, prior_sigma_m=None):
 
 
 def _truth(sim):
-    k = sim.true_puncture_index - 1              # last sample before the membrane broke
+    # the sample at which the membrane broke still carries the intact force at its deformation
+    # (the simulated cell breaks when that state's stress reaches the criterion): it is the last
+    # point of the force-deformation curve, the paper's C
+    k = sim.true_puncture_index
     return {"c1_Pa": float(sim.c1_Pa[k]), "deformation_m": float(sim.deformation_m[k]),
             "speed_mm_s": float(-1e3 * sim.velocity_m_s[k])}
 

@@ -45,6 +45,11 @@ def add_parser(subparsers):
     i.add_argument("--initial-law", choices=("zebrafish", "simulation", "none"), default="zebrafish",
                    help="rate law that shapes C1 over each run in the first refit (the iteration then "
                         "uses the identified law until k and g settle); 'none' starts from a constant C1")
+    i.add_argument("--contact-prior-um", type=float, metavar="SIGMA",
+                   help="the cell top the supervisor expected (expected_cell_top_z_m in the log, e.g. "
+                        "measured in the microscope image) is the contact point to within SIGMA [um]: "
+                        "a prior on the contact point, which the force alone determines poorly when the "
+                        "noise hides the soft start of the contact")
     i.add_argument("--no-anchor", action="store_true",
                    help="fit g0, g1, g2 freely instead of holding epsilon(0) = 1")
     i.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -75,7 +80,10 @@ def options_from_args(args) -> AnalysisOptions:
     from ..mechanics.rate_law import RATE_LAW_PRESETS
 
     initial = None if args.initial_law == "none" else RATE_LAW_PRESETS[args.initial_law]
-    return AnalysisOptions(cell=cell, chain=chain, initial_law=initial,
+    prior = None
+    if args.contact_prior_um is not None:
+        prior = 1e-6 * positive("contact_prior_um", args.contact_prior_um, "um")
+    return AnalysisOptions(cell=cell, chain=chain, initial_law=initial, contact_prior_sigma_m=prior,
                            accel_threshold_mm_s2=non_negative("accel_threshold_mm_s2",
                                                               args.accel_threshold_mm_s2, "mm/s^2"),
                            anchor_zero=not args.no_anchor)

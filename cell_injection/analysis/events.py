@@ -3,7 +3,9 @@
 B is "the suddenly increasing point of the injection force" in the approach, C "the peak point at
 the piercing phase".  Detection here works on the decay-compensated, still low-passed force:
 
-- baseline level and noise from the start of the record (median and MAD, robust to spikes);
+- baseline level and noise from the start of the record (median and MAD, robust to spikes),
+  after the low-pass has settled (``settle_samples``: a filter that starts at rest passes only
+  part of the noise at first, which would understate the noise 2-3 times in a short record);
 - C: the largest force that is followed by a fast drop (the membrane breaking);
 - B: the last sample below ``baseline + k sigma`` before C, then a straight line through the rise
   up to a fifth of the peak, extrapolated back to the baseline (the onset, not the noise crossing).
@@ -45,7 +47,7 @@ class Events:
 
 def detect_events(time_s, force_N, *, source: str = "run", lag_s: float = 0.0,
                   k_sigma: float = 5.0, drop_fraction: float = 0.3, drop_within_s: float = 0.2,
-                  baseline_share: float = 0.2, min_rise_sigma: float = 6.0) -> Events:
+                  baseline_share: float = 0.2, min_rise_sigma: float = 6.0, settle_samples: int = 0) -> Events:
     """Find B and C; raise :class:`RunError` when there is no contact or no puncture."""
     t = np.asarray(time_s, dtype=float)
     f = np.asarray(force_N, dtype=float)
@@ -54,8 +56,9 @@ def detect_events(time_s, force_N, *, source: str = "run", lag_s: float = 0.0,
     if i_peak < 10:
         raise RunError(source, "contact never reached: the force is largest at the start of the record "
                                "and never rises after it")
-    nb = max(10, int(baseline_share * i_peak))
-    base = f[:nb]
+    s0 = int(max(0, min(settle_samples, i_peak - 20)))
+    nb = max(10, int(baseline_share * (i_peak - s0)))
+    base = f[s0:s0 + nb]
     b0 = float(np.median(base))
     sigma = 1.4826 * float(np.median(np.abs(base - b0)))
     rise = float(f[i_peak] - b0)

@@ -326,7 +326,8 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
         warnings.append(f"gaps in the force record (largest {dts.max():.4g} s against {1 / fs:.4g} s "
                         "sampling): the filter model assumes one sample per period")
     lag = chain.delay_s
-    ev = events or detect_events(t_all, f_all, source=run.source, lag_s=lag)
+    settle = chain.memory_samples(0.01) if chain.has_lowpass else 0
+    ev = events or detect_events(t_all, f_all, source=run.source, lag_s=lag, settle_samples=settle)
     z_all = run.tip_z_m
 
     lag_n = int(math.ceil(lag * fs))
@@ -394,7 +395,7 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
     # residual (the low-passed noise of marginal variance sigma^2 has 1 / sum(h^2) correlated
     # samples per independent one), sigma from the baseline before the contact
     hh_pre = float(np.sum(chain.impulse_response(chain.memory_samples() + 1) ** 2)) if chain.has_lowpass else 1.0
-    rss_per_chi2 = max(ev.noise_N, 1e-300) ** 2 / hh_pre
+    rss_per_chi2 = max(_pre_contact_noise(f_all, settle, ev), 1e-300) ** 2 / hh_pre
 
     def penalty(z_b):
         if contact_prior is None:
@@ -553,6 +554,19 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
                   shape=shape_name, events=ev,
                   model_force_N=X @ beta, true_model_force_N=prob.true_force(z_b, k_c, beta),
                   warnings=warnings, truth=truth, profile=profile_info)
+
+
+def _pre_contact_noise(force, settle, ev):
+    """Noise of the (low-passed) force before the rise: all samples from the settled filter to the
+    threshold crossing, less a quadratic trend (the soft start of the contact).  The baseline of
+    :func:`detect_events` is too short for this in a record that starts shortly before contact:
+    its few correlation times give a noise estimate that is often 2 times too small."""
+    seg = np.asarray(force[settle:ev.threshold_index], float)
+    if seg.size < 30:
+        return ev.noise_N
+    x = np.arange(seg.size, dtype=float)
+    trend = np.polyval(np.polyfit(x, seg, 2), x)
+    return float(np.std(seg - trend))
 
 
 def _profile_interval(profile, c1_of, z_b, rss_min, se_lin, dchi, z_top, max_steps=12):
