@@ -65,9 +65,12 @@ def paper_rows(delta, quick):
     for tol in ([1e-4, 1e-6] if quick else [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8]):
         s = PaperSolver(TIP, LAW, tol=tol)
         near, _ = s.continue_to(delta - 0.02)             # a neighbour, as in a sweep
-        s._states = [near]
-        sol, dt = timed(lambda: s.solve(delta, fields=False), repeat=1 if quick else 3)
-        s._states = [near]
+
+        def warm_step():
+            s._states = [near]                    # every repeat starts from the neighbour only
+            return s.solve(delta, fields=False)
+
+        sol, dt = timed(warm_step, repeat=1 if quick else 3)
         if sol.converged:
             rows.append({"method": "paper collocation (warm step)", "setting": f"tol={tol:g}",
                          "time_s": dt, "force_rel_error": abs(sol.force / ref.force - 1)})
