@@ -104,19 +104,28 @@ MODEL_KEYS = ("cell_radius_um", "membrane_thickness_um", "tip_radius_um", "law",
               "rate_law", "c1_Pa", "formulation")
 
 
+def table_defaults(parameters) -> dict:
+    return {p.name: p.default for p in parameters}
+
+
+def validate_table(specs: Mapping, values: Mapping, node: str) -> dict:
+    """Check every value against a node's table; unknown names are refused.  A typed copy."""
+    out = {}
+    for name, value in values.items():
+        spec = specs.get(name)
+        if spec is None:
+            raise ParameterError(name, value, "", f"is not a parameter of the {node}")
+        out[name] = spec.check(value)
+    return out
+
+
 def defaults() -> dict:
-    return {p.name: p.default for p in PARAMETERS}
+    return table_defaults(PARAMETERS)
 
 
 def validate(values: Mapping) -> dict:
     """Check every value against the table; unknown names are refused.  Returns a typed copy."""
-    out = {}
-    for name, value in values.items():
-        spec = SPECS.get(name)
-        if spec is None:
-            raise ParameterError(name, value, "", "is not a parameter of the model node")
-        out[name] = spec.check(value)
-    return out
+    return validate_table(SPECS, values, "model node")
 
 
 def build_model(values: Mapping):  # -> CellModel

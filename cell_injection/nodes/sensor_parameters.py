@@ -60,18 +60,12 @@ SENSOR_KEYS = ("sensitivity_N_per_V", "amplifier_time_constant_s", "noise_std_V"
 
 
 def defaults() -> dict:
-    return {p.name: p.default for p in PARAMETERS}
+    return mp.table_defaults(PARAMETERS)
 
 
 def validate(values: Mapping) -> dict:
     """Check every value against the table; unknown names are refused.  Returns a typed copy."""
-    out = {}
-    for name, value in values.items():
-        spec = SPECS.get(name)
-        if spec is None:
-            raise ParameterError(name, value, "", "is not a parameter of the sensor node")
-        out[name] = spec.check(value)
-    return out
+    return mp.validate_table(SPECS, values, "sensor node")
 
 
 class SensorSetup(NamedTuple):
