@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from typing import Callable, Mapping, NamedTuple, Optional
 
-from ..errors import ParameterError
 from ..sensing.cell_contact import SimulatedCell
 from ..sensing.pvdf import DEFAULT_NOISE_STD_V, SensorChain, SensorParameters
 from . import model_parameters as mp
