@@ -1,6 +1,7 @@
 """The stage node over ROS: moves through the MoveStage action, rejections, stop, cancel, parameters."""
 
 import threading
+import time
 
 import pytest
 
@@ -15,6 +16,8 @@ from std_srvs.srv import Trigger  # noqa: E402
 
 from cell_injection_msgs.action import MoveStage  # noqa: E402
 from cell_injection_msgs.msg import NeedleState  # noqa: E402
+from cell_injection.errors import ParameterError  # noqa: E402
+from cell_injection.motion import parameters as params  # noqa: E402
 from cell_injection.nodes.stage_node import StageNode  # noqa: E402
 from rosutil import wait_future, wait_until  # noqa: E402
 
@@ -123,11 +126,100 @@ def test_bad_parameter_is_refused_with_a_reason(stage):
     assert "velocity_m_s" in stage["rejections"][-1] and "stage limit 0.001 m/s" in stage["rejections"][-1]
 
 
-def test_stage_node_runs_as_a_process_and_stops_on_sigint(node_process, ros_context, spin):
+def _clean_shutdown_output(text):
+    bad = [w for w in ("Traceback", "exception", "Exception", "Destroyable", "never awaited") if w in text]
+    return not bad, bad
+
+
+@pytest.mark.parametrize("mode", ["thread", "timer"])
+def test_stage_node_runs_as_a_process_and_stops_on_sigint(node_process, ros_context, spin, mode):
     got, event = [], threading.Event()
     sub = spin(Node("stage_proc_listener", context=ros_context))
     sub.create_subscription(NeedleState, "needle_state", lambda m: (got.append(m), event.set()), 10)
-    proc = node_process("stage_node", ros_args=["-p", "publish_rate_hz:=100.0"])
+    proc = node_process("stage_node", ros_args=["-p", "publish_rate_hz:=100.0", "-p", f"publish_mode:={mode}"])
     assert event.wait(20.0), "no needle_state from the stage_node process"
     assert got[0].header.frame_id == "stage" and abs(got[0].position_m.z - Z0) < 1e-9
-    assert proc.stop() == 0, proc.output()
+    assert proc.stop() == 0
+    out = proc.output()
+    clean, bad = _clean_shutdown_output(out)
+    assert clean, f"{bad} in the output on SIGINT:\n{out}"
+
+
+def test_sigint_during_a_move_shuts_down_cleanly(node_process, ros_context, spin):
+    client_node = spin(Node("stage_proc_client", context=ros_context))
+    moving = threading.Event()
+    client_node.create_subscription(NeedleState, "needle_state",
+                                    lambda m: m.motion != NeedleState.MOTION_IDLE and moving.set(), 10)
+    client = ActionClient(client_node, MoveStage, "move_stage")
+    proc = node_process("stage_node", ros_args=["-p", "publish_rate_hz:=500.0"])
+    assert client.wait_for_server(timeout_sec=20.0)
+    handle = send(client, goal(Z0 - 5e-3, profile=MoveStage.Goal.PROFILE_CONSTANT_VELOCITY, v=1e-3))
+    assert handle.accepted
+    assert moving.wait(10.0), "the stage never reported motion"
+    assert proc.stop() == 0
+    out = proc.output()
+    clean, bad = _clean_shutdown_output(out)
+    assert clean, f"{bad} in the output on SIGINT during a move:\n{out}"
+
+
+# --- the publisher thread ---------------------------------------------------------------------
+def test_publisher_thread_holds_the_configured_rate_and_stops(ros_context, spin):
+    rate, window_s = 200.0, 1.0
+    counts = {"n": 0}
+    listener = spin(Node("stage_rate_listener", context=ros_context))
+    listener.create_subscription(NeedleState, "needle_state",
+                                 lambda _m: counts.__setitem__("n", counts["n"] + 1), 1000)
+    t_created = time.monotonic()
+    node = StageNode("stage_node", context=ros_context, parameter_overrides=[
+        Parameter("publish_rate_hz", value=rate), Parameter("publish_mode", value="thread")])
+    try:
+        assert node.publish_stats["running"]
+        assert wait_until(lambda: counts["n"] > 0, 10.0), "no needle_state from the publisher thread"
+        n0, t0 = counts["n"], time.monotonic()
+        time.sleep(window_s)
+        n1, t1 = counts["n"], time.monotonic()
+        stats, t_stats = node.publish_stats, time.monotonic()
+    finally:
+        node.destroy_node()
+    expected = rate * (t1 - t0)
+    # loose: a shared machine may stall the thread, but it must run near its rate, and it never
+    # publishes more than once per deadline (a loop without its sleep would send thousands)
+    assert 0.5 * expected <= n1 - n0 <= 1.5 * expected + 2, (n1 - n0, expected)
+    # every deadline since start-up was either published or counted as missed, none twice
+    assert stats["ticks"] + stats["missed_deadlines"] <= rate * (t_stats - t_created) + 1
+    assert stats["ticks"] >= n1
+    assert not node.publish_stats["running"], "publisher thread still running after destroy_node"
+    time.sleep(0.1)                      # messages already in flight
+    n_after = counts["n"]
+    time.sleep(0.3)
+    assert counts["n"] == n_after, "needle_state still published after destroy_node"
+
+
+def test_timer_mode_publishes_without_a_thread(ros_context, spin):
+    got = []
+    listener = spin(Node("stage_timer_listener", context=ros_context))
+    listener.create_subscription(NeedleState, "needle_state", got.append, 100)
+    node = spin(StageNode("stage_node", context=ros_context, parameter_overrides=[
+        Parameter("publish_rate_hz", value=200.0), Parameter("publish_mode", value="timer")]))
+    assert node.publish_stats == {}
+    assert wait_until(lambda: len(got) >= 5, 10.0), "no needle_state in timer mode"
+    assert abs(got[-1].position_m.z - Z0) < 1e-9
+
+
+def test_publisher_rate_change_reaches_the_thread(stage):
+    node = stage["node"]
+    assert node.set_parameters([Parameter("publish_rate_hz", value=50.0)])[0].successful
+    assert node._publisher.period_s == pytest.approx(1 / 50.0)
+    n = len(stage["states"])
+    assert wait_until(lambda: len(stage["states"]) > n + 3, 5.0), "publishing stopped after the rate change"
+
+
+def test_publish_mode_is_validated_and_start_up_only(stage):
+    with pytest.raises(ParameterError) as err:
+        params.validate({"publish_mode": "fast"})
+    assert err.value.name == "publish_mode" and "thread" in str(err.value)
+    res = stage["node"].set_parameters([Parameter("publish_mode", value="timer")])[0]
+    assert not res.successful
+    with pytest.raises(ParameterError):
+        StageNode("stage_bad_mode", context=stage["node"].context,
+                  parameter_overrides=[Parameter("publish_mode", value="fast")])

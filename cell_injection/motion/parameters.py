@@ -23,11 +23,12 @@ class StageParameter:
     lo: float = -math.inf          # inclusive bounds (of every element, for arrays)
     hi: float = math.inf
     read_only: bool = False        # only settable at start-up (overrides / YAML)
+    choices: tuple = ()            # the allowed values of a string (empty: any string)
 
     @property
     def constraints(self) -> str:
         if self.type == STRING:
-            return ""
+            return "one of " + ", ".join(f"'{c}'" for c in self.choices) if self.choices else ""
         unit = f" {self.unit}" if self.unit else ""
         each = "each in" if self.type == DOUBLE_ARRAY else "in"
         return f"{each} [{self.lo:g}, {self.hi:g}]{unit}"
@@ -37,6 +38,8 @@ class StageParameter:
         if self.type == STRING:
             if not isinstance(value, str):
                 raise ParameterError(self.name, value, self.unit, "must be a string")
+            if self.choices and value not in self.choices:
+                raise ParameterError(self.name, value, self.unit, "must be " + self.constraints)
             return value
         if self.type == DOUBLE_ARRAY:
             try:
@@ -66,6 +69,10 @@ _P = StageParameter
 #: Every parameter of the stage node (defaults: the Section 5 set-up, 30 mm travel per axis).
 STAGE_PARAMETERS: tuple = (
     _P("publish_rate_hz", DOUBLE, 1000.0, "Hz", "rate of needle_state messages", 1.0, 10000.0),
+    # 'thread': a dedicated thread publishing to absolute deadlines (holds 1 kHz in Python, see
+    # benchmarks/ros_sensor_rate.py); 'timer': an rclpy timer under the executor (fell to ~830 Hz)
+    _P("publish_mode", STRING, "thread", "", "what drives the needle_state publisher", read_only=True,
+       choices=("thread", "timer")),
     _P("feedback_rate_hz", DOUBLE, 50.0, "Hz", "rate of MoveStage feedback during a move", 1.0, 1000.0),
     _P("travel_lower_m", DOUBLE_ARRAY, [-0.015, -0.015, -0.015], "m",
        "lower travel limit of each axis (x, y, z)", -1.0, 1.0),

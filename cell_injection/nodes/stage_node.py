@@ -1,7 +1,9 @@
 """ROS 2 adapter of the XYZ stage simulator (:mod:`cell_injection.motion`; no kinematics here).
 
 - publishes ``needle_state`` (cell_injection_msgs/NeedleState) at ``publish_rate_hz``: the encoder
-  position, velocity, acceleration, motion code and move id;
+  position, velocity, acceleration, motion code and move id. ``publish_mode`` 'thread' (default)
+  publishes from a dedicated thread sleeping to absolute deadlines (an rclpy timer under the
+  executor did not hold 1 kHz: benchmarks/ros_sensor_rate.py); 'timer' uses an rclpy timer;
 - serves the ``move_stage`` action (cell_injection_msgs/MoveStage) with feedback at
   ``feedback_rate_hz``. A goal that breaks a limit is rejected; the reason is logged and published
   on ``~/move_rejected`` (std_msgs/String). A new goal replaces the running one (which is aborted
@@ -17,6 +19,8 @@ Run: ``stage_node [--ros-args --params-file config/stage.yaml -p max_velocity_m_
 
 from __future__ import annotations
 
+import math
+import signal
 import sys
 import threading
 import time
@@ -27,6 +31,7 @@ from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
@@ -56,6 +61,63 @@ def _point(p, xyz):
     return p
 
 
+class DeadlineLoop:
+    """Calls ``tick()`` in its own thread at absolute deadlines t0 + k * period (time.monotonic).
+
+    Each deadline is computed from the grid, never from the previous wake-up, so oversleeping does
+    not accumulate into drift. A tick that ends after later deadlines have passed skips them (no
+    burst of catch-up ticks) and counts them in ``missed``. ``period_s`` may change while running
+    (a new grid starts at the change).
+    """
+
+    _MAX_SLEEP_S = 0.05        # longest single sleep, so stop() is prompt at low rates
+
+    def __init__(self, tick, period_s: float, name: str = "deadline_loop"):
+        self._tick = tick
+        self.period_s = float(period_s)
+        self.ticks = 0
+        self.missed = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def start(self):
+        self._thread.start()
+
+    def stop(self, timeout_s: float = 2.0) -> bool:
+        """Stop and join; True when the thread has ended."""
+        self._stop.set()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout_s)
+        return not self._thread.is_alive()
+
+    @property
+    def running(self) -> bool:
+        return self._thread.is_alive()
+
+    def _run(self):
+        period = self.period_s
+        t0, k = time.monotonic(), 1
+        while not self._stop.is_set():
+            if self.period_s != period:
+                period = self.period_s
+                t0, k = time.monotonic(), 1
+            deadline = t0 + k * period
+            while True:
+                delay = deadline - time.monotonic()
+                if delay <= 0 or self._stop.is_set():
+                    break
+                time.sleep(min(delay, self._MAX_SLEEP_S))
+            if self._stop.is_set():
+                break
+            self._tick()
+            self.ticks += 1
+            # the next deadline still ahead of us (those already passed are skipped and counted)
+            late = time.monotonic() - (t0 + (k + 1) * period)
+            skipped = math.floor(late / period) + 1 if late >= 0 else 0
+            self.missed += skipped
+            k += 1 + skipped
+
+
 class StageNode(Node):
     """The motion stage: NeedleState publisher, MoveStage action server, emergency stop."""
 
@@ -75,8 +137,15 @@ class StageNode(Node):
         self._timer_group = MutuallyExclusiveCallbackGroup()
         self._state_pub = self.create_publisher(NeedleState, "needle_state", 10)
         self._rejected_pub = self.create_publisher(String, "~/move_rejected", 10)
-        self._timer = self.create_timer(1.0 / values["publish_rate_hz"], self._publish_state,
-                                        callback_group=self._timer_group)
+        self._closing = threading.Event()       # set on shutdown: the goal loops end, nothing publishes
+        self._destroyed = False
+        self._timer = self._publisher = None
+        if values["publish_mode"] == "timer":
+            self._timer = self.create_timer(1.0 / values["publish_rate_hz"], self._publish_state,
+                                            callback_group=self._timer_group)
+        else:
+            self._publisher = DeadlineLoop(self._publish_state, 1.0 / values["publish_rate_hz"],
+                                           name="needle_state_publisher")
         self._action = ActionServer(self, MoveStage, "move_stage", execute_callback=self._execute,
                                     goal_callback=self._on_goal, cancel_callback=self._on_cancel,
                                     callback_group=ReentrantCallbackGroup())
@@ -84,7 +153,18 @@ class StageNode(Node):
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._commit_parameters)
         self.get_logger().info(f"stage ready at {tuple(values['initial_position_m'])} m; limits "
-                               f"{limits.max_velocity_m_s:g} m/s, {limits.max_acceleration_m_s2:g} m/s^2")
+                               f"{limits.max_velocity_m_s:g} m/s, {limits.max_acceleration_m_s2:g} m/s^2; "
+                               f"needle_state at {values['publish_rate_hz']:g} Hz ({values['publish_mode']})")
+        if self._publisher is not None:          # last: every entity it touches exists
+            self._publisher.start()
+
+    @property
+    def publish_stats(self) -> dict:
+        """Ticks of the publisher thread and deadlines it missed (empty in 'timer' mode)."""
+        if self._publisher is None:
+            return {}
+        return {"ticks": self._publisher.ticks, "missed_deadlines": self._publisher.missed,
+                "running": self._publisher.running}
 
     # --- state -------------------------------------------------------------------------------
     def _now(self):
@@ -93,7 +173,11 @@ class StageNode(Node):
         return self._sim.advance_to(max(t, self._sim.time_s))
 
     def _publish_state(self):
+        if self._closing.is_set():
+            return
         with self._lock:
+            # the simulator steps by the real time elapsed since the last sample: its plans are
+            # exact functions of time, so a late or skipped tick changes no kinematics
             s = self._now()
         msg = NeedleState()
         msg.header.stamp = self.get_clock().now().to_msg()
@@ -104,7 +188,13 @@ class StageNode(Node):
         a.x, a.y, a.z = s.acceleration_m_s2
         msg.motion = int(s.motion)
         msg.move_id = int(s.move_id)
-        self._state_pub.publish(msg)
+        try:
+            self._state_pub.publish(msg)
+        except Exception:
+            if self._closing.is_set() or not self.context.ok():
+                self._closing.set()         # the context went away under us: publish no more
+                return
+            raise
 
     # --- MoveStage ---------------------------------------------------------------------------
     @staticmethod
@@ -162,6 +252,11 @@ class StageNode(Node):
             if superseded:
                 goal_handle.abort()
                 return self._result(False, f"superseded by move {self._sim.move_id}", t_start)
+            if self._closing.is_set():
+                with self._lock:
+                    self._sim.stop()
+                goal_handle.abort()
+                return self._result(False, "stage node shutting down: braking to rest", t_start)
             if not goal_handle.is_active:
                 break
             fb = MoveStage.Feedback(speed_m_s=s.speed_m_s, remaining_m=remaining)
@@ -230,30 +325,80 @@ class StageNode(Node):
             with self._lock:
                 self._sim.set_limits(params.build_limits(values))
         if values["publish_rate_hz"] != old["publish_rate_hz"]:
-            self.destroy_timer(self._timer)
-            self._timer = self.create_timer(1.0 / values["publish_rate_hz"], self._publish_state,
-                                            callback_group=self._timer_group)
+            if self._publisher is not None:
+                self._publisher.period_s = 1.0 / values["publish_rate_hz"]
+            else:
+                self.destroy_timer(self._timer)
+                self._timer = self.create_timer(1.0 / values["publish_rate_hz"], self._publish_state,
+                                                callback_group=self._timer_group)
+
+    def close(self):
+        """Stop publishing and end the running goal loops (before the node is destroyed)."""
+        if self._closing.is_set():
+            return
+        self._closing.set()
+        if self._timer is not None:
+            # not cancel(): a handler already taken from the executor's wait would then fail
+            # ("timer is canceled"); a period this long just lets the timer fire no more
+            self._timer.timer_period_ns = 10**18
+        if self._publisher is not None:
+            if not self._publisher.stop():
+                self.get_logger().warning("needle_state publisher thread did not stop")
+            st = self.publish_stats
+            self.get_logger().info(f"needle_state publisher stopped: {st['ticks']} messages, "
+                                   f"{st['missed_deadlines']} deadlines missed")
 
     def destroy_node(self):
+        if self._destroyed:
+            return
+        self.close()
+        self._destroyed = True
         self._action.destroy()
         return super().destroy_node()
 
 
+def _finish_callbacks(executor, timeout_s: float):
+    """Run what the executor already took from its last wait, then wait (bounded) for its threads.
+
+    Handlers taken but not yet run would be dropped un-awaited, and Jazzy's
+    ``Executor.shutdown()`` does not wait for running ones: a handler that outlives it triggers
+    the destroyed guard condition ("cannot use Destroyable because destruction was requested").
+    """
+    for _ in range(50):                 # more than the node's entities: each call runs one handler
+        executor.spin_once(timeout_sec=0.0)
+    pool = getattr(executor, "_executor", None)      # the MultiThreadedExecutor's thread pool
+    if pool is None:
+        return
+    done = threading.Thread(target=pool.shutdown, kwargs=dict(wait=True), daemon=True)
+    done.start()
+    done.join(timeout_s)
+
+
 def main(args=None) -> int:
-    rclpy.init(args=args)
+    # rclpy's own SIGINT handler shuts the context down while the executor's threads (and the
+    # publisher thread) still use it; here SIGINT/SIGTERM only ask the spin loop to end, and the
+    # shutdown runs in order: publisher and goal loops, callbacks, node, context.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
     node = None
     executor = MultiThreadedExecutor()
     try:
         node = StageNode()
         executor.add_node(node)
-        executor.spin()
+        while not stop.is_set() and rclpy.ok():      # bounded by the signal or the context
+            executor.spin_once(timeout_sec=0.1)
     except ParameterError as exc:
         print(f"stage_node: bad parameters: {exc}", file=sys.stderr)
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        executor.shutdown()
+        if node is not None:
+            node.close()                        # no more publishing; goal loops end
+            _finish_callbacks(executor, 5.0)
+        executor.shutdown(timeout_sec=2.0)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
