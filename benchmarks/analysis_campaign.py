@@ -55,14 +55,20 @@ def _accuracy(c, sims):
     """Per-run error of C1 against the simulated truth, in the fit's standard errors."""
     if sims is None:
         return None
-    z = []
+    z, names = [], []
     for e, s in zip(c.runs, sims):
         k = s.true_puncture_index
         if e.status == "ok" and k is not None:
             z.append((e.fit.c1_Pa - s.c1_Pa[k]) / e.fit.c1_stderr_Pa)        # k: the breaking sample (C)
+            names.append(Path(e.source).name)
     z = np.abs(np.array(z))
-    return {"n": int(z.size), "abs_z_median": float(np.median(z)), "abs_z_max": float(z.max()),
-            "share_within_2_stderr": float(np.mean(z < 2)), "share_within_3_stderr": float(np.mean(z < 3))}
+    if not z.size:
+        return {"n": 0}
+    worst = np.argsort(-z)[:3]
+    return {"n": int(z.size), "worst_runs": {names[i]: float(z[i]) for i in worst},
+            "abs_z_median": float(np.median(z)), "abs_z_max": float(z.max()),
+            "share_within_2_stderr": float(np.mean(z < 2)), "share_within_3_stderr": float(np.mean(z < 3)),
+            "runs_without_true_puncture": [Path(s.log_path).name for s in sims if s.true_puncture_index is None]}
 
 
 def main(argv=None) -> int:

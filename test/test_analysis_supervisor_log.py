@@ -51,3 +51,20 @@ def test_supervisor_log_is_analysed_to_the_truth(logged):
     assert abs(f.velocity_mm_s - 1.0) < 0.01
     # the logged relaxation of the force after the puncture was used, and the residual is noise
     assert f.fit_residual_N < 3 * f.noise_N
+
+
+def test_aborted_pierce_is_no_puncture(tmp_path):
+    """A pierce the supervisor aborts before the membrane breaks (here: a short overrun limit) on
+    the real model: the force falls because the needle stops (C1 follows the speed), not because the
+    membrane broke.  The analysis says so, naming the file, and analyses the good run beside it."""
+    bad = tmp_path / "aborted.mcap"
+    sim = simulate_injection(velocity_mm_s=1.0, seed=0, supervisor={"max_pierce_depth_m": 80e-6}, log_path=bad)
+    assert sim.true_puncture_index is None and sim.final_phase.label == "aborted"
+    good = tmp_path / "good.mcap"
+    ok = simulate_injection(velocity_mm_s=1.0, seed=0, log_path=good)
+    assert ok.true_puncture_index is not None
+    c = analyze([(str(p), (lambda p=p: load_mcap(p))) for p in (bad, good)], progress=None)
+    a, b = c.runs
+    assert a.status == "error" and str(bad) in a.error and "no puncture" in a.error, a.error
+    assert "slows down or is withdrawn" in a.error
+    assert b.status == "ok", b.error

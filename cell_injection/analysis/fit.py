@@ -286,15 +286,14 @@ def _first_pass_weights(speed, k_peak, in_reach, accelerating):
     the speed (Eq. (27)), so a constant C1 over such a run is the wrong model shape.  Without a
     constant-acceleration pierce: C1 linear in the speed between the approach speed and the speed
     at the peak (two amplitudes), or constant if the speed hardly changes.  With one: a C1 of its
-    own before the pierce, and C1 linear in the speed during it (three amplitudes; at the start of
-    an accelerated pierce C1 drops by epsilon(a), Eq. (27)).
+    own before the pierce and one during it (at the start of an accelerated pierce C1 drops by
+    epsilon(a), Eq. (27)).
     """
     if accelerating is not None and accelerating[k_peak] and not accelerating.all():
+        # (a C1 linear in the speed within the pierce as well is too ill-conditioned to fit here:
+        # its two amplitudes cancel; the refit with the identified C1v(v) shapes the pierce)
         pierce = accelerating.astype(float)
-        v_start = float(speed[np.flatnonzero(accelerating)[0]])
-        span = max(float(speed[k_peak]) - v_start, 1e-12)
-        ramp = pierce * np.clip((speed - v_start) / span, 0.0, None)
-        return np.stack((1.0 - pierce, pierce, ramp)), "first pass: approach C1, pierce C1 linear in the speed"
+        return np.stack((1.0 - pierce, pierce)), "first pass: one C1 before, one during the accelerated pierce"
     v_hi = float(speed[k_peak])
     moving = speed[:k_peak + 1][in_reach[:k_peak + 1] & (speed[:k_peak + 1] > 0)]
     v_lo = float(moving.min()) if moving.size else v_hi
@@ -331,6 +330,21 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
     z_all = run.tip_z_m
 
     lag_n = int(math.ceil(lag * fs))
+    # a membrane breaks while the needle moves into it; a force that falls as the needle slows down
+    # or is withdrawn (C1 follows the speed, Eq. (27), so a stopping needle unloads the cell) is an
+    # indentation without a puncture, e.g. a pierce the supervisor aborted.  The supervisor stops
+    # the needle only after it has seen the drop, so at a real puncture the needle still moves at
+    # the pierce speed when the (lag-corrected) drop happens.
+    speed_in, _ = injection_rate(run.velocity_m_s, run.acceleration_m_s2)
+    j_pk = max(ev.peak_index - lag_n, 0)
+    j_dr = min(max(ev.drop_index - lag_n, j_pk), speed_in.size - 1)
+    v_pk, v_dr = float(speed_in[j_pk]), float(speed_in[j_dr])
+    j_on = min(int(np.searchsorted(t_all, ev.contact_time_s)), j_pk)
+    if v_pk <= 0.2 * float(np.max(speed_in[j_on:j_pk + 1])) or v_dr < 0.7 * v_pk:
+        raise RunError(run.source, f"no puncture: the force peaks at {ev.peak_force_N:.4g} N "
+                                   f"(t = {ev.peak_time_s:.4f} s) and falls as the needle slows down or is "
+                                   f"withdrawn ({1e3 * v_pk:.3g} mm/s into the cell at the peak, "
+                                   f"{1e3 * v_dr:.3g} mm/s at the drop), not while it moves into the cell")
     pre = max(int(0.05 * fs), 10 * lag_n, 20)
     z_b0 = float(np.interp(ev.contact_time_s, t_all, z_all))
     z_pk = float(z_all[ev.peak_index])
@@ -350,6 +364,7 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
                                        "a positive standard deviation")
         z_lo, z_hi = min(z_lo, z_pr - 3.0 * s_pr), min(max(z_hi, z_pr + 3.0 * s_pr), z_top)
     z_lo = max(z_lo, z_pk + 1e-3 * depth0)
+    z_hi = max(z_hi, min(z_lo + 0.5 * depth0, z_top))
     above = np.flatnonzero(z_all[:ev.peak_index + 1] > z_hi)
     i0 = (int(above[-1]) + 1 if above.size else 0) - pre
     if i0 < 0:

@@ -1,7 +1,9 @@
 """The paper's two-step identification of the rate law, Eq. (27) (Section 5.2, Fig. 10).
 
 Step 1, constant-velocity runs: ``C1v(v) = k2 v^2 + k1 v + k0`` by weighted linear least squares of
-the runs' C1 (MPa) against their speed (mm/s), weights 1 / stderr^2.
+the runs' C1 (MPa) against their speed (mm/s), weights 1 / stderr^2 with each run's relative
+error applied to the fitted curve (iteratively reweighted: errors proportional to C1 would
+otherwise favour the runs that came out low).
 
 Step 2, accelerated runs: ``epsilon = C1_acc / C1v(v at breakage)``, then
 ``epsilon(a) = g0 + 1 / (g1 + g2 a)`` by nonlinear least squares (scipy.optimize.least_squares),
@@ -114,14 +116,24 @@ def fit_c1v(velocity_mm_s, c1_MPa, stderr_MPa) -> ParameterFit:
     if np.any(~(se > 0)):
         res.reason = "a run has no positive standard error of C1: weights undefined"
         return res
-    w = 1.0 / se**2
     X = np.column_stack((np.ones_like(v), v, v * v))
-    A = X.T @ (w[:, None] * X)
-    if np.linalg.cond(A) > _COND_MAX:
-        res.reason = "singular normal matrix: the speeds do not determine a quadratic"
-        return res
-    cov = np.linalg.inv(A)
-    beta = cov @ (X.T @ (w * y))
+    # The per-run errors are about proportional to C1 (the contact point trades off against C1 as
+    # a scale), so weighting by each run's OWN error favours the runs that came out low and biases
+    # the polynomial down where the errors are large.  The relative errors are therefore applied
+    # to the fitted C1v(v) instead (iteratively reweighted least squares; a few passes settle).
+    rel = se / np.where(y > 0, y, np.nan)
+    use_rel = bool(np.all(np.isfinite(rel)))
+    se_w = se
+    for _ in range(5 if use_rel else 1):
+        w = 1.0 / se_w**2
+        A = X.T @ (w[:, None] * X)
+        if np.linalg.cond(A) > _COND_MAX:
+            res.reason = "singular normal matrix: the speeds do not determine a quadratic"
+            return res
+        cov = np.linalg.inv(A)
+        beta = cov @ (X.T @ (w * y))
+        if use_rel:
+            se_w = rel * np.maximum(X @ beta, 0.1 * np.min(y))
     r = y - X @ beta
     chi2 = float(np.sum(w * r * r))
     dof = v.size - 3
