@@ -68,7 +68,8 @@ def stage_node(ctx, **overrides):
 
 def supervisor_node(ctx, log_dir, **overrides):
     params = {"log_dir": str(log_dir), "log_name": "run.mcap", "peer_nodes": "stage_node",
-              "log_tail_s": 0.05, "slow_approach_velocity_m_s": 0.5e-3, **overrides}
+              "log_tail_s": 0.05, "slow_approach_velocity_m_s": 0.5e-3,
+              "approach_at_pierce_velocity": False, **overrides}
     return SupervisorNode(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
 
 
@@ -168,7 +169,8 @@ def _supervisor_process_mid_run(ros_context, spin, node_process, tmp_path, name)
     watcher = spin(Watcher(context=ros_context))
     proc = node_process("-m cell_injection.nodes.supervisor_node", ros_args=[
         "-p", "autostart:=true", "-p", f"log_dir:={tmp_path}", "-p", f"log_name:={name}",
-        "-p", "slow_approach_velocity_m_s:=1e-5", "-p", "peer_nodes:=stage_node",
+        "-p", "slow_approach_velocity_m_s:=1e-5", "-p", "approach_at_pierce_velocity:=false",
+        "-p", "peer_nodes:=stage_node",
         "-p", "force_timeout_s:=5.0"])
     # wait until the run is well under way (slow approach: it lasts for tens of seconds) and the
     # writer has flushed a few chunks (at the latest every second of log time)
