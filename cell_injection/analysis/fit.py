@@ -2,21 +2,29 @@
 
 Model (paper Section 5.2 with the master curve of the mechanics layer)::
 
-    F_true(t) = C1 * s(t) * h r0 Phi((z_B - z(t)) / r0)      in contact, up to the breakage C
-    F_true(t) = F_post + (F_C - F_post) exp(-(t - t_C) / tau)  after it (continuous at C)
-    F_meas(t) = LP[F_true](t) + b + noise                      (decay already undone, LP = sensor low-pass)
+    F_true(t) = sum_j beta_j W_j(t) h r0 Phi((z_B - z(t)) / r0)   in contact, up to the breakage C
+    F_true(t) = F_post + (F_C - F_post) exp(-(t - t_C) / tau)       after it (continuous at C)
+    F_meas(t) = LP[F_true](t) + b + noise                           (decay already undone, LP = sensor low-pass)
 
-``s(t)`` is 1 for a constant C1, or ``C1(v(t), a(t)) / C1(v_C, a_C)`` from a rate law (Eq. (27):
-C1 follows the instantaneous speed and acceleration, so it changes during a run, and the fitted
-C1 is the one at breakage, as the paper's C_{1v,2}).
+``W`` shapes C1 over the run (Eq. (27): C1 follows the instantaneous speed, and the acceleration
+of a constant-acceleration pierce, so it changes during a run; the fitted C1 is the one at
+breakage, the paper's C_{1v,2}).  Before any rate law is known: C1 linear in the speed between
+the approach and the pierce (or constant); with one: ``C1v(v(t))``, with separate amplitudes
+before and during an accelerated pierce (its epsilon(a) is what step 2 identifies).  The speed
+and acceleration follow the simulated cell's policy (speed into the cell; the acceleration only
+where the logged motion code says constant acceleration).
 
-C1, F_post and b enter linearly (linear least squares for given B, C and tau); the contact
-position z_B is found by a bounded 1-D search of the profile residual, the puncture sample and
-tau by scans at every z_B.  The standard errors come from the Jacobian in (C1, z_B, F_post, b)
-and the residual variance, with the noise correlation of the low-pass taken into account (a
-sandwich covariance with the noise covariance sigma_w^2 H H^T of the filter H): ordinary least
-squares on low-passed noise would understate them by about sqrt(fs / (2 ENBW)), a factor 5 at
-1 kHz and 20 Hz.
+The amplitudes, F_post and b enter linearly (linear least squares for given B, C and tau); the
+contact position z_B is found by a 1-D search of the profile residual over a wide interval (the
+force rises as about d^2.5, so the detected onset can come 150 um after the contact), the
+puncture sample and tau by scans at every z_B.  The standard errors come from the Jacobian and
+the residual variance, with the noise correlation of the low-pass taken into account (a sandwich
+covariance with the noise covariance sigma_w^2 H H^T of the filter H: ordinary least squares on
+low-passed noise would understate them by about sqrt(fs / (2 ENBW)), a factor 5 at 1 kHz and
+20 Hz).  Where the contact point trades off against C1 (small forces against the noise) the
+linearised errors understate the uncertainty; the profile likelihood in z_B is then scanned to
+one unit of chi-square and its interval is reported instead.  An independent estimate of the
+contact position (the cell top from the image) can enter as a Gaussian prior on z_B.
 """
 
 from __future__ import annotations
