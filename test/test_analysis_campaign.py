@@ -112,6 +112,11 @@ def test_force_alone_reports_the_contact_trade_off_honestly(force_only, with_pri
     speeds = [e.fit.velocity_mm_s for e in alone.runs if e.kind == CONSTANT]
     assert rel[alone.runs[int(np.argmax(speeds))].source] > 2.0 * rel[alone.runs[int(np.argmin(speeds))].source]
     assert any("contact point is poorly determined" in w for e in alone.runs for w in e.fit.warnings)
+    # the profile interval of C1 is skewed: a later contact needs a much stiffer membrane for the
+    # same force at breakage, an earlier one only a little softer
+    fastest = alone.runs[int(np.argmax(speeds))].fit
+    lo, hi = fastest.profile["c1_interval_Pa"]
+    assert lo < fastest.c1_Pa < hi and hi - fastest.c1_Pa > fastest.c1_Pa - lo
     # the contact prior adds information on z_B: every run's C1 and deformation get tighter
     for a, b in zip(alone.runs, prior.runs):
         assert b.fit.c1_stderr_Pa < a.fit.c1_stderr_Pa, a.source

@@ -526,9 +526,12 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
     # (every other parameter, the puncture sample included, re-fitted at each z_B) is scanned out
     # to where it rises by one unit of chi-square; if that interval is wider than the linearised
     # one, it is what is reported, for z_B, C1 and the deformation.
-    prof_z, prof_c, prof_d, half_z, half_c, half_f = _profile_interval(profile, c1_of, z_b, rss + penalty(z_b), zb_se,
-                                                                        dchi, z_top)
-    profile_info = {"z_m": prof_z, "c1_Pa": prof_c, "delta_chi2": prof_d}
+    prof_z, prof_c, prof_d, half_z, half_c, half_f, c_range = _profile_interval(profile, c1_of, z_b, rss + penalty(z_b), zb_se,
+                                                                        dchi, z_top, z_pk + 1e-3 * depth0)
+    # the profile's C1 range is asymmetric (C1 grows steeply as the contact moves towards the
+    # puncture): reported beside the symmetric standard error
+    profile_info = {"z_m": prof_z, "c1_Pa": prof_c, "delta_chi2": prof_d,
+                    "c1_interval_Pa": (min(c_range[0], c1), max(c_range[1], c1))}
     if half_z > zb_se or half_c > c1_se:
         warnings.append(f"the contact point is poorly determined by the force (profile interval "
                         f"+-{1e6 * half_z:.3g} um against +-{1e6 * zb_se:.3g} um linearised): C1 and the "
@@ -592,22 +595,24 @@ def _pre_contact_noise(force, settle, ev):
     return float(np.std(seg - trend))
 
 
-def _profile_interval(profile, c1_of, z_b, rss_min, se_lin, dchi, z_top, max_steps=12):
+def _profile_interval(profile, c1_of, z_b, rss_min, se_lin, dchi, z_top, z_bottom, max_steps=12):
     """Where the profile residual in z_B rises by one unit of chi-square on either side.
 
     Steps out from the best z_B in multiples of the linearised error (doubling when the profile
-    stays flat) and interpolates the crossing.  Returns the scanned (z, C1) points and the
-    half-widths of the z_B, C1 and breakage-force intervals.
+    stays flat), interpolates the crossing and evaluates the profile there, so that C1 and the
+    breakage force at the ends of the interval bound theirs (C1 is far from linear in z_B: it
+    grows steeply as the contact moves towards the puncture).  Returns the scanned points (z,
+    C1, delta chi-square) and the half-widths of the z_B, C1 and breakage-force intervals.
     """
     step0 = max(se_lin, 1e-9)
     pts = {z_b: (0.0,) + c1_of(z_b, profile(z_b)[1])}
-    ends = []
+    ends, edge_vals = [], []
     for sign in (-1.0, 1.0):
         prev_z, prev_d = z_b, 0.0
         step, found = step0, None
         for _ in range(max_steps):
             zz = prev_z + sign * step
-            if sign > 0 and zz > z_top:
+            if (sign > 0 and zz > z_top) or (sign < 0 and zz < z_bottom):
                 break
             rss, k = profile(zz)
             d = (rss - rss_min) * dchi
@@ -618,10 +623,16 @@ def _profile_interval(profile, c1_of, z_b, rss_min, se_lin, dchi, z_top, max_ste
                 break
             prev_z, prev_d = zz, max(d, prev_d)
             step *= 2.0 if d < 0.25 else 1.0
-        ends.append(found if found is not None else prev_z)
+        end = found if found is not None else prev_z
+        if end not in pts:
+            rss, k = profile(end)
+            pts[end] = ((rss - rss_min) * dchi,) + c1_of(end, k)
+        edge_vals.append(pts[end][1:])
+        ends.append(end)
     half_z = 0.5 * abs(ends[1] - ends[0])
-    inside = np.array([(c, f) for d, c, f in pts.values() if d < 1.0])
+    inside = np.array([(c, f) for d, c, f in pts.values() if d < 1.0] + edge_vals)
     half_c, half_f = (0.5 * np.ptp(inside, axis=0)) if len(inside) > 1 else (0.0, 0.0)
+    c_range = (float(inside[:, 0].min()), float(inside[:, 0].max()))
     zs = sorted(pts)
     return (np.array(zs), np.array([pts[zz][1] for zz in zs]), np.array([pts[zz][0] for zz in zs]),
-            half_z, float(half_c), float(half_f))
+            half_z, float(half_c), float(half_f), c_range)

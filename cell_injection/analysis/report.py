@@ -29,6 +29,7 @@ def run_record(e: RunEntry) -> dict:
     rec.update({
         "kind": e.kind,
         "c1_Pa": _num(f.c1_Pa), "c1_stderr_Pa": _num(f.c1_stderr_Pa),
+        "c1_profile_interval_Pa": [_num(x) for x in f.profile.get("c1_interval_Pa", (math.nan, math.nan))],
         "c1_shape": f.shape,
         "fit_residual_N": _num(f.fit_residual_N), "noise_N": _num(f.noise_N),
         "puncture_force_N": _num(f.puncture_force_N), "puncture_force_stderr_N": _num(f.puncture_force_stderr_N),
