@@ -359,12 +359,13 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
     depth0 = max(z_b0 - z_pk, 1e-12)
     z_top = float(np.max(z_all[:ev.peak_index + 1]))
     # the interval searched for z_B: from half the detected depth after the onset to well before it
-    if start is None:
-        z_lo, z_hi = z_b0 - 0.5 * depth0, min(z_b0 + EARLY_CONTACT_SPAN * depth0, z_top)
-    else:
+    # (a refit with another C1 shape searches the whole interval again, plus the earlier fit's
+    # neighbourhood: a poor first shape can leave the earlier fit in a wrong, narrow valley)
+    z_lo, z_hi = z_b0 - 0.5 * depth0, min(z_b0 + EARLY_CONTACT_SPAN * depth0, z_top)
+    if start is not None:
         span = max(20.0 * start.contact_position_stderr_m, 0.02 * depth0)
-        z_lo = start.contact_position_m - span
-        z_hi = min(start.contact_position_m + span, z_top)
+        z_lo = min(z_lo, start.contact_position_m - span)
+        z_hi = min(max(z_hi, start.contact_position_m + span), z_top)
     if contact_prior is not None:
         z_pr, s_pr = (float(x) for x in contact_prior)
         if not (math.isfinite(z_pr) and s_pr > 0):
@@ -445,7 +446,10 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
     # z_B: coarse grid of the profile, then Brent's method between the neighbours of the best
     # point; the puncture sample is re-chosen at every z_B (the two trade off: alternating
     # searches stall in the wrong valley when the onset estimate is poor)
-    grid = np.linspace(z_lo, z_hi, 31 if start is None else 11)
+    grid = np.linspace(z_lo, z_hi, 31)
+    if start is not None:
+        near = start.contact_position_m + np.linspace(-1.0, 1.0, 5) * 2.0 * start.contact_position_stderr_m
+        grid = np.unique(np.concatenate((grid, near[(near > z_lo) & (near < z_hi)])))
     prof = [profile(zb)[0] for zb in grid]
     j = int(np.argmin(prof))
     lo, hi = grid[max(j - 1, 0)], grid[min(j + 1, grid.size - 1)]
