@@ -139,11 +139,14 @@ def analyze(loaders, options: Optional[AnalysisOptions] = None, *, curves: Optio
             law = options.initial_law
             shape = _law_shape(law.k0, law.k1, law.k2, (law.g0, law.g1, law.g2))
         for it in range(options.max_iterations):
+            # the approach C1 of an accelerated run is held to the identified C1v(v) only when the
+            # shape is that C1v (not a given initial law)
+            held = None
             if shape is None:
                 if not kfit.ok:
                     break
-                shape = _shape_of(kfit, gfit)
-            _refit([e for e in ok if e.status == "ok"], shape, contexts, progress)
+                shape, held = _shape_of(kfit, gfit), _approach_c1(kfit)
+            _refit([e for e in ok if e.status == "ok"], shape, contexts, progress, held)
             ok = [e for e in ok if e.status == "ok"]
             k_new = _fit_k(ok)
             g_new = _fit_g(ok, k_new, options.anchor_zero)
@@ -221,13 +224,24 @@ def _fit_k(ok):
                             [1e-6 * e.fit.c1_stderr_Pa for e in cv])
 
 
-def _refit(ok, shape, contexts, progress):
+def _approach_c1(kfit):
+    """(Pa per MPa of the shape, relative error of C1v at a speed) from step 1, or None."""
+    if kfit is None or not kfit.ok:
+        return None
+
+    def rel(speed_mm_s):
+        c = float(identify.c1v_MPa(kfit, speed_mm_s))
+        return float(identify.c1v_stderr_MPa(kfit, speed_mm_s)[0]) / c if c > 0 else 1.0
+    return 1e6, rel
+
+
+def _refit(ok, shape, contexts, progress, approach_c1=None):
     for e in ok:
         curve, chain, taus, prior = contexts[id(e)]
         t1 = time.perf_counter()
         try:
             e.fit = fit_run(e.run, curve, chain, shape, events=e.fit.events, post_taus_s=taus, start=e.fit,
-                            contact_prior=prior)
+                            contact_prior=prior, approach_c1=approach_c1)
         except (RunError, ParameterError) as exc:
             e.status, e.error = "error", str(exc)
             _progress(f"{e.error}", progress)

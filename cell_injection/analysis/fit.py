@@ -189,20 +189,31 @@ class _Problem:
         intact = beta[:self.m] @ g
         return intact + float(beta[:self.m] @ g[:, k_c - 1]) * e + post
 
+    #: (column, target, weight): a Gaussian prior on one amplitude, weight in residual units
+    ridge = None
+
     def _lsq(self, X):
         # normal equations scaled to unit diagonal (C1 is in Pa, the other amplitudes in N)
         G = X.T @ X
+        rhs = X.T @ self.f
+        if self.ridge is not None:
+            j, t, w = self.ridge
+            G[j, j] += w
+            rhs[j] += w * t
         scale = np.sqrt(np.diag(G))
         zero = scale == 0
         scale[zero] = 1.0
         Gs = G / np.outer(scale, scale)
         Gs[zero, zero] = 1.0                          # a column that is zero: amplitude 0
         try:
-            beta = np.linalg.solve(Gs, (X.T @ self.f) / scale) / scale
+            beta = np.linalg.solve(Gs, rhs / scale) / scale
         except np.linalg.LinAlgError:
             beta = np.linalg.lstsq(X, self.f, rcond=None)[0]
         r = self.f - X @ beta
-        return float(r @ r), beta, r
+        rss = float(r @ r)
+        if self.ridge is not None:
+            rss += w * (beta[j] - t) ** 2
+        return rss, beta, r
 
     def solve(self, z_b, k_c):
         X = self.columns(z_b, k_c)
@@ -243,6 +254,12 @@ class _Problem:
         # batched normal equations of the columns for every k
         G = np.einsum("kin,kjn->kij", C, C)
         rhs = np.einsum("kin,n->ki", C, f)
+        extra = 0.0
+        if self.ridge is not None:
+            jr, t, w = self.ridge
+            G[:, jr, jr] += w
+            rhs[:, jr] += w * t
+            extra = w * t * t
         d = np.sqrt(np.einsum("kii->ki", G))
         d[d == 0] = 1.0
         Gs = G / (d[:, :, None] * d[:, None, :])
@@ -254,7 +271,7 @@ class _Problem:
             beta = np.linalg.solve(Gs, (rhs / d)[:, :, None])[:, :, 0] / d
         except np.linalg.LinAlgError:
             beta = np.stack([np.linalg.lstsq(Gs[j], rhs[j] / d[j], rcond=None)[0] for j in range(len(ks))]) / d
-        rss = float(f @ f) - np.einsum("ij,ij->i", beta, rhs)
+        rss = float(f @ f) + extra - np.einsum("ij,ij->i", beta, rhs)
         return dict(zip(ks, rss.tolist()))
 
 
@@ -313,7 +330,7 @@ def _first_pass_weights(speed, k_peak, in_reach, accelerating):
 
 def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callable] = None,
             *, events: Optional[Events] = None, post_taus_s=None, start: Optional["RunFit"] = None,
-            contact_prior: Optional[tuple] = None) -> RunFit:
+            contact_prior: Optional[tuple] = None, approach_c1: Optional[tuple] = None) -> RunFit:
     """Fit C1 (and B, C) of one run.
 
     ``c1v(speed_m_s, acceleration_m_s2)`` gives the shape of C1 over the run (any scale: only
@@ -323,6 +340,11 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
     earlier fit of the same run (a refit with another C1 shape searches near it, with its
     relaxation time).  ``contact_prior = (z_m, sigma_m)``: an independent estimate of the contact
     position (e.g. the cell top measured in the microscope image), a Gaussian prior on z_B.
+    ``approach_c1 = (scale, rel_stderr(speed_mm_s))``: with a rate-law shape in absolute units
+    (``scale`` Pa per unit of ``c1v``) and the step-1 relative error of C1v at a speed, the C1 of the
+    approach before an accelerated pierce is held to C1v(v) within that error (a = 0 there, so the
+    law is known; a free amplitude lets the fit explain a late contact by a huge approach C1 on
+    the last few um before the pierce).
     """
     warnings = list(run.warnings) + list(chain.warnings)
     t_all = run.time_s
@@ -420,6 +442,14 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
     # samples per independent one), sigma from the baseline before the contact
     hh_pre = float(np.sum(chain.impulse_response(chain.memory_samples() + 1) ** 2)) if chain.has_lowpass else 1.0
     rss_per_chi2 = max(_pre_contact_noise(f_all, settle, ev), 1e-300) ** 2 / hh_pre
+    ridge_sigma = None
+    if approach_c1 is not None and m == 2 and c1v is not None:
+        before = (~accelerating) & (speed > 0) & (z < z_hi)
+        before[k_peak:] = False
+        if before.any():
+            v_app = float(np.median(speed[before]))
+            ridge_sigma = float(approach_c1[0]) * max(float(approach_c1[1](1e3 * v_app)), 1e-3)
+            prob.ridge = (0, float(approach_c1[0]), rss_per_chi2 / ridge_sigma ** 2)
 
     def penalty(z_b):
         if contact_prior is None:
@@ -507,6 +537,9 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
         # the prior's information on z_B added to the data's (a rank-one update of the covariance)
         cz = cov[:, m].copy()
         cov = cov - np.outer(cz, cz) / (cz[m] + s_pr ** 2)
+    if ridge_sigma is not None:
+        c0 = cov[:, 0].copy()
+        cov = cov - np.outer(c0, c0) / (c0[0] + ridge_sigma ** 2)
     a_c1 = np.concatenate((cw, np.zeros(p - m)))
     c1_se = float(math.sqrt(max(a_c1 @ cov @ a_c1, 0.0)))
     zb_se = float(math.sqrt(max(cov[m, m], 0.0)))
