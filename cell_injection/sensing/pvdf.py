@@ -39,8 +39,9 @@ from ..validation import finite, non_negative, positive
 #: Default white-noise level of the amplifier output.  1 mV rms raw is 10.2 uN rms of force
 #: before the low-pass; the 20 Hz second-order Butterworth at 1 kHz keeps a share
 #: sqrt(2 * ENBW / fs) = sqrt(2 * 22.2 / 1000) = 0.21 of it, so the calibrated force carries about
-#: 2.2 uN rms: the "uN resolution" the paper quotes for the LDTM-028K sensor (Section 5.1), and small
-#: against the 0.1-1 mN puncture forces of zebrafish embryos.
+#: 2.2 uN rms: the "uN resolution" the paper quotes for the LDTM-028K sensor (Section 5.1).  Against
+#: the 30-50 uN puncture forces of the default (tension-field) zebrafish model this is an SNR of about
+#: 20, which leaves the contact point uncertain by about +-13 um (see the analysis benchmarks).
 DEFAULT_NOISE_STD_V = 1e-3
 
 
