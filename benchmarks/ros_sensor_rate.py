@@ -7,12 +7,18 @@ with an injection_force sample.  This process subscribes to both topics (raw, so
 nothing in the measurement) and records arrival times; the header stamps give the publishers'
 own timing.  Target: 1 kHz sustained, p99 jitter <= 0.5 ms (jitter = |inter-arrival - 1 ms|).
 
+stage_node publishes from a dedicated thread (``publish_mode`` 'thread', its default);
+``--repeat N`` measures N times with fresh processes (the machine is shared: each run records the
+load average and ``uptime``), ``--compare-timer`` then measures once more with the stage's
+rclpy-timer mode.  The stage's own count of missed deadlines (logged on SIGINT) goes in the
+results, and so does whether any node printed a traceback or an exception on SIGINT.
+
 For comparison, ``--reference`` adds a third publisher that is not an rclpy timer: a dedicated
 thread that sleeps to absolute 1 ms deadlines and publishes NeedleState on its own topic.  It
 shows what a Python process can hold when the executor's timer is out of the loop.
 
-Run: ``python benchmarks/ros_sensor_rate.py [--duration-s 10] [--reference]``
-Writes benchmarks/results/ros_sensor_rate.json.
+Run: ``python benchmarks/ros_sensor_rate.py [--duration-s 10] [--repeat 2] [--compare-timer] [--reference]``
+Writes benchmarks/results/ros_sensor_rate.json ("topics": the first run; "runs": every run).
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ import argparse
 import json
 import os
 import platform
+import re
 import signal
 import subprocess
 import sys
@@ -233,6 +240,51 @@ class Recorder:
         self.thread.join(timeout=2.0)
 
 
+def uptime() -> str:
+    try:
+        return subprocess.run(["uptime"], capture_output=True, text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return ""
+
+
+def shutdown_report(text: str) -> dict:
+    """What a node printed on SIGINT: the stage's publisher summary and any trouble."""
+    out = {"clean": not any(w in text for w in ("Traceback", "xception", "Destroyable", "never awaited"))}
+    m = re.search(r"publisher stopped: (\d+) messages, (\d+) deadlines missed", text)
+    if m:
+        out.update(published=int(m.group(1)), missed_deadlines=int(m.group(2)))
+    return out
+
+
+def measure(rec, args, stage_params, sensor_params, log_dir, label):
+    """One run: fresh stage_node (and sensor_node) processes, warm-up, record, SIGINT."""
+    run = {"label": label, "stage_params": stage_params, "uptime_before": uptime(),
+           "load_average_before": os.getloadavg()}
+    procs = {}
+    try:
+        procs["stage_node"] = start(node_argv("stage_node", stage_params), args.domain_id, log_dir,
+                                    f"stage_node_{label}")
+        topics = ["needle_state"]
+        if not args.without_sensor:
+            procs["sensor_node"] = start(node_argv("sensor_node", sensor_params), args.domain_id,
+                                         log_dir, f"sensor_node_{label}")
+            topics.append("injection_force")
+        run["startup_s"] = rec.wait_first(topics[-1], procs, log_dir, args.ready_timeout_s)
+        run["topics"] = rec.record(topics, args.warmup_s, args.duration_s)
+        run["load_average_after"] = os.getloadavg()
+        run["uptime_after"] = uptime()
+        run["exit_codes"] = {name: stop(p) for name, (p, _) in procs.items()}
+    finally:
+        for p, f in procs.values():
+            stop(p)
+            f.close()
+    run["shutdown"] = {name: shutdown_report((Path(log_dir) / f"{name}_{label}.out").read_text())
+                       for name in procs}
+    for k in topics:
+        rec.counts[k] = 0
+    return run
+
+
 def print_rows(title, topics):
     print(title)
     print(f"  {'topic':26s} {'clock':8s} {'msgs':>6s} {'rate Hz':>8s} {'p50 ms':>7s} {'p99 ms':>7s} "
@@ -263,6 +315,9 @@ def main(argv=None) -> int:
     ap.add_argument("--reference", action="store_true",
                     help="then measure reference publishers: a dedicated thread, and a timer under "
                          "each rclpy executor")
+    ap.add_argument("--repeat", type=int, default=1, help="measure this many times (fresh processes)")
+    ap.add_argument("--compare-timer", action="store_true",
+                    help="then measure once with the stage's rclpy timer (publish_mode:=timer)")
     ap.add_argument("--stage-param", action="append", default=[], metavar="NAME:=VALUE")
     ap.add_argument("--sensor-param", action="append", default=[], metavar="NAME:=VALUE")
     ap.add_argument("--run-reference-publisher", nargs=2, metavar=("MODE", "SECONDS"),
@@ -292,21 +347,18 @@ def main(argv=None) -> int:
                           "platform": platform.platform(), "load_average_before": load_before},
               "rate_hz": RATE_HZ, "duration_s": args.duration_s, "depth_um": args.depth_um,
               "sensor": not args.without_sensor, "stage_params": stage_params,
-              "sensor_params": sensor_params, "reference": {}}
+              "sensor_params": sensor_params, "runs": [], "reference": {}}
     try:
-        procs["stage_node"] = start(node_argv("stage_node", stage_params), args.domain_id, log_dir,
-                                    "stage_node")
-        topics = ["needle_state"]
-        if not args.without_sensor:
-            procs["sensor_node"] = start(node_argv("sensor_node", sensor_params), args.domain_id,
-                                         log_dir, "sensor_node")
-            topics.append("injection_force")
-        result["startup_s"] = rec.wait_first(topics[-1], procs, log_dir, args.ready_timeout_s)
-        result["topics"] = rec.record(topics, args.warmup_s, args.duration_s)
-        result["exit_codes"] = {name: stop(p) for name, (p, _) in procs.items()}
-        for _, f in procs.values():
-            f.close()
-        procs = {}
+        for i in range(args.repeat):
+            run = measure(rec, args, stage_params, sensor_params, log_dir, f"run{i + 1}")
+            result["runs"].append(run)
+        if args.compare_timer:
+            run = measure(rec, args, stage_params + ["publish_mode:=timer"], sensor_params, log_dir,
+                          "timer")
+            result["runs"].append(run)
+        first = result["runs"][0]
+        result["topics"], result["exit_codes"] = first["topics"], first["exit_codes"]
+        result["startup_s"] = first["startup_s"]
         if args.reference:
             for mode in REFERENCE_MODES:
                 total = args.warmup_s + args.duration_s + 30.0
@@ -329,20 +381,33 @@ def main(argv=None) -> int:
         rec.close()
     result["machine"]["load_average_after"] = os.getloadavg()
 
-    print_rows(f"1 kHz topics over {args.duration_s:g} s ({os.cpu_count()} CPUs, load "
-               f"{load_before[0]:.1f}); jitter = |interval - 1 ms|; arrival: at this subscriber, "
-               f"stamps: the publisher's header stamps", result["topics"])
+    print(f"1 kHz topics over {args.duration_s:g} s ({os.cpu_count()} CPUs); jitter = |interval - 1 ms|; "
+          f"arrival: at this subscriber, stamps: the publisher's header stamps")
+    for run in result["runs"]:
+        stage_sd = run["shutdown"].get("stage_node", {})
+        missed = (f", stage missed {stage_sd['missed_deadlines']} of "
+                  f"{stage_sd['published'] + stage_sd['missed_deadlines']} deadlines"
+                  if "missed_deadlines" in stage_sd else "")
+        clean = all(r["clean"] for r in run["shutdown"].values())
+        print_rows(f"{run['label']}: load {run['load_average_before'][0]:.2f} -> "
+                   f"{run['load_average_after'][0]:.2f}{missed}; SIGINT "
+                   f"{'clean' if clean else 'PRINTED ERRORS'} (exit {run['exit_codes']})", run["topics"])
     if result["reference"]:
         print_rows("reference publishers (reference_state), one at a time:",
                    {f"reference {m}": r for m, r in result["reference"].items()})
-    f = result["topics"].get("injection_force", {}).get("arrival")
-    if f:
+    for run in result["runs"]:
+        f = run["topics"].get("injection_force", {}).get("arrival")
+        if not f:
+            continue
         ok_rate = f["rate_hz"] >= 0.99 * RATE_HZ
         ok_jit = f["jitter_p99_ms"] <= TARGET_JITTER_P99_MS
-        print(f"injection_force: rate {f['rate_hz']:.1f} Hz ({'met' if ok_rate else 'MISSED'}), "
-              f"p99 jitter {f['jitter_p99_ms']:.3f} ms (target <= {TARGET_JITTER_P99_MS} ms: "
+        print(f"{run['label']}: injection_force rate {f['rate_hz']:.1f} Hz "
+              f"({'met' if ok_rate else 'MISSED'}), p99 jitter {f['jitter_p99_ms']:.3f} ms (target <= "
+              f"{TARGET_JITTER_P99_MS} ms: "
               f"{'met' if ok_jit else 'MISSED by %.3f ms' % (f['jitter_p99_ms'] - TARGET_JITTER_P99_MS)})")
-        result["verdict"] = {"rate_met": ok_rate, "jitter_met": ok_jit}
+        run["verdict"] = {"rate_met": ok_rate, "jitter_met": ok_jit}
+    if result["runs"] and "verdict" in result["runs"][0]:
+        result["verdict"] = result["runs"][0]["verdict"]
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {args.out}")

@@ -186,8 +186,8 @@ def test_publisher_thread_holds_the_configured_rate_and_stops(ros_context, spin)
     # publishes more than once per deadline (a loop without its sleep would send thousands)
     assert 0.5 * expected <= n1 - n0 <= 1.5 * expected + 2, (n1 - n0, expected)
     # every deadline since start-up was either published or counted as missed, none twice
-    assert stats["ticks"] + stats["missed_deadlines"] <= rate * (t_stats - t_created) + 1
-    assert stats["ticks"] >= n1
+    assert stats["ticks"] + stats["missed_deadlines"] <= rate * (t_stats - t_created) + 1, stats
+    assert stats["ticks"] + 1 >= n1, (stats, n1)       # + 1: the tick whose count is not yet added
     assert not node.publish_stats["running"], "publisher thread still running after destroy_node"
     time.sleep(0.1)                      # messages already in flight
     n_after = counts["n"]

@@ -136,6 +136,7 @@ class StageNode(Node):
 
         self._timer_group = MutuallyExclusiveCallbackGroup()
         self._state_pub = self.create_publisher(NeedleState, "needle_state", 10)
+        self._state_msg = NeedleState()
         self._rejected_pub = self.create_publisher(String, "~/move_rejected", 10)
         self._closing = threading.Event()       # set on shutdown: the goal loops end, nothing publishes
         self._destroyed = False
@@ -179,7 +180,9 @@ class StageNode(Node):
             # the simulator steps by the real time elapsed since the last sample: its plans are
             # exact functions of time, so a late or skipped tick changes no kinematics
             s = self._now()
-        msg = NeedleState()
+        # one message reused (publish() serialises it at once; one publisher at a time): building
+        # a NeedleState per tick is a third of the tick's cost at 1 kHz
+        msg = self._state_msg
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.header.frame_id = self._values["frame_id"]
         _point(msg.position_m, s.position_m)
