@@ -69,9 +69,10 @@ _P = StageParameter
 #: Every parameter of the stage node (defaults: the Section 5 set-up, 30 mm travel per axis).
 STAGE_PARAMETERS: tuple = (
     _P("publish_rate_hz", DOUBLE, 1000.0, "Hz", "rate of needle_state messages", 1.0, 10000.0),
-    # 'thread': a dedicated thread publishing to absolute deadlines (holds 1 kHz in Python, see
-    # benchmarks/ros_sensor_rate.py); 'timer': an rclpy timer under the executor (fell to ~830 Hz)
-    _P("publish_mode", STRING, "thread", "", "what drives the needle_state publisher", read_only=True,
+    # 'thread': a dedicated thread publishing to absolute deadlines (886-961 Hz against 706 Hz for
+    # the timer in benchmarks/ros_sensor_rate.py, with the stage in its own process); beside a busy
+    # executor in the same process the GIL starves it, so 'timer' is the default
+    _P("publish_mode", STRING, "timer", "", "what drives the needle_state publisher", read_only=True,
        choices=("thread", "timer")),
     _P("feedback_rate_hz", DOUBLE, 50.0, "Hz", "rate of MoveStage feedback during a move", 1.0, 1000.0),
     _P("travel_lower_m", DOUBLE_ARRAY, [-0.015, -0.015, -0.015], "m",
