@@ -115,3 +115,41 @@ class NodeProcess:
     def __exit__(self, *exc):
         self.stop()
         return False
+
+
+def realtime_timer_rate_hz(domain_id: int, rate_hz: float = 500.0, window_s: float = 1.0) -> float:
+    """Achieved rate of a trivial in-process rclpy timer publishing to a subscriber.
+
+    The supervisor's graph tests drive four nodes in real time; when the machine cannot even run
+    one timer near its rate (rclpy's executor wake-ups degraded), those tests measure the machine,
+    not the code.
+    """
+    import threading
+    import time as _time
+
+    import rclpy
+    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.node import Node
+    from std_msgs.msg import Int32
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    ex = MultiThreadedExecutor(num_threads=2, context=ctx)
+    got = {"n": 0}
+    try:
+        pub_node = Node("rate_probe_pub", context=ctx)
+        sub_node = Node("rate_probe_sub", context=ctx)
+        pub = pub_node.create_publisher(Int32, "rate_probe", 10)
+        pub_node.create_timer(1.0 / rate_hz, lambda: pub.publish(Int32(data=1)))
+        sub_node.create_subscription(Int32, "rate_probe", lambda _m: got.__setitem__("n", got["n"] + 1), 100)
+        ex.add_node(pub_node)
+        ex.add_node(sub_node)
+        th = threading.Thread(target=ex.spin, daemon=True)
+        th.start()
+        _time.sleep(0.5)
+        n0, t0 = got["n"], _time.monotonic()
+        _time.sleep(window_s)
+        return (got["n"] - n0) / (_time.monotonic() - t0)
+    finally:
+        ex.shutdown(timeout_sec=2.0)
+        ctx.try_shutdown()
