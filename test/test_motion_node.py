@@ -1,5 +1,6 @@
 """The stage node over ROS: moves through the MoveStage action, rejections, stop, cancel, parameters."""
 
+import os
 import threading
 import time
 
@@ -168,6 +169,12 @@ def test_publisher_thread_publishes_once_per_deadline_and_stops(node_process, ro
     # without its sleep would send thousands per second), and nothing comes after the process
     # stops.  Its achieved rate is measured by benchmarks/ros_sensor_rate.py, not here: on a shared
     # machine the GIL and the scheduler stall it by unpredictable amounts.
+    from rosutil import realtime_timer_rate_hz
+
+    probe = realtime_timer_rate_hz(domain_id=int(os.environ.get("ROS_DOMAIN_ID", "42")) + 98)
+    if probe < 250.0:
+        pytest.skip(f"this machine runs a bare 500 Hz rclpy timer at {probe:.0f} Hz: the listener "
+                    f"of a real-time rate test cannot keep up here")
     rate, window_s = 200.0, 1.0
     counts = {"n": 0}
     listener = spin(Node("stage_rate_listener", context=ros_context))
