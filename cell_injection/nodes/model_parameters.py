@@ -153,14 +153,19 @@ def build_model(values: Mapping):  # -> CellModel
     return CellModel(geometry, law, rate_law, v["formulation"])
 
 
-def defaults_yaml(node_name: str = "model_node") -> str:
-    """``config/model.yaml``: the ROS parameter file with every default, documented."""
-    lines = [f"# Parameters of the {node_name} (generated from cell_injection/nodes/model_parameters.py).",
+def table_yaml(parameters, node_name: str, source: str) -> str:
+    """A ROS parameter file with every default of a node's table, each documented."""
+    lines = [f"# Parameters of the {node_name} (generated from {source}).",
              f"{node_name}:", "  ros__parameters:"]
-    for p in PARAMETERS:
+    for p in parameters:
         unit = f" [{p.unit}]" if p.unit and p.unit != "1" else ""
         extra = f"; {p.constraints}" if p.constraints else ""
         lines.append(f"    # {p.description}{unit}{extra}")
         value = f'"{p.default}"' if p.type == STRING else repr(p.default)
         lines.append(f"    {p.name}: {value}")
     return "\n".join(lines) + "\n"
+
+
+def defaults_yaml(node_name: str = "model_node") -> str:
+    """``config/model.yaml``: the ROS parameter file with every default, documented."""
+    return table_yaml(PARAMETERS, node_name, "cell_injection/nodes/model_parameters.py")

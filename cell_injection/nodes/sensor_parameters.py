@@ -117,12 +117,4 @@ def describe(setup: SensorSetup) -> dict:
 
 def defaults_yaml(node_name: str = "sensor_node") -> str:
     """``config/sensor.yaml``: the ROS parameter file with every default, documented."""
-    lines = [f"# Parameters of the {node_name} (generated from cell_injection/nodes/sensor_parameters.py).",
-             f"{node_name}:", "  ros__parameters:"]
-    for p in PARAMETERS:
-        unit = f" [{p.unit}]" if p.unit and p.unit != "1" else ""
-        extra = f"; {p.constraints}" if p.constraints else ""
-        lines.append(f"    # {p.description}{unit}{extra}")
-        value = f'"{p.default}"' if p.type == STRING else repr(p.default)
-        lines.append(f"    {p.name}: {value}")
-    return "\n".join(lines) + "\n"
+    return mp.table_yaml(PARAMETERS, node_name, "cell_injection/nodes/sensor_parameters.py")
