@@ -27,7 +27,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import solve_bvp
+from scipy.integrate import simpson, solve_bvp
 
 from ..errors import ParameterError
 from ..validation import in_range
@@ -301,14 +301,10 @@ class PaperSolver:
         psi_c = float(np.interp(np.pi / 2, dense[4], psi_free)) if dense[4].max() > np.pi / 2 else np.nan
         psi_d = float(psi_free[np.argmax(dense[3])])
         # independent volume check: Simpson on the dense shape
-        from scipy.integrate import simpson
-
         # eta' from the stretch and angle (eta' = lm sin phi), not from the volume state
         vol = simpson(np.pi * dense[2] ** 2 * dense[5] * np.sin(dense[4]) * (pe - pb), x=t)
         fobj = self._fields(raw, samples) if fields else None
         wr = find_wrinkles(fobj.psi_rad, fobj.rho, fobj.stress_m, fobj.stress_c) if fields else ()
-        from scipy.interpolate import interp1d  # noqa: F401  (dense output already available)
-
         return DimensionlessSolution(
             formulation=Formulation.PAPER.value, converged=True, status=SolveStatus.CONVERGED,
             message="converged", tip_ratio=self.tip_ratio, law=repr(law),
@@ -335,7 +331,6 @@ class PaperSolver:
         n_free = max(samples - 2 * n_disc, 16)
         tA = np.linspace(0.0, 1.0, n_disc, endpoint=False)
         tB = np.linspace(0.0, 1.0, n_free)
-        tF = np.linspace(1.0, 0.0, n_disc, endpoint=False)[::-1][::-1]  # from E side to F
         tF = np.linspace(1.0, 0.0, n_disc + 1)[1:]
         yA, yB, yF = raw.sol(tA), raw.sol(tB), raw.sol(tF)
         psi = np.concatenate([pb * tA, pb + (pe - pb) * tB, np.pi - (np.pi - pe) * tF])
@@ -350,8 +345,6 @@ class PaperSolver:
 
     def strain_energy(self, raw, n=4001):
         """U / (C1 h r0^2): integral of w over the reference sphere, by Simpson per region."""
-        from scipy.integrate import simpson
-
         pressure, pb, pe = raw.p
         t = np.linspace(0.0, 1.0, n)
         y = raw.sol(t)
