@@ -65,13 +65,17 @@ SIMULATION_TRUTH = Topic("simulation_truth", "cell_injection_msgs/msg/Simulation
                          1000.0)
 SUPERVISOR_STATUS = Topic("supervisor_status", "cell_injection_msgs/msg/SupervisorStatus",
                           Qos(depth=50))
+#: the supervisor's live estimate of the coming puncture, one per estimate_rate_hz of samples
+PUNCTURE_ESTIMATE = Topic("puncture_estimate", "cell_injection_msgs/msg/PunctureEstimate",
+                          Qos(depth=50), 50.0)
 DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", Qos(depth=10), 1.0)
 TF_STATIC = Topic("/tf_static", "tf2_msgs/msg/TFMessage", LATCHED)
 TF = Topic("/tf", "tf2_msgs/msg/TFMessage", Qos(depth=100), 50.0)
 CELL_MARKERS = Topic("cell_markers", "visualization_msgs/msg/MarkerArray", Qos(depth=2), 15.0)
 
 #: what the supervisor records (and the simulated runner writes), in this order
-RECORDED = (NEEDLE_STATE, INJECTION_FORCE, SIMULATION_TRUTH, SUPERVISOR_STATUS)
+RECORDED = (NEEDLE_STATE, INJECTION_FORCE, SIMULATION_TRUTH, SUPERVISOR_STATUS,
+            PUNCTURE_ESTIMATE)
 
 #: frames: "world" is the lab; "stage" the stage's fixed coordinate frame (injection axis z, the
 #: needle pierces towards -z; world -> stage on /tf_static); "needle" is parallel to it with its

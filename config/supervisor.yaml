@@ -73,6 +73,8 @@
     status_rate_hz: 10.0
     # rate of the timeout checks [Hz]; in [1, 10000]
     tick_rate_hz: 200.0
+    # rate of the live puncture estimate on puncture_estimate, in the time of the force samples (0: no estimate) [Hz]; in [0, 1000]
+    estimate_rate_hz: 50.0
     # name of the stage's MoveStage action
     stage_action: "move_stage"
     # the stage's emergency-stop Trigger service (relative names resolve in the supervisor's namespace, as every name of the graph)

@@ -12,6 +12,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/NeedleState.msg"
   "msg/SimulationTruth.msg"
   "msg/SupervisorStatus.msg"
+  "msg/PunctureEstimate.msg"
   "srv/PredictState.srv"
   "action/MoveStage.action"
   DEPENDENCIES builtin_interfaces std_msgs geometry_msgs action_msgs

@@ -5,6 +5,7 @@ NEEDLE = "cell_injection_msgs/msg/NeedleState"
 FORCE = "geometry_msgs/msg/WrenchStamped"
 TRUTH = "cell_injection_msgs/msg/SimulationTruth"
 STATUS = "cell_injection_msgs/msg/SupervisorStatus"
+ESTIMATE = "cell_injection_msgs/msg/PunctureEstimate"
 
 
 def header(t_ns, frame="stage"):
@@ -37,6 +38,20 @@ def status(i, t_ns, phase=3, name="pierce"):
     return {"header": header(t_ns), "phase": phase, "phase_name": name, "reason": f"step {i}",
             "contact_position_m": 4.9e-3, "puncture_position_m": float("nan"),
             "puncture_force_n": float("nan"), "peak_force_n": i * 1e-7}
+
+
+def estimate(i, t_ns):
+    nan = float("nan")
+    ok = i > 3
+    numbers = {k: (i * 1e-6 if ok else nan) for k in (
+        "c1_pa", "c1_low_pa", "c1_high_pa", "contact_position_m", "contact_low_m",
+        "contact_high_m", "deformation_m", "puncture_deformation_m", "puncture_deformation_low_m",
+        "puncture_deformation_high_m", "puncture_force_n", "puncture_force_low_n",
+        "puncture_force_high_n", "puncture_position_m", "puncture_position_low_m",
+        "puncture_position_high_m", "puncture_probability")}
+    return {"header": header(t_ns), "status": "ok" if ok else "no contact yet",
+            "message": "" if ok else "the force does not show a contact yet", "samples": 20 * i,
+            **numbers}
 
 
 def write_run(w, n, dt_ns=1_000_000, status_every=100):

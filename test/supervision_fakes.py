@@ -10,14 +10,33 @@ coefficients), so the stress criterion breaks a faster injection at a smaller de
 
 from __future__ import annotations
 
+import numpy as np
+
 from cell_injection.mechanics.rate_law import ZEBRAFISH
+
+
+class FakeMasterCurve:
+    """The fake's dimensionless curves, vectorised as a model's master curve is."""
+
+    delta_max = 0.8
+
+    @staticmethod
+    def force(delta):
+        return 6.0 * np.maximum(np.asarray(delta, float), 0.0) ** 1.5
+
+    @staticmethod
+    def max_stress(delta):
+        return 1.0 + 8.0 * np.maximum(np.asarray(delta, float), 0.0)
 
 
 class FakeModel:
     """F = C1 h r0 Phi(d / r0) and sigma_max = C1 S(d / r0) with smooth monotone Phi and S."""
 
-    radius_m, thickness_m = 500e-6, 3e-6
+    radius_m, thickness_m, tip_radius_m = 500e-6, 3e-6, 50e-6
     max_deformation_m = 400e-6
+    # what the live estimate reads of a model
+    master_curve = FakeMasterCurve()
+    rate_law = ZEBRAFISH
 
     def c1_Pa(self, velocity_m_s=0.0, acceleration_m_s2=0.0):
         return ZEBRAFISH.c1_Pa(abs(velocity_m_s) * 1e3, max(acceleration_m_s2, 0.0) * 1e3)

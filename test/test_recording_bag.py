@@ -29,8 +29,8 @@ from cell_injection.recording.schemas import LOGGED_TYPES
 from cell_injection.recording.writer import McapLogWriter
 
 sys.path.insert(0, str(Path(__file__).parent))
-from recording_samples import (FORCE, NEEDLE, STATUS, T0_NS, TRUTH, force,  # noqa: E402
-                               needle, status, truth, write_run)
+from recording_samples import (ESTIMATE, FORCE, NEEDLE, STATUS, T0_NS, TRUTH,  # noqa: E402
+                               estimate, force, needle, status, truth, write_run)
 
 REPO = Path(__file__).resolve().parents[1]
 STORE = get_typestore(Stores.ROS2_JAZZY)
@@ -276,7 +276,8 @@ def test_cdr_encoding_is_what_rclpy_reads(type_name):
 
     pkg, _, name = type_name.split("/")
     cls = getattr(importlib.import_module(f"{pkg}.msg"), name)
-    sample = {NEEDLE: needle, FORCE: force, TRUTH: truth, STATUS: status}[type_name](
+    sample = {NEEDLE: needle, FORCE: force, TRUTH: truth, STATUS: status,
+              ESTIMATE: estimate}[type_name](
         7, T0_NS + 123
     )
     msg = rclpy_serialization.deserialize_message(encode(type_name, sample), cls)

@@ -5,8 +5,11 @@ The stage is the real stage node; the force comes from a scripted publisher so t
 (the signal stops, a force above the limit) happens exactly when the test wants it.
 """
 
+import math
 import signal
 import time
+
+import numpy as np
 
 import pytest
 
@@ -19,7 +22,7 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
-from cell_injection_msgs.msg import NeedleState, SupervisorStatus  # noqa: E402
+from cell_injection_msgs.msg import NeedleState, PunctureEstimate, SupervisorStatus  # noqa: E402
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from cell_injection.nodes.stage_node import StageNode  # noqa: E402
 from cell_injection.nodes.supervisor_node import SupervisorNode  # noqa: E402
@@ -52,12 +55,13 @@ class ScriptedForce(Node):
 
 
 class Watcher(Node):
-    """Collects the supervisor's status messages and the needle states."""
+    """Collects the supervisor's status messages and estimates, and the needle states."""
 
     def __init__(self, **kwargs):
         super().__init__("watcher", **kwargs)
-        self.status, self.z = [], []
+        self.status, self.z, self.estimates = [], [], []
         self.create_subscription(SupervisorStatus, "supervisor_status", self.status.append, 100)
+        self.create_subscription(PunctureEstimate, "puncture_estimate", self.estimates.append, 100)
         self.create_subscription(
             NeedleState, "needle_state", lambda m: self.z.append(m.position_m.z), 100
         )
@@ -71,11 +75,12 @@ def stage_node(ctx, **overrides):
     return StageNode(context=ctx, parameter_overrides=params)
 
 
-def supervisor_node(ctx, log_dir, **overrides):
+def supervisor_node(ctx, log_dir, model_factory=None, **overrides):
     params = {"log_dir": str(log_dir), "log_name": "run", "peer_nodes": "stage_node",
               "log_tail_s": 0.05, **overrides}
     return SupervisorNode(
-        context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()]
+        model_factory=model_factory, context=ctx,
+        parameter_overrides=[Parameter(k, value=v) for k, v in params.items()]
     )
 
 
@@ -266,7 +271,10 @@ def test_sigkill_mid_run_leaves_a_readable_log(ros_context, spin, node_process, 
 def test_full_injection_with_the_four_nodes(ros_context, spin, tmp_path):
     """
     Stage, sensor, model and supervisor nodes in one process: approach, pierce at 1 mm/s,
-    puncture, retract, done; the log holds every topic and every node's parameters.
+    puncture, retract, done; the log holds every topic and every node's parameters.  The live
+    estimate (the supervisor's model: the sensor's) says "no contact yet" before contact, comes
+    every 20 ms of samples during the pierce, predicts the puncture the cell then makes, and is
+    in the log.
     """
     from cell_injection.nodes.model_node import ModelNode
     from cell_injection.nodes.sensor_node import SensorNode
@@ -298,6 +306,7 @@ def test_full_injection_with_the_four_nodes(ros_context, spin, tmp_path):
             log_tail_s=0.2,
             max_pierce_depth_m=450e-6,
             tick_rate_hz=50.0,
+            model_factory=lambda values: FakeModel(),
         )
     )
     watcher = spin(Watcher(context=ros_context))
@@ -350,7 +359,8 @@ def test_full_injection_with_the_four_nodes(ros_context, spin, tmp_path):
         for conn, _, raw in reader.messages(wanted):
             last[conn.topic] = reader.deserialize(raw, conn.msgtype)
     assert counts == {"/needle_state": len(log.needle), "/injection_force": len(log.force),
-                      "/simulation_truth": len(log.truth), "/supervisor_status": len(log.status)}
+                      "/simulation_truth": len(log.truth), "/supervisor_status": len(log.status),
+                      "/puncture_estimate": len(log.estimate)}
     assert last["/injection_force"].wrench.force.z == log.force.force_N[-1]
     assert last["/simulation_truth"].punctured
     assert rosbags is not None
@@ -365,3 +375,48 @@ def test_full_injection_with_the_four_nodes(ros_context, spin, tmp_path):
         channels = make_reader(f).get_summary().channels.values()
     offered = {c.topic: c.metadata["offered_qos_profiles"] for c in channels}
     assert offered == {t: offered_qos_text(p) for t, p in TOPIC_QOS.items()}
+    _check_live_estimate(sv, watcher, log)
+
+
+def _check_live_estimate(sv, watcher, log):
+    est = log.estimate
+    assert est is not None and len(est) > 0
+    # every estimate published was logged, and the reader gives back what was published
+    assert wait_until(lambda: len(watcher.estimates) >= len(est), 5.0)
+    got = {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec: m for m in watcher.estimates}
+    assert set(got) >= set(est.stamp_ns.tolist())
+    for i in (0, len(est) // 2, len(est) - 1):
+        m = got[int(est.stamp_ns[i])]
+        assert m.status == est.status[i] and m.samples == est.samples[i]
+        assert (math.isnan(m.puncture_deformation_m) and math.isnan(est.puncture_deformation_m[i])
+                or m.puncture_deformation_m == est.puncture_deformation_m[i])
+    # before the needle touches the cell (the truth's first contact): no numbers, and the
+    # last estimate before it says "no contact yet"
+    t_touch = int(log.truth.stamp_ns[np.flatnonzero(log.truth.in_contact)[0]])
+    before = np.flatnonzero(est.stamp_ns < t_touch)
+    assert before.size > 0
+    assert all(est.status[i] != "ok" for i in before)
+    assert np.isnan(est.puncture_deformation_m[before]).all()
+    assert np.isnan(est.c1_Pa[before]).all()
+    assert est.status[before[-1]] == "no contact yet"
+    # during the pierce (from the detected contact to the detected puncture): one estimate per
+    # 20 ms of samples, never a gap of more than 20 ms plus the longest sample interval
+    times = {tr.to_phase: tr.time_s for tr in sv.sm.transitions}
+    t_c, t_p = (int(round(times[p] * 1e9)) for p in (Phase.CONTACT, Phase.PUNCTURED))
+    during = est.stamp_ns[(est.stamp_ns >= t_c) & (est.stamp_ns <= t_p)]
+    span_s = (t_p - t_c) * 1e-9
+    assert span_s > 0.1
+    assert during.size >= math.floor(50.0 * span_s) - 1, (during.size, span_s)
+    f_stamps = log.force.stamp_ns[(log.force.stamp_ns >= t_c) & (log.force.stamp_ns <= t_p)]
+    assert np.diff(during).max() <= 20_000_000 + np.diff(f_stamps).max()
+    # the last estimate before the membrane broke predicts the puncture the cell then made
+    k = int(np.flatnonzero(log.truth.punctured)[0])
+    d_true = float(log.truth.deformation_m[k - 1])
+    t_break = int(log.truth.stamp_ns[k])
+    ok = [i for i in range(len(est)) if est.status[i] == "ok" and est.stamp_ns[i] < t_break]
+    assert ok, set(est.status)
+    assert float(est.puncture_deformation_m[ok[-1]]) == pytest.approx(d_true, rel=0.1)
+    # its cost is in the diagnostics
+    status = sv._estimate_health()
+    assert float(status.values["update_cpu_ms_median"]) > 0.0, status
+    assert int(status.values["estimates"]) >= len(est)

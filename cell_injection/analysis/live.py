@@ -121,6 +121,8 @@ class LiveEstimate:
     puncture_force_N: Optional[float] = None
     puncture_force_ci95_N: Optional[tuple] = None
     puncture_position_m: Optional[float] = None      # tip z at the predicted puncture
+    puncture_position_ci95_m: Optional[tuple] = None
+    puncture_probability: Optional[float] = None     # that the tip has passed the puncture
     noise_white_N: Optional[float] = None
     extra: dict = field(default_factory=dict)
 
@@ -132,8 +134,22 @@ class LiveEstimate:
         keys = ("status", "time_s", "samples", "message", "c1_Pa", "c1_ci95_Pa",
                 "contact_position_m", "contact_ci95_m", "deformation_m",
                 "puncture_deformation_m", "puncture_deformation_ci95_m", "puncture_force_N",
-                "puncture_force_ci95_N", "puncture_position_m", "noise_white_N")
+                "puncture_force_ci95_N", "puncture_position_m", "puncture_position_ci95_m",
+                "puncture_probability", "noise_white_N")
         return {k: getattr(self, k) for k in keys}
+
+
+def passed_probability(tip_z_m: float, z_m: float, low_m: float, high_m: float) -> float:
+    """
+    The probability that the tip at ``tip_z_m`` has passed the puncture position (moving towards
+    -z), the position being estimated at ``z_m`` with the 95 % interval ``[low_m, high_m]``: a
+    split normal, each side's deviation its half of the interval over 1.96.
+    """
+    gap = z_m - tip_z_m                       # > 0: the tip is below the estimate
+    half = (z_m - low_m) if gap > 0 else (high_m - z_m)
+    if not half > 0:
+        return 1.0 if gap > 0 else 0.0 if gap < 0 else 0.5
+    return float(0.5 * math.erfc(-gap / (half / 1.959963984540054) / math.sqrt(2.0)))
 
 
 class LiveEstimator:
@@ -308,7 +324,12 @@ class LiveEstimator:
                             puncture_deformation_ci95_m=(d_lo, d_hi),
                             puncture_force_N=float(fp[0]),
                             puncture_force_ci95_N=(float(fp.min()), float(fp.max())),
-                            puncture_position_m=float(zp[0]), **base)
+                            puncture_position_m=float(zp[0]),
+                            puncture_position_ci95_m=(float(zp.min()), float(zp.max())),
+                            puncture_probability=passed_probability(z_now, float(zp[0]),
+                                                                    float(zp.min()),
+                                                                    float(zp.max())),
+                            **base)
 
     def _refine(self, j, chi, c1):
         """Parabola through the best grid point and its neighbours: z_B and C1 between them."""

@@ -14,6 +14,13 @@ Supervisor node: a thin rclpy adapter over
 - refuses to start while more than one stage answers (two stages of one name would both
   execute every move);
 - publishes ``supervisor_status`` on every phase change and at ``status_rate_hz``;
+- publishes the live estimate of the coming puncture on ``puncture_estimate`` during a run
+  (:mod:`~cell_injection.supervision.live_feed`): the force callback only appends the sample
+  with its needle state; a thread of its own feeds them to the estimator in blocks of
+  1 / ``estimate_rate_hz`` of the samples' time and publishes one estimate per block (the cost
+  of each is in /diagnostics).  The cell model, its simulated cell and the sensor chain are
+  those the sensor node's parameters describe (fetched with its parameters, the model built
+  aside); until they are there, and before contact, the estimate carries no numbers;
 - logs every topic it sees to one rosbag2 bag per run (a folder with ``metadata.yaml`` and the
   MCAP file, :class:`~cell_injection.recording.bag.BagWriter`), each channel with the QoS profiles
   its publishers offered (asked of the graph, as ``ros2 bag record`` does), and every node's
@@ -37,13 +44,14 @@ import dataclasses
 import json
 import math
 import sys
-from collections import OrderedDict
+from collections import OrderedDict, deque
 import threading
 import time
 from dataclasses import replace
 from datetime import datetime, timezone
 from pathlib import Path
 
+import numpy as np
 from action_msgs.msg import GoalStatus
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
@@ -58,7 +66,8 @@ from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 
 from cell_injection_msgs.action import MoveStage
-from cell_injection_msgs.msg import NeedleState, SimulationTruth, SupervisorStatus
+from cell_injection_msgs.msg import (NeedleState, PunctureEstimate, SimulationTruth,
+                                     SupervisorStatus)
 from geometry_msgs.msg import WrenchStamped
 
 from .. import health, topics
@@ -66,8 +75,11 @@ from ..errors import ParameterError
 from ..recording.bag import BagWriter
 from ..supervision.parameters import (NODE_PARAMETERS, SUPERVISOR_PARAMETERS, ParameterSpec,
                                       SupervisorParameters)
+from ..supervision.live_feed import (ESTIMATED_PHASES, LiveFeed, estimate_fields,
+                                     rig_estimator)
 from ..supervision.state_machine import InjectionSupervisor, MoveCommand, Phase, StopCommand
 from .deadline_loop import DeadlineLoop
+from .rebuild import AsideBuilder
 from .diagnostics import DiagnosticsPublisher
 from .qos import offered_profile, qos_profile
 from .runtime import run_node
@@ -108,9 +120,25 @@ def status_message(status, stamp) -> SupervisorStatus:
     return msg
 
 
+def estimate_message(stamp_ns: int, estimate) -> PunctureEstimate:
+    msg = PunctureEstimate()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    msg.header.frame_id = topics.STAGE_FRAME
+    for k, v in estimate_fields(estimate).items():
+        setattr(msg, k, v)
+    return msg
+
+
+
 class SupervisorNode(Node):
-    def __init__(self, **kwargs):
+    def __init__(self, model_factory=None, **kwargs):
+        """
+        ``model_factory(values)``: the model of the live estimate from the sensor node's
+        model values (default: the model node's
+        :func:`~cell_injection.nodes.model_parameters.build_model`).
+        """
         super().__init__("supervisor_node", **kwargs)
+        self._model_factory = model_factory
         for spec in ALL_PARAMETERS:
             self.declare_parameter(spec.name, spec.default, _descriptor(spec))
         self._lock = threading.RLock()
@@ -124,7 +152,7 @@ class SupervisorNode(Node):
         self.log_path = None
         self._end_time = None            # monotonic time the run ended
         self._last_needle = None         # last NeedleState
-        self._z_at_stamp = OrderedDict()  # needle-state stamp [ns] -> needle z [m]
+        self._needle_at_stamp = OrderedDict()  # needle-state stamp [ns] -> NeedleState
         self._last_force_t = -math.inf
         self._last_needle_t = -math.inf
         self._last_t = -math.inf          # the node clock, held non-decreasing
@@ -179,8 +207,25 @@ class SupervisorNode(Node):
         self.create_timer(1.0 / self._values["tick_rate_hz"], self._on_tick, callback_group=group)
         self.create_timer(1.0 / self._values["status_rate_hz"], self._publish_status,
                           callback_group=group)
+        # the live estimate: its own thread, so that the 1 kHz callbacks only append samples
+        self._feed = None                # LiveFeed of the current run
+        self._rig = None                 # (sensor values, model, cell, SensorParameters)
+        self._rig_error = ""
+        self._rig_builder = AsideBuilder(self._on_rig_ready, self._on_rig_failed,
+                                         name="estimate_model")
+        self._estimate_costs = deque(maxlen=500)     # per estimate: (wall, cpu) [s]
+        self._estimate_count = 0
+        self._last_estimate = None
+        self._estimate_pub = self.create_publisher(PunctureEstimate,
+                                                   topics.PUNCTURE_ESTIMATE.name,
+                                                   qos_profile(topics.PUNCTURE_ESTIMATE.qos))
+        rate = self._values["estimate_rate_hz"]
+        self._estimate_loop = (DeadlineLoop(self._estimate_tick, 0.5 / rate, name="estimate")
+                               if rate > 0 else None)
         self._diagnostics = DiagnosticsPublisher(self, self._health)
         self._heartbeat_loop.start()
+        if self._estimate_loop is not None:
+            self._estimate_loop.start()
 
     # ------------------------------------------------------------------ clock and stage
     def _now_s(self) -> float:
@@ -271,6 +316,9 @@ class SupervisorNode(Node):
             except (ParameterError, OSError) as exc:
                 return False, f"cannot open the log: {exc}"
             self.sm = InjectionSupervisor(self._supervisor_parameters())
+            rate = self._values["estimate_rate_hz"]
+            self._feed = (LiveFeed(1.0 / rate, self._estimator()) if rate > 0
+                          and self._estimate_loop is not None else None)
             self._n_transitions = 0
             self._end_time = None
             self.run_count += 1
@@ -290,9 +338,9 @@ class SupervisorNode(Node):
             self._last_needle_t = self._now_s()
             # the sensor stamps each force sample with the needle state it came from: remember
             # where the needle was at each stamp, so late samples still place contact right
-            self._z_at_stamp[_stamp_ns(msg.header.stamp)] = msg.position_m.z
-            while len(self._z_at_stamp) > 5000:
-                self._z_at_stamp.popitem(last=False)
+            self._needle_at_stamp[_stamp_ns(msg.header.stamp)] = msg
+            while len(self._needle_at_stamp) > 5000:
+                self._needle_at_stamp.popitem(last=False)
             self._log(topics.NEEDLE_STATE, data)
             if self.sm.phase is Phase.IDLE:
                 return
@@ -311,9 +359,16 @@ class SupervisorNode(Node):
             self._log(topics.INJECTION_FORCE, data)
             if self.sm.phase is Phase.IDLE:
                 return
-            z = self._z_at_stamp.get(_stamp_ns(msg.header.stamp))
-            self._execute(self.sm.on_force(self._last_force_t, msg.wrench.force.z, z_m=z))
+            stamp = _stamp_ns(msg.header.stamp)
+            needle = self._needle_at_stamp.get(stamp)
+            f = msg.wrench.force.z
+            self._execute(self.sm.on_force(self._last_force_t, f,
+                                           z_m=None if needle is None else needle.position_m.z))
             self._after_input()
+            if (self._feed is not None and needle is not None
+                    and self.sm.phase in ESTIMATED_PHASES):
+                self._feed.push(stamp, needle.position_m.z, needle.velocity_m_s.z,
+                                needle.acceleration_m_s2.z, f, needle.motion)
 
     def _on_truth(self, data: bytes):
         with self._lock:
@@ -511,8 +566,11 @@ class SupervisorNode(Node):
             self._writer = None
 
     def close(self):
-        """Stop the heartbeat and close the current log (on shutdown)."""
+        """Stop the heartbeat and the estimate, close the current log (on shutdown)."""
         self._heartbeat_loop.stop()
+        if self._estimate_loop is not None:
+            self._estimate_loop.stop()
+        self._rig_builder.close()
         self._close_log()
 
     def _fetch_peer_parameters(self):
@@ -544,6 +602,82 @@ class SupervisorNode(Node):
         with self._lock:
             if writer is self._writer and writer is not None and not writer.closed:
                 writer.add_metadata(record, values)
+        if record == "sensor":
+            self._use_sensor_values(values)
+
+    # ------------------------------------------------------------------ the live estimate
+    def _use_sensor_values(self, values):
+        """Build the estimate's model from the sensor's parameters, aside, if they changed."""
+        from . import sensor_parameters as sp
+
+        values = {k: v for k, v in values.items() if k in sp.SPECS}
+        with self._lock:
+            if self._rig is not None and self._rig[0] == values:
+                return
+        factory = self._model_factory
+
+        def build():
+            setup = sp.build(values, model_factory=factory)
+            return values, setup.model, setup.cell, setup.chain.params
+
+        self._rig_builder.submit(build, "sensor parameters")
+
+    def _on_rig_ready(self, _label, rig):
+        with self._lock:
+            self._rig, self._rig_error = rig, ""
+            feed = self._feed
+            if feed is not None and feed.estimator is None:
+                feed.estimator = self._estimator()
+
+    def _on_rig_failed(self, _label, exc):
+        with self._lock:
+            self._rig_error = f"{type(exc).__name__}: {exc}"
+        self.get_logger().error(f"no live estimate: the sensor's cell model failed: {exc}")
+
+    def _estimator(self):
+        """A fresh estimator for a run (None while the model is not there)."""
+        if self._rig is None:
+            return None
+        _, model, cell, sensor = self._rig
+        try:
+            return rig_estimator(model, cell, sensor, self._supervisor_parameters())
+        except (ParameterError, AttributeError, ValueError) as exc:
+            self._rig_error = f"{type(exc).__name__}: {exc}"
+            return None
+
+    def _estimate_tick(self):
+        """
+        The estimate thread: the blocks completed since the last tick, estimated and published
+        (the samples are taken without the node's lock; only publishing and logging hold it).
+        """
+        with self._lock:
+            feed = self._feed
+            active = self.sm.phase in ESTIMATED_PHASES
+        if feed is None:
+            return
+        t0, c0 = time.perf_counter(), time.thread_time()
+        out = feed.update()
+        wall, cpu = time.perf_counter() - t0, time.thread_time() - c0
+        if not out:
+            if not active:
+                with self._lock:
+                    if self._feed is feed:
+                        self._feed = None
+            return
+        with self._lock:
+            self._estimate_costs.append((wall / len(out), cpu / len(out)))
+            self._estimate_count += len(out)
+            self._last_estimate = out[-1][1]
+            for stamp_ns, estimate in out:
+                data = serialize_message(estimate_message(stamp_ns, estimate))
+                try:
+                    self._estimate_pub.publish(data)
+                except Exception:          # the context went away at shutdown
+                    if self.context.ok():
+                        raise
+                    return
+                if self._feed is feed:
+                    self._log(topics.PUNCTURE_ESTIMATE, data)
 
     # ------------------------------------------------------------------ diagnostics
     def _health(self, now_s):
@@ -570,7 +704,28 @@ class SupervisorNode(Node):
             log.add("state", "closed")
         if error:
             log.worsen(health.ERROR, f"last write failed: {error}")
-        return out + [run, log]
+        return out + [run, log, self._estimate_health()]
+
+    def _estimate_health(self):
+        st = health.Status("live estimate")
+        with self._lock:
+            costs = list(self._estimate_costs)
+            count, last, rig_error = self._estimate_count, self._last_estimate, self._rig_error
+            loaded = self._rig is not None
+        if self._estimate_loop is None:
+            st.message = "off (estimate_rate_hz 0)"
+            return st
+        st.message = last.status if last is not None else "no run yet"
+        st.add("estimates", count).add("model", "loaded" if loaded else "not loaded")
+        if costs:
+            c = np.asarray(costs) * 1e3
+            st.add("update_ms_median", f"{np.median(c[:, 0]):.3f}")
+            st.add("update_ms_max", f"{c[:, 0].max():.3f}")
+            st.add("update_cpu_ms_median", f"{np.median(c[:, 1]):.3f}")
+            st.add("update_cpu_ms_max", f"{c[:, 1].max():.3f}")
+        if rig_error:
+            st.worsen(health.WARN, f"no estimate: {rig_error}")
+        return st
 
     def destroy_node(self):
         self.close()

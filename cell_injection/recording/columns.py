@@ -28,6 +28,7 @@ NEEDLE_STATE = topics.NEEDLE_STATE.type_name
 INJECTION_FORCE = topics.INJECTION_FORCE.type_name
 SIMULATION_TRUTH = topics.SIMULATION_TRUTH.type_name
 SUPERVISOR_STATUS = topics.SUPERVISOR_STATUS.type_name
+PUNCTURE_ESTIMATE = topics.PUNCTURE_ESTIMATE.type_name
 
 _VECTOR = ("x", "<f8"), ("y", "<f8"), ("z", "<f8")
 
@@ -42,6 +43,14 @@ FIELDS = {
     SUPERVISOR_STATUS: [("phase", "u1"), ("phase_name", "str"), ("reason", "str"),
                         ("contact_position_m", "<f8"), ("puncture_position_m", "<f8"),
                         ("puncture_force_n", "<f8"), ("peak_force_n", "<f8")],
+    PUNCTURE_ESTIMATE: [("status", "str"), ("message", "str"), ("samples", "<u4")] + [
+        (f"{q}{end}", "<f8") for q, ends in (
+            ("c1", ("_pa", "_low_pa", "_high_pa")),
+            ("contact", ("_position_m", "_low_m", "_high_m")), ("deformation_m", ("",)),
+            ("puncture_deformation", ("_m", "_low_m", "_high_m")),
+            ("puncture_force", ("_n", "_low_n", "_high_n")),
+            ("puncture_position", ("_m", "_low_m", "_high_m")),
+            ("puncture_probability", ("",))) for end in ends],
 }
 _FIXED = (NEEDLE_STATE, INJECTION_FORCE, SIMULATION_TRUTH)
 _CDR_LE = b"\x00\x01"

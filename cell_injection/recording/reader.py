@@ -10,6 +10,7 @@ are kept for reference).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -104,6 +105,38 @@ class StatusTrack:
 
 
 @dataclass(frozen=True)
+class EstimateTrack:
+    """The supervisor's live estimates (PunctureEstimate.msg; NaN where status is not "ok")."""
+
+    topic: str
+    stamp_ns: np.ndarray              # the last force sample each estimate uses
+    t_s: np.ndarray
+    status: List[str]
+    message: List[str]
+    samples: np.ndarray
+    c1_Pa: np.ndarray
+    c1_low_Pa: np.ndarray
+    c1_high_Pa: np.ndarray
+    contact_position_m: np.ndarray
+    contact_low_m: np.ndarray
+    contact_high_m: np.ndarray
+    deformation_m: np.ndarray
+    puncture_deformation_m: np.ndarray
+    puncture_deformation_low_m: np.ndarray
+    puncture_deformation_high_m: np.ndarray
+    puncture_force_N: np.ndarray
+    puncture_force_low_N: np.ndarray
+    puncture_force_high_N: np.ndarray
+    puncture_position_m: np.ndarray
+    puncture_position_low_m: np.ndarray
+    puncture_position_high_m: np.ndarray
+    puncture_probability: np.ndarray
+
+    def __len__(self):
+        return self.stamp_ns.size
+
+
+@dataclass(frozen=True)
 class TopicInfo:
     topic: str
     type_name: str
@@ -120,6 +153,7 @@ class InjectionLog:
     force: Optional[ForceTrack]
     status: Optional[StatusTrack]
     truth: Optional[TruthTrack] = None           # simulated runs only
+    estimate: Optional[EstimateTrack] = None     # the supervisor's live estimate, if it ran
     # the file was incomplete and read as far as possible
     recovered: bool = False
     note: str = ""
@@ -295,6 +329,11 @@ def read_log(path, required: Sequence[str] = ("needle_state", "injection_force")
             if picked["simulation_truth"][1] is not None
             else None
         ),
+        estimate=(
+            _estimate(*picked["puncture_estimate"], t0)
+            if picked["puncture_estimate"][1] is not None
+            else None
+        ),
         recovered=not complete,
         note=note,
         message_count=n_total,
@@ -358,3 +397,11 @@ def _status(topic, c, t0) -> StatusTrack:
         topic, stamp, t, _f(c, "phase", np.uint8), list(c["phase_name"]), list(c["reason"]),
         _f(c, "contact_position_m"), _f(c, "puncture_position_m"), _f(c, "puncture_force_n"),
         _f(c, "peak_force_n"))
+
+
+def _estimate(topic, c, t0) -> EstimateTrack:
+    stamp, t = _times(c, t0)
+    numbers = [f.name for f in dataclasses.fields(EstimateTrack)][6:]
+    return EstimateTrack(topic, stamp, t, list(c["status"]), list(c["message"]),
+                         _f(c, "samples", np.int64),
+                         **{name: _f(c, name.lower()) for name in numbers})

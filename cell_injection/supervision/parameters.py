@@ -343,6 +343,15 @@ NODE_PARAMETERS: tuple = (
         1000.0,
     ),
     _P("tick_rate_hz", 200.0, "Hz", "rate of the timeout checks", 1.0, 10000.0),
+    _P(
+        "estimate_rate_hz",
+        50.0,
+        "Hz",
+        "rate of the live puncture estimate on puncture_estimate, in the time of the force "
+        "samples (0: no estimate)",
+        0.0,
+        1000.0,
+    ),
     _P("stage_action", "move_stage", "", "name of the stage's MoveStage action"),
     _P(
         "stage_stop_service",

@@ -16,9 +16,9 @@ a given seed, in a fraction of the real time: each step (1 kHz by default)
 The run returns every signal as arrays (:class:`SimulatedInjection`) and can write the same MCAP
 log the supervisor node writes: the topics of :data:`cell_injection.topics.RECORDED`
 (``/needle_state``, ``/injection_force`` as geometry_msgs/WrenchStamped, ``/simulation_truth``,
-``/supervisor_status``) with the same types, as dicts, and the parameters of every node as the
-supervisor records them (``supervisor``, ``stage``, ``sensor``, ``model``).  Faults for the
-reliability tests: the force signal can stop at a given time.
+``/supervisor_status``, ``/puncture_estimate``) with the same types, as dicts, and the parameters
+of every node as the supervisor records them (``supervisor``, ``stage``, ``sensor``, ``model``).
+Faults for the reliability tests: the force signal can stop at a given time.
 """
 
 from __future__ import annotations
@@ -34,7 +34,8 @@ from .. import topics
 from ..errors import ParameterError
 from ..validation import finite, positive
 from ..sensing.cell_contact import rate_law_acceleration
-from .parameters import SupervisorParameters
+from .live_feed import ESTIMATED_PHASES
+from .parameters import NODE_PARAMETERS, SupervisorParameters
 from .state_machine import InjectionSupervisor, MoveCommand, Phase, StopCommand
 
 
@@ -72,6 +73,8 @@ class SimulatedInjection:
     metadata: dict
     log_path: Optional[str] = None
     timed_out: bool = False
+    #: the live estimates, (time [s], LiveEstimate), if the run estimated (simulate_injection)
+    estimates: tuple = ()
 
     @property
     def final_phase(self) -> Phase:
@@ -173,6 +176,17 @@ def supervisor_status_dict(t_ns: int, status, transition=None) -> dict:
             "peak_force_n": float(status.peak_force_N)}
 
 
+def puncture_estimate_dict(t_ns: int, estimate) -> dict:
+    """A PunctureEstimate (msg_defs/msg/PunctureEstimate.msg) as a dict, from a LiveEstimate."""
+    from .live_feed import estimate_fields
+    return {"header": {"stamp": _stamp(t_ns), "frame_id": topics.STAGE_FRAME},
+            **estimate_fields(estimate)}
+
+
+#: the supervisor node's default estimate_rate_hz
+_NODE_ESTIMATE_RATE_HZ = next(p.default for p in NODE_PARAMETERS if p.name == "estimate_rate_hz")
+
+
 def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] = None,
                        acceleration_mm_s2: Optional[float] = None, supervisor=None,
                        sensor=None, stage_limits=None, cell_top_z_m: float = 0.0,
@@ -181,7 +195,8 @@ def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] 
                        status_period_s: float = 0.1, tail_s: float = 0.05,
                        force_dropout_s: Optional[float] = None, log_path=None,
                        extra_metadata: Optional[dict] = None,
-                       model_record: Optional[dict] = None) -> SimulatedInjection:
+                       model_record: Optional[dict] = None,
+                       estimate_rate_hz: Optional[float] = None) -> SimulatedInjection:
     """
     Run one injection in simulated time.
 
@@ -201,6 +216,10 @@ def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] 
       ``sensor`` (the simulated cell: the truth) and ``model`` (the model the lab runs; default:
       the simulated cell's own, ``model_record``: other model-node values), plus
       ``extra_metadata`` records (as the node's ``extra_metadata_json``).
+    - ``estimate_rate_hz``: run the live estimate of the puncture as the supervisor node does
+      (:mod:`.live_feed`, one estimate per 1 / rate of the samples' time, logged on
+      ``/puncture_estimate``); default: the supervisor node's rate when a log is written, none
+      otherwise.
     """
     from ..motion import MoveRejected, StageSimulator
     from ..sensing import SensorChain, SensorParameters
@@ -262,6 +281,17 @@ def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] 
         chain.step(0.0)
     stage = StageSimulator(stage_limits, position_m=(0.0, 0.0, start_z_m))
     sm = InjectionSupervisor(sup_params)
+    if estimate_rate_hz is None:
+        estimate_rate_hz = _NODE_ESTIMATE_RATE_HZ if log_path is not None else 0.0
+    feed = None
+    if estimate_rate_hz > 0:
+        from .live_feed import LiveFeed, rig_estimator
+        try:
+            estimator = rig_estimator(cell.model, cell, sensor, sup_params)
+        except AttributeError:               # a stand-in model without a master curve
+            estimator = None
+        feed = LiveFeed(1.0 / positive("estimate_rate_hz", estimate_rate_hz, "Hz"), estimator)
+    estimates = []
 
     metadata = _metadata(cell, sensor, stage, sup_params, 1.0 / dt, start_z_m, model_record,
                          log_path, extra_metadata)
@@ -331,6 +361,15 @@ def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] 
             else:
                 cmds += sm.tick(t)
             execute(cmds, t)
+            if feed is not None:
+                if delivered and sm.phase in ESTIMATED_PHASES:
+                    feed.push(t_ns, sample.position_m[2], vz, az, reading.force_N,
+                              int(sample.motion))
+                for stamp_ns, estimate in feed.update():
+                    estimates.append(((stamp_ns - EPOCH_NS) * 1e-9, estimate))
+                    if writer is not None:
+                        log(topics.PUNCTURE_ESTIMATE, puncture_estimate_dict(stamp_ns, estimate),
+                            t_ns)
 
             if writer is not None:
                 log(topics.NEEDLE_STATE, needle_state_dict(t_ns, sample), t_ns)
@@ -374,7 +413,7 @@ def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] 
     return SimulatedInjection(**arrays, transitions=tuple(sm.transitions), events=tuple(sm.events),
                               status=sm.status(), metadata=metadata,
                               log_path=str(log_path) if log_path is not None else None,
-                              timed_out=timed_out)
+                              timed_out=timed_out, estimates=tuple(estimates))
 
 
 def _with_seed(sensor, seed: int, rate_hz: float):

@@ -1,0 +1,189 @@
+"""
+The live estimate of a run (:mod:`cell_injection.analysis.live`) as the supervisor runs it.
+
+- :func:`rig_estimator`: the :class:`~cell_injection.analysis.live.LiveEstimator` of a run,
+  from the model and simulated cell the sensor's parameters describe, the sensor chain and the
+  supervisor's parameters (the contact searched from the standoff down to the search depth
+  below the expected cell top, the microscope's spread as the contact prior);
+- :class:`LiveFeed`: force samples taken one at a time with the needle state of their stamp
+  (an append, cheap enough for a 1 kHz callback), fed to the estimator in blocks that end every
+  ``period_s`` of the samples' own time, one estimate per block.  A caller that is late (a
+  loaded machine) gets every block's estimate when it comes back, up to ``max_blocks`` (older
+  blocks are fed without an estimate of their own), so the estimates keep the data's rate.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import List, Optional, Tuple
+
+import numpy as np
+
+from ..analysis.live import (STATUS_UNDETERMINED, LiveEstimate, LiveEstimator,
+                             PunctureCriterion, rate_law_shape)
+from ..errors import ParameterError
+from ..validation import positive
+from .state_machine import Phase
+
+#: the phases in which the supervisor runs the live estimate (until the puncture is detected)
+ESTIMATED_PHASES = (Phase.APPROACH, Phase.CONTACT, Phase.PIERCE)
+
+
+def cell_curve(model):
+    """The fit's :class:`~cell_injection.analysis.fit.CellCurve` of a model (its master curve)."""
+    from ..analysis.fit import CellCurve
+
+    g = getattr(model, "geometry", model)    # a stand-in model carries radius_m ... itself
+    mc = model.master_curve
+    delta_max = float(mc.delta_max)
+
+    def phi(delta, _f=mc.force, _dm=delta_max):      # held at its last value beyond the reach
+        return np.asarray(_f(np.clip(np.asarray(delta, float), 0.0, _dm)), float)
+
+    return CellCurve(g.radius_m, g.thickness_m, g.tip_radius_m,
+                     float(getattr(getattr(model, "law", None), "alpha", math.nan)), phi,
+                     delta_max, "CellModel master curve")
+
+
+def rig_estimator(model, cell, sensor, supervisor) -> LiveEstimator:
+    """
+    The estimator of one run: ``model`` and ``cell`` (a SimulatedCell: its puncture criterion),
+    ``sensor`` a :class:`~cell_injection.sensing.pvdf.SensorParameters`, ``supervisor`` a
+    :class:`~cell_injection.supervision.parameters.SupervisorParameters`.
+    """
+    from ..analysis.chain import ChainSpec, ForwardChain
+
+    chain = ForwardChain(ChainSpec(sample_rate_Hz=sensor.sample_rate_Hz,
+                                   lowpass_cutoff_Hz=sensor.lowpass_cutoff_Hz,
+                                   lowpass_order=sensor.lowpass_order,
+                                   amplifier_time_constant_s=sensor.amplifier_time_constant_s))
+    top = supervisor.expected_cell_top_z_m
+    prior = (top, supervisor.cell_top_std_m) if supervisor.cell_top_std_m > 0 else None
+    return LiveEstimator(cell_curve(model), chain, PunctureCriterion.of_cell(cell),
+                         z_top_m=top + supervisor.standoff_m,
+                         z_bottom_m=top - supervisor.search_depth_m,
+                         c1_shape=rate_law_shape(model.rate_law), contact_prior=prior,
+                         max_velocity_m_s=supervisor.pierce_max_velocity_m_s)
+
+
+class LiveFeed:
+    """
+    Samples pushed one at a time, estimated in blocks of ``period_s`` (see the module notes).
+
+    ``estimator`` may be attached later (a model still loading): the samples wait, and until
+    then each block's estimate says why it has no numbers.
+    """
+
+    def __init__(self, period_s: float, estimator: Optional[LiveEstimator] = None,
+                 max_blocks: int = 10):
+        self.period_s = positive("period_s", period_s, "s")
+        if isinstance(max_blocks, bool) or not isinstance(max_blocks, int) or max_blocks < 1:
+            raise ParameterError("max_blocks", max_blocks, "", "must be a positive integer")
+        self.max_blocks = max_blocks
+        self.estimator = estimator
+        self._pending = deque()          # (stamp_ns, z, vz, az, force, motion)
+        self._t0_ns = None               # stamp of the first sample
+        self._block_end_ns = None        # the current block takes samples stamped before this
+        self._blocks = []                # complete blocks not estimated yet (lists of samples)
+        self._backlog = []               # complete blocks waiting for the estimator
+        self.updates = 0
+
+    def push(self, stamp_ns: int, tip_z_m: float, velocity_m_s: float, acceleration_m_s2: float,
+             force_N: float, motion: int = 0):
+        """One force sample with the needle state it was computed from."""
+        self._pending.append((int(stamp_ns), tip_z_m, velocity_m_s, acceleration_m_s2, force_N,
+                              motion))
+
+    def _split(self):
+        """Move the pending samples into blocks; the last (open) block stays pending."""
+        period_ns = int(round(self.period_s * 1e9))
+        block = []
+        while self._pending:
+            s = self._pending[0]
+            if self._t0_ns is None:
+                self._t0_ns = s[0]
+                self._block_end_ns = s[0] + period_ns
+            if s[0] >= self._block_end_ns:
+                if block:
+                    self._blocks.append(block)
+                    block = []
+                # a gap in the samples: the next block starts at the sample
+                n = max(1, (s[0] - self._block_end_ns) // period_ns + 1)
+                self._block_end_ns += n * period_ns
+                continue
+            block.append(self._pending.popleft())
+        if block:                         # the open block: back to the front of the queue
+            self._pending.extendleft(reversed(block))
+
+    def _feed(self, block):
+        a = np.array(block, dtype=float)
+        self.estimator.add((a[:, 0] - self._t0_ns) * 1e-9, a[:, 1], a[:, 2], a[:, 3], a[:, 4],
+                           a[:, 5].astype(int))
+
+    def update(self) -> List[Tuple[int, LiveEstimate]]:
+        """
+        The estimate of every block completed since the last call, each with the stamp [ns] of
+        its last sample.
+        """
+        self._split()
+        blocks, self._blocks = self._blocks, []
+        out = []
+        if self.estimator is None:
+            self._backlog.extend(blocks)
+            for b in blocks[-self.max_blocks:]:
+                out.append((b[-1][0], LiveEstimate(
+                    STATUS_UNDETERMINED, (b[-1][0] - self._t0_ns) * 1e-9, 0,
+                    "the cell model is not loaded yet")))
+            return out
+        if self._backlog:                 # already answered without numbers: fed, not estimated
+            self._feed([s for b in self._backlog for s in b])
+            self._backlog = []
+        if len(blocks) > self.max_blocks:
+            old = [s for b in blocks[:-self.max_blocks] for s in b]
+            self._feed(old)
+            blocks = blocks[-self.max_blocks:]
+        for b in blocks:
+            self._feed(b)
+            out.append((b[-1][0], self.estimator.estimate()))
+            self.updates += 1
+        return out
+
+
+def estimate_fields(estimate: LiveEstimate) -> dict:
+    """
+    The fields of a ``PunctureEstimate`` message (msg_defs/msg/PunctureEstimate.msg) but its
+    header: NaN for every number the estimate does not carry.
+    """
+    def num(x):
+        return math.nan if x is None else float(x)
+
+    def pair(x):
+        return (math.nan, math.nan) if x is None else (float(x[0]), float(x[1]))
+
+    e = estimate
+    out = {"status": e.status, "message": e.message, "samples": int(e.samples),
+           "c1_pa": num(e.c1_Pa), "contact_position_m": num(e.contact_position_m),
+           "deformation_m": num(e.deformation_m),
+           "puncture_deformation_m": num(e.puncture_deformation_m),
+           "puncture_force_n": num(e.puncture_force_N),
+           "puncture_position_m": num(e.puncture_position_m),
+           "puncture_probability": num(e.puncture_probability)}
+    for name, value in (("c1", e.c1_ci95_Pa), ("contact", e.contact_ci95_m),
+                        ("puncture_deformation", e.puncture_deformation_ci95_m),
+                        ("puncture_force", e.puncture_force_ci95_N),
+                        ("puncture_position", e.puncture_position_ci95_m)):
+        unit = {"c1": "pa", "puncture_force": "n"}.get(name, "m")
+        out[f"{name}_low_{unit}"], out[f"{name}_high_{unit}"] = pair(value)
+    return out
+
+
+def summary(estimate: LiveEstimate) -> str:
+    """One line for a status display."""
+    e = estimate
+    if not e.ok:
+        return f"puncture estimate: {e.status}"
+    lo, hi = e.puncture_deformation_ci95_m
+    return (f"puncture predicted at {1e6 * e.puncture_deformation_m:.1f} um "
+            f"({1e6 * lo:.1f} to {1e6 * hi:.1f}), {1e6 * e.puncture_force_N:.1f} uN, "
+            f"C1 {e.c1_Pa:.4g} Pa")
