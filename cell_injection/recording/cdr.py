@@ -14,6 +14,15 @@ The definitions come from :func:`~cell_injection.recording.schemas.definition_te
 ``msg_defs`` and the bundled standard types), so the encoder and the schema written into the log
 are always the same text.  The reader's decoders (mcap_ros2's and :mod:`.columns`) are the
 independent check; a test also compares the bytes with rclpy's own serialisation.
+
+Two encoders, the same bytes: :func:`reference_encoder` walks the definition field by field for
+every message; :func:`encoder` (what the log writer uses) compiles a type made of primitives,
+strings and nested types once into a function that packs each run of primitives with one
+precompiled :class:`struct.Struct` (a run after a string has one ``Struct`` per alignment phase).
+Anything it does not handle (fixed arrays, sequences, a value that ``struct`` refuses but the
+reference converts, a mapping that is not a dict, a bad field) goes to the reference encoder, so
+both accept and refuse the same messages and give the same bytes (checked by a test on random
+messages of every logged type).
 """
 
 from __future__ import annotations
@@ -21,7 +30,7 @@ from __future__ import annotations
 import math
 import re
 import struct
-from typing import Any, Callable, Dict, List, Mapping, Tuple
+from typing import Any, Callable, Dict, List, Mapping, Optional, Tuple
 
 from .schemas import definition_text, split_type_name
 
@@ -37,6 +46,7 @@ _ARRAY = re.compile(r"^(?P<base>[^\[]+)(\[(?P<bound><=)?(?P<size>\d*)\])?$")
 Field = Tuple[str, str, str, int]     # (name, base type, kind: one|fixed|seq, fixed size)
 _definitions: Dict[str, List[Field]] = {}
 _encoders: Dict[str, Callable[[Mapping[str, Any]], bytes]] = {}
+_reference_encoders: Dict[str, Callable[[Mapping[str, Any]], bytes]] = {}
 
 
 def _fields(pkg: str, name: str) -> List[Field]:
@@ -69,9 +79,12 @@ def _fields(pkg: str, name: str) -> List[Field]:
     return out
 
 
+_HEADER = b"\x00\x01\x00\x00"          # XCDR1 little endian, options 0
+
+
 class _Buffer:
     def __init__(self):
-        self.data = bytearray(b"\x00\x01\x00\x00")
+        self.data = bytearray(_HEADER)
 
     def align(self, size: int):
         pad = (-(len(self.data) - 4)) % size
@@ -143,11 +156,11 @@ def _write_struct(buf: _Buffer, type_key: str, value):
             _write(buf, base, item)
 
 
-def encoder(type_name: str) -> Callable[[Mapping[str, Any]], bytes]:
-    """A function dict -> CDR bytes for ``pkg/msg/Type`` (cached)."""
+def reference_encoder(type_name: str) -> Callable[[Mapping[str, Any]], bytes]:
+    """A function dict -> CDR bytes for ``pkg/msg/Type``, field by field (cached)."""
     pkg, name = split_type_name(type_name)
     key = f"{pkg}/{name}"
-    enc = _encoders.get(key)
+    enc = _reference_encoders.get(key)
     if enc is None:
         _fields(pkg, name)                        # fails now if the definition is missing
 
@@ -156,10 +169,141 @@ def encoder(type_name: str) -> Callable[[Mapping[str, Any]], bytes]:
             _write_struct(buf, _key, message)
             return bytes(buf.data)
 
-        _encoders[key] = enc
+        _reference_encoders[key] = enc
+    return enc
+
+
+def encoder(type_name: str) -> Callable[[Mapping[str, Any]], bytes]:
+    """A function dict -> CDR bytes for ``pkg/msg/Type`` (compiled where it can be; cached)."""
+    enc = _encoders.get(type_name)
+    if enc is None:
+        ref = reference_encoder(type_name)
+        pkg, name = split_type_name(type_name)
+        enc = _compile(f"{pkg}/{name}", ref) or ref
+        _encoders[type_name] = enc
     return enc
 
 
 def encode(type_name: str, message: Mapping[str, Any]) -> bytes:
     """CDR bytes of one message dict (see the module docstring)."""
     return encoder(type_name)(message)
+
+
+class _Unsupported(Exception):
+    """A type the compiler leaves to the reference encoder."""
+
+
+def _run_struct(prims: List[str], start: int, lead: int = 0) -> struct.Struct:
+    """One Struct packing primitives (struct codes) from offset ``start``, after ``lead`` zeros."""
+    fmt, pos = ["<", "x" * lead], start + lead
+    for code in prims:
+        size = struct.calcsize("<" + code)
+        pad = (-pos) % size
+        fmt.append("x" * pad + code)
+        pos += pad + size
+    return struct.Struct("".join(fmt))
+
+
+def _compile(type_key: str, reference: Callable) -> Optional[Callable]:
+    """
+    The compiled encoder of ``type_key`` (see the module docstring), or None if it has fields
+    the compiler does not handle.
+
+    The generated function first reads every leaf into a local (a missing or None field takes
+    its default, exactly as :func:`_write_struct`), then concatenates runs of ``Struct.pack``
+    and the strings' bytes.  The offset is known at compile time up to the first string; after
+    one it is tracked at run time (``o``) and selects the run's Struct for ``o % 8``.
+    """
+    names: Dict[str, Any] = {"_reference": reference, "_EMPTY": {}, "_NUL": b"\x00"}
+    lines: List[str] = []
+    items: List[tuple] = []             # ("p", struct code, value) | ("s", encoded-bytes var)
+    counter = [0]
+
+    def new(prefix):
+        counter[0] += 1
+        return f"{prefix}{counter[0]}"
+
+    def walk(key: str, var: str):
+        pkg, name = key.split("/")
+        fields = _fields(pkg, name)
+        keys = new("K")
+        names[keys] = frozenset(f[0] for f in fields)
+        lines.append(f"if type({var}) is not dict or not {keys}.issuperset({var}): "
+                     "raise _Unsupported")
+        for fname, base, kind, _size in fields:
+            if kind != "one" or base == "wstring":
+                raise _Unsupported(f"{key}.{fname}")
+            v = new("v")
+            lines.append(f"{v} = {var}.get({fname!r})")
+            if base in _PRIMITIVES:
+                lines.append(f"if {v} is None: {v} = {_PRIMITIVES[base][2]!r}")
+                items.append(("p", _PRIMITIVES[base][0], v))
+            elif base == "string":
+                raw = new("r")
+                lines.append(f"if {v} is None: {v} = ''")
+                lines.append(f"if type({v}) is not str: raise _Unsupported")
+                lines.append(f"{raw} = {v}.encode('utf-8')")
+                items.append(("p", "I", f"len({raw}) + 1"))
+                items.append(("s", raw))
+            else:
+                lines.append(f"if {v} is None: {v} = _EMPTY")
+                walk(base, v)
+
+    try:
+        walk(type_key, "m")
+    except _Unsupported:
+        return None
+    names["_Unsupported"] = _Unsupported
+
+    # assemble: runs of primitives, each ending at a string's bytes (or at the end)
+    parts: List[str] = []
+    offset: Optional[int] = 0          # known offset (None: after a string, tracked in o)
+    after_string = False               # the previous string's NUL is still to be written
+    run: List[tuple] = []
+
+    def flush_run(final: bool):
+        nonlocal offset, after_string
+        codes = [c for _, c, _ in run]
+        args = ", ".join(v for _, _, v in run)
+        lead = 1 if after_string else 0
+        if codes:
+            s_name = new("S")
+            if offset is not None:
+                st = _run_struct(codes, offset, lead)
+                names[s_name] = st
+                parts.append(f"{s_name}.pack({args})")
+                offset += st.size
+            else:
+                variants = tuple(_run_struct(codes, p, lead) for p in range(8))
+                names[s_name] = variants
+                lines_assemble.append(f"{s_name}_ = {s_name}[o & 7]")
+                lines_assemble.append(f"o += {s_name}_.size")
+                parts.append(f"{s_name}_.pack({args})")
+            after_string = False
+        elif final and after_string:
+            parts.append("_NUL")
+            after_string = False
+        run.clear()
+
+    lines_assemble: List[str] = []
+    for item in items:
+        if item[0] == "p":
+            run.append(item)
+            continue
+        flush_run(False)
+        raw = item[1]
+        parts.append(raw)
+        if offset is not None:
+            lines_assemble.append(f"o = {offset} + len({raw})")
+            offset = None
+        else:
+            lines_assemble.append(f"o += len({raw})")
+        after_string = True
+    flush_run(True)
+    body = ["def _encode(m):", "    try:"]
+    body += ["        " + line for line in lines + lines_assemble]
+    body.append("        return " + " + ".join(["_HEADER"] + parts))
+    body += ["    except Exception:", "        return _reference(m)"]
+    names["_HEADER"] = _HEADER
+    exec("\n".join(body), names)                                    # noqa: S102
+    return names["_encode"]

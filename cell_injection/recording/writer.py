@@ -44,6 +44,8 @@ DEFAULT_CHUNK_SIZE = 32 * 1024
 
 LIBRARY = "cell_injection.recording"
 
+_FULL_NAMES: Dict[str, str] = {}       # type name as given -> pkg/msg/Type
+
 
 def metadata_record(params: Mapping[str, Any]) -> Dict[str, str]:
     """
@@ -193,14 +195,20 @@ class McapLogWriter:
         """
         if not isinstance(topic, str) or not topic:
             raise ParameterError("topic", topic, "", "must be a non-empty string")
-        full = full_type_name(type_name)
-        try:
-            ok = not isinstance(stamp_ns, bool) and int(stamp_ns) == stamp_ns and stamp_ns >= 0
-        except (TypeError, ValueError, OverflowError):
-            ok = False
-        if not ok:
-            raise ParameterError("stamp_ns", stamp_ns, "ns", "must be a non-negative integer")
-        stamp_ns = int(stamp_ns)
+        full = _FULL_NAMES.get(type_name) if type(type_name) is str else None
+        if full is None:
+            full = full_type_name(type_name)
+            if type(type_name) is str:
+                _FULL_NAMES[type_name] = full
+        if type(stamp_ns) is not int or stamp_ns < 0:
+            try:
+                ok = not isinstance(stamp_ns, bool) and int(stamp_ns) == stamp_ns \
+                    and stamp_ns >= 0
+            except (TypeError, ValueError, OverflowError):
+                ok = False
+            if not ok:
+                raise ParameterError("stamp_ns", stamp_ns, "ns", "must be a non-negative integer")
+            stamp_ns = int(stamp_ns)
         with self._lock:
             self._check_open()
             self._writing_thread = threading.get_ident()
@@ -296,14 +304,12 @@ class McapLogWriter:
         return ch
 
     def _serialise(self, full: str, message) -> bytes:
+        if type(message) is dict:                 # the common case, without the ABC check
+            return _encode_dict(full, message)
         if isinstance(message, (bytes, bytearray, memoryview)):
             return bytes(message)                 # already CDR (a raw subscription's bytes)
         if isinstance(message, Mapping):
-            try:
-                return encoder(full)(message)
-            except Exception as e:                                   # noqa: BLE001
-                raise ParameterError("message", type(message).__name__, "",
-                                     f"cannot be encoded as {full}: {e}") from e
+            return _encode_dict(full, message)
         if hasattr(type(message), "get_fields_and_field_types"):     # an rclpy message
             from rclpy.serialization import serialize_message       # lazy: ROS only when used
             return serialize_message(message)
@@ -322,6 +328,14 @@ class McapLogWriter:
             self._chunk_first_ns = stamp_ns
         elif stamp_ns - self._chunk_first_ns >= self._flush_interval_ns:
             self.flush()
+
+
+def _encode_dict(full: str, message) -> bytes:
+    try:
+        return encoder(full)(message)
+    except Exception as e:                                           # noqa: BLE001
+        raise ParameterError("message", type(message).__name__, "",
+                             f"cannot be encoded as {full}: {e}") from e
 
 
 def install_signal_handlers(*writers: McapLogWriter, signals=(signal.SIGINT, signal.SIGTERM)):
