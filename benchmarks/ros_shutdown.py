@@ -2,7 +2,7 @@
 Clean shutdown of every node: SIGINT and SIGTERM, N times each, exit 0 and no traceback.
 
 Each run starts one node process (its own ROS_DOMAIN_ID, loopback discovery), waits until it has
-started spinning (its "process niceness" log line), waits a random 0-300 ms more, sends the
+started spinning (its "process scheduling" log line), waits a random 0-300 ms more, sends the
 signal and waits at most 10 s (then SIGKILL, counted as a failure). A run is clean when the exit
 status is 0 and the output has no "Traceback", "Exception", "Error" or "Destroyable".
 
@@ -39,7 +39,7 @@ def one_run(node: str, sig: int, domain: int, rng: random.Random, env: dict) -> 
     def read():
         for line in proc.stdout:
             lines.append(line)
-            if "process niceness" in line:
+            if "process scheduling" in line:
                 ready.set()
     reader = threading.Thread(target=read, daemon=True)
     reader.start()

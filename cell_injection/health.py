@@ -121,3 +121,47 @@ class RateMonitor:
         if expected > 0 and r["missed_deadlines"] > MAX_MISSED_FRACTION * expected:
             s.worsen(WARN, f"{r['missed_deadlines']} missed deadlines")
         return s
+
+
+class AgeHistogram:
+    """
+    The distribution of an age (the stage's newest heartbeat while a move runs), in bins of
+    ``bin_s`` up to ``max_s`` and one overflow bin: the count, quantiles (upper bin edges, so
+    never below the true quantile by more than one bin) and the exact maximum.  Thread-safe.
+    """
+
+    def __init__(self, bin_s: float = 1e-3, max_s: float = 1.0):
+        if not (bin_s > 0 and max_s > bin_s):
+            raise ValueError("need 0 < bin_s < max_s")
+        self.bin_s = float(bin_s)
+        self._bins = [0] * (int(math.ceil(max_s / bin_s)) + 1)
+        self._lock = threading.Lock()
+        self.count = 0
+        self.max_s = 0.0
+
+    def add(self, age_s: float):
+        k = min(max(int(age_s / self.bin_s), 0), len(self._bins) - 1)
+        with self._lock:
+            self._bins[k] += 1
+            self.count += 1
+            self.max_s = max(self.max_s, float(age_s))
+
+    def quantile(self, q: float) -> float:
+        """The upper edge of the bin holding the q-quantile [s] (inf in the overflow bin)."""
+        if not 0.0 <= q <= 1.0:
+            raise ValueError("q must lie in [0, 1]")
+        with self._lock:
+            if self.count == 0:
+                return math.nan
+            need, seen = q * self.count, 0
+            for k, n in enumerate(self._bins):
+                seen += n
+                if seen >= need and n:
+                    return math.inf if k == len(self._bins) - 1 else (k + 1) * self.bin_s
+        return math.inf
+
+    def above(self, age_s: float) -> int:
+        """How many ages fell into bins starting at or above ``age_s``."""
+        k0 = int(math.ceil(age_s / self.bin_s - 1e-9))
+        with self._lock:
+            return sum(self._bins[k0:])

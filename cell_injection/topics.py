@@ -42,6 +42,11 @@ class Qos:
 SENSOR_DATA = Qos(depth=5, reliability=BEST_EFFORT)
 #: what the 1 kHz streams are offered with and what recording subscribers request
 STREAM = Qos(depth=1000)
+#: the deadman's heartbeat (``<stage>/heartbeat``, std_msgs/Header): best effort, keep the last
+#: few: a late heartbeat is worth nothing, and a lost one must not hold back the next (a reliable
+#: reader delivers in order, so it waits for the repair); a best-effort subscription matches a
+#: reliable publisher too
+HEARTBEAT = Qos(depth=5, reliability=BEST_EFFORT)
 #: /tf_static: latched, so a late subscriber still gets the frames
 LATCHED = Qos(depth=1, durability=TRANSIENT_LOCAL)
 

@@ -1,8 +1,10 @@
 """Node health: the rate monitor's figures (pure), and /diagnostics from every node of a graph."""
 
+import math
 import threading
 import time
 
+import numpy as np
 import pytest
 
 from cell_injection import health
@@ -65,6 +67,24 @@ def test_a_status_level_only_rises():
 
 # --- the ROS graph ------------------------------------------------------------------------
 
+def test_the_age_histogram_brackets_the_quantiles_of_its_samples():
+    rng = np.random.default_rng(7)
+    ages = np.concatenate([rng.exponential(0.01, 5000), rng.uniform(0.05, 0.3, 50), [2.5]])
+    h = health.AgeHistogram(bin_s=1e-3, max_s=1.0)
+    for a in ages:
+        h.add(float(a))
+    assert h.count == ages.size and h.max_s == pytest.approx(ages.max())
+    for q in (0.5, 0.9, 0.99):
+        exact = float(np.quantile(ages, q, method="inverted_cdf"))
+        # the upper edge of the bin holding the quantile: at most one bin above it, never below
+        assert exact <= h.quantile(q) <= exact + 1e-3 + 1e-12, (q, exact, h.quantile(q))
+    assert h.quantile(1.0) == math.inf                   # the 2.5 s sample is past max_s
+    assert h.above(0.05) == int(np.sum(ages >= 0.05))
+    assert math.isnan(health.AgeHistogram().quantile(0.5))
+    with pytest.raises(ValueError):
+        h.quantile(1.5)
+
+
 def test_every_node_reports_its_health(ros_context, spin, tmp_path):
     pytest.importorskip("rclpy")
     from diagnostic_msgs.msg import DiagnosticArray
@@ -116,7 +136,8 @@ def test_every_node_reports_its_health(ros_context, spin, tmp_path):
     wanted = {"stage_node: needle_state", "stage_node: stage", "sensor_node: needle_state in",
               "sensor_node: model", "model_node: predict_state", "model_node: master curve",
               "supervisor_node: needle_state in", "supervisor_node: injection_force in",
-              "supervisor_node: run", "supervisor_node: log writer"}
+              "supervisor_node: run", "supervisor_node: log writer", "stage_node: deadman",
+              "supervisor_node: heartbeat"}
     # a second report of every status: its period holds a full second of the stream
 
     def twice():
@@ -152,6 +173,13 @@ def test_every_node_reports_its_health(ros_context, spin, tmp_path):
     assert int(sup["messages_total"]) > 0
     status, log, _ = got["supervisor_node: log writer"]
     assert log["state"] == "closed" and status.message == "no run yet"
+    # the heartbeat: beaten, heard by the one stage, and received there (no move ran: no ages)
+    beat_status, beat, _ = got["supervisor_node: heartbeat"]
+    assert int(beat["beats"]) > 0 and beat["stages_hearing"] == "1", beat
+    assert beat_status.message.startswith(("real-time", "niceness")), beat_status.message
+    _, deadman, _ = got["stage_node: deadman"]
+    assert int(deadman["heartbeats"]) > 0 and deadman["lease_lapses"] == "0", deadman
+    assert deadman["moving_samples"] == "0", deadman
     _, model, _ = got["model_node: master curve"]
     assert float(model["error_bound"]) >= 0.0 and float(model["max_deformation_m"]) > 0.0
     listening.shutdown(timeout_sec=2.0)

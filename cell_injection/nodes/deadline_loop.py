@@ -14,13 +14,17 @@ class DeadlineLoop:
     Each deadline is computed from the grid, never from the previous wake-up, so oversleeping does
     not accumulate into drift. A tick that ends after later deadlines have passed skips them (no
     burst of catch-up ticks) and counts them in ``missed``. ``period_s`` may change while running
-    (a new grid starts at the change).
+    (a new grid starts at the change). ``realtime_priority`` > 0 runs the thread under
+    ``SCHED_FIFO`` at that priority where the OS permits it (``runtime.raise_priority``).
     """
 
     _MAX_SLEEP_S = 0.05        # longest single sleep, so stop() is prompt at low rates
 
-    def __init__(self, tick, period_s: float, name: str = "deadline_loop"):
+    def __init__(self, tick, period_s: float, name: str = "deadline_loop",
+                 realtime_priority: int = 0):
         self._tick = tick
+        self._realtime_priority = int(realtime_priority)
+        self.scheduling = ""
         self.period_s = float(period_s)
         self.ticks = 0
         self.missed = 0
@@ -42,6 +46,9 @@ class DeadlineLoop:
         return self._thread.is_alive()
 
     def _run(self):
+        if self._realtime_priority > 0:       # this thread only (Linux: per-thread policies)
+            from .runtime import raise_priority
+            self.scheduling = raise_priority(self._realtime_priority)
         period = self.period_s
         t0, k = time.monotonic(), 1
         while not self._stop.is_set():

@@ -20,11 +20,19 @@ needle_state, the supervisor's heartbeat) or a model build (sensor, model); the 
 is set to 0.5 ms (CPython: 5 ms) so a thread that wakes for a deadline or a message waits at most
 about that long for the other one.
 
-The priority. The nodes are the controller of a needle: on a loaded machine a process preempted
-while it holds the GIL stalls its other threads too (the supervisor's heartbeat, the stage's
-publisher), and stalls past the stage's 0.1 s deadman lease abort the run. Where the OS permits
-it, a node process lowers its niceness to ``NICENESS`` (as a lab runs a stage controller); where
-it does not, it runs as started and says so in its first log line.
+The priority. The nodes are the controller of a needle. With the four nodes running, a 2-core
+machine is about 95 % busy, and under the normal (CFS) scheduler a thread that wakes from a 5 ms
+sleep then waited up to 66 ms at niceness -10 and 82 ms at 0 (a bare sleeper beside a demo run),
+while one under ``SCHED_FIFO`` waited at most 5 ms; the supervisor's heartbeat thread woke up to
+92 ms late. A heartbeat that late lapses the stage's 0.1 s deadman lease, so that one thread
+runs real-time (``SCHED_FIFO`` at ``REALTIME_PRIORITY``) where the OS permits it (root or
+CAP_SYS_NICE): it sleeps between its 50 Hz deadlines and needs next to no CPU. The busy threads
+do not: a stage run real-time (80 % of a core) left the sensor and the supervisor so little that
+their samples came late (contact and puncture missed); a heartbeat from a process of its own
+(a separate DDS participant) reached the stage later than one from the supervisor's
+(``benchmarks/ros_heartbeat_age.py``, 10 runs each: 4 deadman aborts against 1). Node processes
+lower their niceness to ``NICENESS``. Where neither is permitted a thread runs as started, and
+says so (the process in its first log line, the heartbeat in the supervisor's diagnostics).
 """
 
 from __future__ import annotations
@@ -44,25 +52,42 @@ from .rebuild import SWITCH_INTERVAL_S
 _WAIT_S = 0.05            # longest wait of the spin loop: how late a signal is seen at most
 #: the niceness a node process asks for (where permitted: root or CAP_SYS_NICE); see the docstring
 NICENESS = -10
+#: the SCHED_FIFO priority of the supervisor's heartbeat thread (1..99; see the docstring)
+REALTIME_PRIORITY = 20
 
 
-def _raise_priority() -> int:
-    """Lower the process's niceness to NICENESS where the OS allows it; the niceness in force."""
+def raise_priority(realtime_priority: int = 0) -> str:
+    """
+    Raise the calling thread's priority where the OS allows it (before any other thread starts,
+    so that every later thread inherits it): ``SCHED_FIFO`` at ``realtime_priority`` when that
+    is > 0, else (or when refused) niceness ``NICENESS``. Says how the process now runs.
+    """
+    if realtime_priority > 0 and hasattr(os, "sched_setscheduler"):
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(realtime_priority))
+            return f"real-time (SCHED_FIFO, priority {realtime_priority})"
+        except (OSError, ValueError):    # not permitted: fall back to the niceness
+            pass
     try:
         if os.getpriority(os.PRIO_PROCESS, 0) > NICENESS:
             os.setpriority(os.PRIO_PROCESS, 0, NICENESS)
     except OSError:          # not permitted (no CAP_SYS_NICE): run at the niceness given
         pass
-    return os.getpriority(os.PRIO_PROCESS, 0)
+    niceness = os.getpriority(os.PRIO_PROCESS, 0)
+    return f"niceness {niceness}" + ("" if niceness <= NICENESS else
+                                     f" (could not lower it to {NICENESS})")
 
 
-def run_node(make_node, name: str, args=None) -> int:
-    """Run ``make_node()`` until SIGINT or SIGTERM; the exit status (0; 2: bad parameters)."""
+def run_node(make_node, name: str, args=None, realtime_priority: int = 0) -> int:
+    """
+    Run ``make_node()`` until SIGINT or SIGTERM; the exit status (0; 2: bad parameters).
+    ``realtime_priority`` > 0 asks for SCHED_FIFO at that priority (see the module docstring).
+    """
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set())
                 for sig in (signal.SIGINT, signal.SIGTERM)}
     sys.setswitchinterval(SWITCH_INTERVAL_S)
-    niceness = _raise_priority()
+    scheduling = raise_priority(realtime_priority)
     code = 0
     node = None
     executor = None
@@ -70,8 +95,7 @@ def run_node(make_node, name: str, args=None) -> int:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         executor = SingleThreadedExecutor()
         node = make_node()
-        node.get_logger().info(f"process niceness {niceness}" + (
-            "" if niceness <= NICENESS else f" (could not lower it to {NICENESS})"))
+        node.get_logger().info(f"process scheduling: {scheduling}")
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():        # bounded by the signal or the context
             executor.spin_once(timeout_sec=_WAIT_S)

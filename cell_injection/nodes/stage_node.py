@@ -119,6 +119,9 @@ class StageNode(Node):
         self._lease_until_s = -math.inf             # node-clock time the running move's lease ends
         self._lease_lapses = 0
         self._heartbeats, self._last_heartbeat_s = 0, -math.inf
+        # the age of the newest heartbeat (from its send stamp) at each sample of a moving needle
+        self._newest_beat_s = -math.inf
+        self._beat_age = health.AgeHistogram(bin_s=1e-3, max_s=1.0)
         # move id -> [goal handle, future, t_start, canceling]
         self._goals: dict[int, list] = {}
         self._last_published_s = -math.inf
@@ -129,7 +132,8 @@ class StageNode(Node):
         self._rejected_pub = self.create_publisher(String, "~/move_rejected", 10)
         # the heartbeat is read where the needle moves (the publisher tick), never by the
         # executor: a stalled executor thread must not look like a silent client
-        self._heartbeat_sub = self.create_subscription(Header, "~/heartbeat", lambda _m: None, 100,
+        self._heartbeat_sub = self.create_subscription(Header, "~/heartbeat", lambda _m: None,
+                                                       qos_profile(topics.HEARTBEAT),
                                                        callback_group=_NeverExecuted())
         self._rate = health.RateMonitor(values["publish_rate_hz"])
         # frames: world -> stage once (latched), stage -> needle (the tip) at about 50 Hz
@@ -228,6 +232,7 @@ class StageNode(Node):
                     # a heartbeat read late, or stamped by a clock ahead, extends nothing)
                     sent = min(stamp.sec + 1e-9 * stamp.nanosec, now)
                     self._lease_until_s = max(self._lease_until_s, sent + self._values["lease_s"])
+                    self._newest_beat_s = max(self._newest_beat_s, sent)
                     got = True
         except Exception:                # the subscription went away at shutdown
             return False
@@ -244,6 +249,8 @@ class StageNode(Node):
             # the simulator steps by the time elapsed since the last sample: its plans are exact
             # functions of time, so a late or skipped tick changes no kinematics
             s = self._now()
+            if self._sim.moving and self._newest_beat_s > -math.inf:
+                self._beat_age.add(s.time_s - self._newest_beat_s)
         if s.time_s <= self._last_published_s:
             return                   # the node clock has not moved (a paused /clock): no repeat
         self._last_published_s = s.time_s
@@ -309,7 +316,15 @@ class StageNode(Node):
         for axis, x in zip("xyz", s.position_m):
             stage.add(f"position_{axis}_m", float(x))
         stage.add("speed_m_s", float(s.speed_m_s)).add("move_id", int(s.move_id))
-        return [stream, stage]
+        age = self._beat_age
+        deadman = health.Status("deadman", message=f"lease {self._values['lease_s']:g} s")
+        deadman.add("lease_s", self._values["lease_s"]).add("lease_lapses", self._lease_lapses)
+        deadman.add("heartbeats", self._heartbeats).add("moving_samples", age.count)
+        for q in (0.5, 0.99, 0.999):
+            deadman.add(f"heartbeat_age_p{100 * q:g}_ms", 1e3 * age.quantile(q))
+        deadman.add("heartbeat_age_max_ms", 1e3 * age.max_s)
+        deadman.add("samples_age_over_50ms", age.above(0.05))
+        return [stream, stage, deadman]
 
     # --- MoveStage ---------------------------------------------------------------------------
     @staticmethod

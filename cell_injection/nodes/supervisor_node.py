@@ -70,7 +70,7 @@ from ..supervision.state_machine import InjectionSupervisor, MoveCommand, Phase,
 from .deadline_loop import DeadlineLoop
 from .diagnostics import DiagnosticsPublisher
 from .qos import offered_profile, qos_profile
-from .runtime import run_node
+from .runtime import REALTIME_PRIORITY, run_node
 
 ALL_PARAMETERS = SUPERVISOR_PARAMETERS + NODE_PARAMETERS
 _SPECS = {p.name: p for p in ALL_PARAMETERS}
@@ -168,14 +168,7 @@ class SupervisorNode(Node):
                 self.create_client(ListParameters, f"{name}/list_parameters",
                                    callback_group=group),
                 self.create_client(GetParameters, f"{name}/get_parameters", callback_group=group))
-        self._heartbeat_pub = self.create_publisher(Header, self._values["stage_heartbeat_topic"],
-                                                    10)
-        self._heartbeat = Header(frame_id=self.get_fully_qualified_name())
-        # beaten from its own thread (a light sleeper the OS schedules at once, while the executor
-        # thread works through 2 kHz of samples), and only while the executor is alive
-        self._alive_mono = time.monotonic()
-        self._heartbeat_loop = DeadlineLoop(self._beat, 1.0 / self._values["heartbeat_rate_hz"],
-                                            name="stage_heartbeat")
+        self._start_heartbeat()
         self.create_timer(1.0 / self._values["tick_rate_hz"], self._on_tick, callback_group=group)
         self.create_timer(1.0 / self._values["status_rate_hz"], self._publish_status,
                           callback_group=group)
@@ -188,11 +181,22 @@ class SupervisorNode(Node):
         self._last_t = max(self._last_t, self.get_clock().now().nanoseconds * 1e-9)
         return self._last_t
 
+    def _start_heartbeat(self):
+        """
+        The heartbeat renewing the stage's deadman lease (the stage brakes when it stops for
+        lease_s): its own thread, real-time where the OS permits it (``runtime.py`` says why),
+        beating only while the executor runs (EXECUTOR_STALL_S).
+        """
+        self._alive_mono = time.monotonic()
+        self._heartbeat_pub = self.create_publisher(Header, self._values["stage_heartbeat_topic"],
+                                                    qos_profile(topics.HEARTBEAT))
+        self._heartbeat = Header(frame_id=self.get_fully_qualified_name())
+        self._heartbeat_loop = DeadlineLoop(self._beat, 1.0 / self._values["heartbeat_rate_hz"],
+                                            name="stage_heartbeat",
+                                            realtime_priority=REALTIME_PRIORITY)
+
     def _beat(self):
-        """
-        Renew the stage's deadman lease (the stage brakes when this stops for lease_s): not
-        when the executor has run nothing for EXECUTOR_STALL_S (a hung supervisor).
-        """
+        """One heartbeat (from its thread), none while the executor is hung."""
         if time.monotonic() - self._alive_mono > EXECUTOR_STALL_S:
             return
         self._heartbeat.stamp = self.get_clock().now().to_msg()
@@ -570,7 +574,15 @@ class SupervisorNode(Node):
             log.add("state", "closed")
         if error:
             log.worsen(health.ERROR, f"last write failed: {error}")
-        return out + [run, log]
+        loop = self._heartbeat_loop
+        beat = health.Status("heartbeat", message=loop.scheduling or "starting")
+        beat.add("topic", self._heartbeat_pub.topic_name)
+        beat.add("rate_hz", self._values["heartbeat_rate_hz"]).add("beats", loop.ticks)
+        beat.add("missed_deadlines", loop.missed)
+        beat.add("stages_hearing", self._heartbeat_pub.get_subscription_count())
+        if not loop.running and self.context.ok():
+            beat.worsen(health.ERROR, "heartbeat thread not running")
+        return out + [run, log, beat]
 
     def destroy_node(self):
         self.close()
