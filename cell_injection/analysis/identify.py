@@ -126,20 +126,19 @@ def _intervals(names, values, cov, chi2, dof):
     return cov, {n: float(s) for n, s in zip(names, se)}, fn, scaled
 
 
+def _new_fit(step: str, names, x, units: str) -> ParameterFit:
+    """A step's fit before fitting: ill-posed until shown otherwise, with its design's counts."""
+    return ParameterFit(step, ILL_POSED, parameters=names, n_points=int(x.size),
+                        n_distinct=_distinct(x), units=units)
+
+
 def fit_c1v(velocity_mm_s, c1_MPa, stderr_MPa) -> ParameterFit:
     """Step 1: k0, k1, k2 (C1 in MPa, v in mm/s)."""
     v = np.asarray(velocity_mm_s, float)
     y = np.asarray(c1_MPa, float)
     se = np.asarray(stderr_MPa, float)
     names = ("k0", "k1", "k2")
-    res = ParameterFit(
-        "k",
-        ILL_POSED,
-        parameters=names,
-        n_points=int(v.size),
-        n_distinct=_distinct(v),
-        units="C1v in MPa, v in mm/s",
-    )
+    res = _new_fit("k", names, v, "C1v in MPa, v in mm/s")
     if res.n_distinct < 3:
         res.reason = (f"{res.n_distinct} distinct constant speeds for 3 parameters (k0, k1, k2): "
                       "run injections at 3 or more speeds")
@@ -227,14 +226,7 @@ def fit_epsilon(
     cov = np.atleast_2d(np.asarray(covariance, float))
     names = ("g0", "g1", "g2")
     free = 2 if anchor_zero else 3
-    res = ParameterFit(
-        "g",
-        ILL_POSED,
-        parameters=names,
-        n_points=int(a.size),
-        n_distinct=_distinct(a),
-        units="epsilon dimensionless, a in mm/s^2",
-    )
+    res = _new_fit("g", names, a, "epsilon dimensionless, a in mm/s^2")
     if anchor_zero:
         res.notes.append(
             "epsilon(0) = g0 + 1/g1 = 1 held (the constant-velocity law defines C1 at a = 0)"

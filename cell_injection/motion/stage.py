@@ -158,20 +158,15 @@ class StageSimulator:
         self._settle()
         return plan
 
-    def check_move(
-        self,
-        target_m,
-        profile=Profile.TRAPEZOID,
-        velocity_m_s: float | None = None,
-        acceleration_m_s2: float | None = None,
-        stop_at_target: bool = True,
-    ) -> MovePlan:
-        """The plan ``start_move`` would run now, without starting it (raises the same errors)."""
-        return self._plan_move(target_m, profile, velocity_m_s, acceleration_m_s2, stop_at_target)[
-            1
-        ]
+    def check_move(self, *args, **kwargs) -> MovePlan:
+        """
+        The plan ``start_move`` would run now, without starting it: the same arguments, the same
+        errors.
+        """
+        return self._plan_move(*args, **kwargs)[1]
 
-    def _plan_move(self, target_m, profile, velocity_m_s, acceleration_m_s2, stop_at_target):
+    def _plan_move(self, target_m, profile=Profile.TRAPEZOID, velocity_m_s=None,
+                   acceleration_m_s2=None, stop_at_target=True):
         lim = self.limits
         try:
             profile = Profile(int(profile))

@@ -20,7 +20,6 @@ import threading
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 
 from cell_injection_msgs.srv import PredictState
 
@@ -31,7 +30,7 @@ from . import model_parameters as params
 from .cell_drawing import CellDrawing
 from .diagnostics import DiagnosticsPublisher
 from .model_service import ALL_ARRAYS, PredictionService, StateRequest
-from .rebuild import AsideBuilder
+from .rebuild import AsideBuilder, RebuiltAside
 from .runtime import run_node
 
 _ROS_TYPES = {params.DOUBLE: ParameterType.PARAMETER_DOUBLE,
@@ -39,8 +38,11 @@ _ROS_TYPES = {params.DOUBLE: ParameterType.PARAMETER_DOUBLE,
               params.STRING: ParameterType.PARAMETER_STRING}
 
 
-class ModelNode(Node):
+class ModelNode(RebuiltAside, Node):
     """Serves ``predict_state`` from a CellModel built from the node's parameters."""
+
+    _BUILT = "model"
+    _BUILD_KEYS = tuple(params.SPECS)
 
     def __init__(
         self, node_name: str = "model_node", *, model_factory=params.build_model, **kwargs
@@ -90,11 +92,9 @@ class ModelNode(Node):
 
     def _validate_parameters(self, changed) -> SetParametersResult:
         """Cheap checks here (the table, the geometry); the model itself is built aside."""
-        mine = [p for p in changed if p.name in params.SPECS]     # e.g. use_sim_time is rclpy's
-        if not mine or self._reverting:
+        values = self._proposed_values(changed, params.SPECS)
+        if values is None:
             return SetParametersResult(successful=True)
-        values = dict(self._target_values)
-        values.update({p.name: p.value for p in mine})
         try:
             params.build_model({k: params.validate(values)[k] for k in params.MODEL_KEYS})
         except ParameterError as exc:
@@ -120,29 +120,8 @@ class ModelNode(Node):
             self._values, self._service = values, service
         self.get_logger().info(f"model rebuilt: {self._describe(values)}")
 
-    def _build_failed(self, label, exc):
-        """Keep the model in service and put its parameters back (in the executor's thread)."""
-        self.get_logger().error(f"{label}: cannot build the model ({type(exc).__name__}: {exc}); "
-                                f"the previous model stays in service")
-        old = dict(self._values)
-        self._target_values = dict(old)
-        back = [Parameter(k, value=old[k]) for k in params.SPECS if k in old]
-
-        def revert():
-            self._reverting = True
-            try:
-                self.set_parameters(back)
-            finally:
-                self._reverting = False
-        self.executor.create_task(revert)
-
-    @property
-    def rebuilding(self) -> bool:
-        """True while a new model is being built aside."""
-        return self._builder.busy
-
-    def close(self):
-        self._builder.close()
+    def _serving_values(self) -> dict:
+        return self._values
 
     # --- service ----------------------------------------------------------------------------
     def _on_predict(self, request, response):

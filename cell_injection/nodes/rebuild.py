@@ -20,6 +20,71 @@ import threading
 SWITCH_INTERVAL_S = 0.0005
 
 
+class RebuiltAside:
+    """
+    Mixin of a node whose model is rebuilt aside (``self._builder``, an :class:`AsideBuilder`):
+    a failed build keeps the model in service and puts the parameters back (:func:`put_back`).
+    The node names what it builds (``_BUILT``), which parameters a build takes (``_BUILD_KEYS``)
+    and what the model in service was built from (``_serving_values()``); its set-parameters
+    callback starts from ``_proposed_values()``.
+    """
+
+    _BUILT = "model"
+    _BUILD_KEYS: tuple = ()
+
+    def _serving_values(self) -> dict:
+        raise NotImplementedError
+
+    def _proposed_values(self, changed, table) -> dict | None:
+        """
+        The node's values as a parameter change would leave them (its ``table``'s names only),
+        or None when the change touches none of them (``use_sim_time`` is rclpy's) or is the
+        node's own put-back after a failed build.
+        """
+        mine = [p for p in changed if p.name in table]
+        if not mine or self._reverting:
+            return None
+        values = dict(self._target_values)
+        values.update({p.name: p.value for p in mine})
+        return values
+
+    def _build_failed(self, label, exc):
+        """Keep the model in service and put its parameters back (in the executor's thread)."""
+        self.get_logger().error(f"{label}: cannot build the {self._BUILT} "
+                                f"({type(exc).__name__}: {exc}); the previous {self._BUILT} "
+                                f"stays in service")
+        old = dict(self._serving_values())
+        self._target_values = dict(old)
+        put_back(self, old, self._BUILD_KEYS)
+
+    @property
+    def rebuilding(self) -> bool:
+        """True while a new model is being built aside."""
+        return self._builder.busy
+
+    def close(self):
+        self._builder.close()
+
+
+def put_back(node, values: dict, names) -> None:
+    """
+    After a failed build: set the node's parameters ``names`` back to ``values`` (what the model
+    in service was built from), as a task of the node's executor, with ``node._reverting`` true
+    while it runs (the node's set-parameters callback then takes them without a rebuild).
+    """
+    from rclpy.parameter import Parameter
+
+    back = [Parameter(k, value=values[k]) for k in names if k in values]
+
+    def revert():
+        node._reverting = True
+        try:
+            node.set_parameters(back)
+        finally:
+            node._reverting = False
+    node.executor.create_task(revert)
+
+
 class AsideBuilder:
     """One worker thread at a time; ``submit(build, label)`` returns at once."""
 

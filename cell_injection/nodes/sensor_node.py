@@ -52,7 +52,7 @@ from . import model_parameters as mp
 from . import sensor_parameters as params
 from .diagnostics import DiagnosticsPublisher
 from .qos import qos_profile
-from .rebuild import AsideBuilder
+from .rebuild import AsideBuilder, RebuiltAside
 from .runtime import run_node
 
 _ROS_TYPES = {params.DOUBLE: ParameterType.PARAMETER_DOUBLE,
@@ -77,11 +77,14 @@ def _descriptor(spec) -> ParameterDescriptor:
     return d
 
 
-class SensorNode(Node):
+class SensorNode(RebuiltAside, Node):
     """
     needle_state in, injection_force and simulation_truth out, through the simulated cell
     and the PVDF chain.
     """
+
+    _BUILT = "cell model"
+    _BUILD_KEYS = tuple(params.MODEL_KEYS)
 
     def __init__(self, node_name: str = "sensor_node", *, model_factory=None, **kwargs):
         super().__init__(node_name, **kwargs)
@@ -146,11 +149,9 @@ class SensorNode(Node):
 
     def _validate_parameters(self, changed) -> SetParametersResult:
         """Cheap checks here (the table, the chain, the geometry); the model is built aside."""
-        mine = [p for p in changed if p.name in params.SPECS]     # e.g. use_sim_time is rclpy's
-        if not mine or self._reverting:
+        values = self._proposed_values(changed, params.SPECS)
+        if values is None:
             return SetParametersResult(successful=True)
-        values = dict(self._target_values)
-        values.update({p.name: p.value for p in mine})
         try:
             values = {**params.defaults(), **params.validate(values)}
             params.sensor_parameters(values)
@@ -189,29 +190,8 @@ class SensorNode(Node):
             self._setup = setup
         self.get_logger().info(f"sensor rebuilt: {params.describe(setup)}")
 
-    def _build_failed(self, label, exc):
-        """Keep the model in service and put its parameters back (in the executor's thread)."""
-        self.get_logger().error(f"{label}: cannot build the cell model ({type(exc).__name__}: "
-                                f"{exc}); the previous model stays in service")
-        old = self._setup.values
-        self._target_values = dict(old)
-        back = [Parameter(k, value=old[k]) for k in params.MODEL_KEYS]
-
-        def revert():
-            self._reverting = True
-            try:
-                self.set_parameters(back)
-            finally:
-                self._reverting = False
-        self.executor.create_task(revert)
-
-    @property
-    def rebuilding(self) -> bool:
-        """True while a new cell model is being built aside."""
-        return self._builder.busy
-
-    def close(self):
-        self._builder.close()
+    def _serving_values(self) -> dict:
+        return self._setup.values
 
     # --- data path --------------------------------------------------------------------------
     def _on_needle_state(self, msg: NeedleState):

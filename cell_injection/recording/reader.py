@@ -37,10 +37,19 @@ class LogReadError(ParameterError):
 
 
 @dataclass(frozen=True)
-class NeedleTrack:
+class Track:
+    """What every track has: its topic and one header stamp per message."""
+
     topic: str
     stamp_ns: np.ndarray          # header stamps [ns] (int64)
     t_s: np.ndarray               # stamps relative to InjectionLog.t0_ns [s]
+
+    def __len__(self):
+        return self.stamp_ns.size
+
+
+@dataclass(frozen=True)
+class NeedleTrack(Track):
     x_m: np.ndarray
     y_m: np.ndarray
     z_m: np.ndarray
@@ -49,30 +58,21 @@ class NeedleTrack:
     motion: np.ndarray            # uint8, NeedleState.MOTION_*
     move_id: np.ndarray           # uint32
 
-    def __len__(self):
-        return self.stamp_ns.size
-
 
 @dataclass(frozen=True)
-class ForceTrack:
+class ForceTrack(Track):
     """The measured force (geometry_msgs/WrenchStamped): ``wrench.force.z``."""
 
-    topic: str
-    stamp_ns: np.ndarray
-    t_s: np.ndarray
     force_N: np.ndarray               # calibrated, filtered
-
-    def __len__(self):
-        return self.stamp_ns.size
 
 
 @dataclass(frozen=True)
-class TruthTrack:
-    """The simulation's truth (cell_injection_msgs/SimulationTruth); absent from a rig's log."""
+class TruthTrack(Track):
+    """
+    The simulation's truth (cell_injection_msgs/SimulationTruth); absent from a rig's log. Its
+    stamps are those of the force samples they belong to.
+    """
 
-    topic: str
-    stamp_ns: np.ndarray              # the same stamps as the force samples they belong to
-    t_s: np.ndarray
     true_force_N: np.ndarray
     deformation_m: np.ndarray
     c1_Pa: np.ndarray
@@ -82,15 +82,9 @@ class TruthTrack:
     voltage_V: np.ndarray             # raw amplifier output
     filtered_voltage_V: np.ndarray
 
-    def __len__(self):
-        return self.stamp_ns.size
-
 
 @dataclass(frozen=True)
-class StatusTrack:
-    topic: str
-    stamp_ns: np.ndarray
-    t_s: np.ndarray
+class StatusTrack(Track):
     phase: np.ndarray                 # uint8, SupervisorStatus.PHASE_*
     phase_name: List[str]
     reason: List[str]
@@ -98,9 +92,6 @@ class StatusTrack:
     puncture_position_m: np.ndarray
     puncture_force_N: np.ndarray
     peak_force_N: np.ndarray
-
-    def __len__(self):
-        return self.stamp_ns.size
 
 
 @dataclass(frozen=True)

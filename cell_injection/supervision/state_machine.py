@@ -332,12 +332,18 @@ class InjectionSupervisor:
             self._enter(t, Phase.RETRACT, "stage accepted the retract move")
         return self._check_timeouts(t)
 
-    def on_move_rejected(self, time_s: float, move_id: int, message: str = "") -> List[Command]:
+    def _end_active(self, time_s: float, move_id: int):
+        """(t, the active move, now ended) or (t, None) when ``move_id`` is not the active one."""
         t = self._clock(time_s)
         if not self._is_active(move_id):
+            return t, None
+        move, self._active = self._active, None
+        return t, move
+
+    def on_move_rejected(self, time_s: float, move_id: int, message: str = "") -> List[Command]:
+        t, move = self._end_active(time_s, move_id)
+        if move is None:
             return self._check_timeouts(t)
-        move = self._active
-        self._active = None
         if self.phase is Phase.ABORTED:
             self._event(t, f"stage rejected the safe retract: {message}")
             return [StopCommand("safe retract rejected")]
@@ -345,11 +351,9 @@ class InjectionSupervisor:
 
     def on_move_finished(self, time_s: float, move_id: int, success: bool,
                          message: str = "") -> List[Command]:
-        t = self._clock(time_s)
-        if not self._is_active(move_id):
+        t, move = self._end_active(time_s, move_id)
+        if move is None:
             return self._check_timeouts(t)
-        move = self._active
-        self._active = None
         if self.phase is Phase.ABORTED:
             if success:
                 self.safe_retract_complete = True
