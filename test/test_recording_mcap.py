@@ -376,6 +376,11 @@ WRITER_SCRIPT = textwrap.dedent("""
     from recording_samples import write_run, T0_NS, NEEDLE, FORCE, needle, force
     w = McapLogWriter(sys.argv[1], {{"sensor": {{"seed": 1}}}}, chunk_size=4096)
     mode = sys.argv[2]
+    # Python's own SIGINT handler, whatever this process inherited (a shell's background job
+    # starts with SIGINT ignored, and an ignored SIGINT stays ignored: the log closes, nothing
+    # is raised)
+    import signal
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     if mode != "kill":
         install_signal_handlers(w)
     print("ready", flush=True)
