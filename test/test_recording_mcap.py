@@ -380,7 +380,7 @@ WRITER_SCRIPT = textwrap.dedent("""
     # starts with SIGINT ignored, and an ignored SIGINT stays ignored: the log closes, nothing
     # is raised)
     import signal
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGINT, signal.SIG_IGN if mode == "ign" else signal.default_int_handler)
     if mode != "kill":
         install_signal_handlers(w)
     print("ready", flush=True)
@@ -396,6 +396,9 @@ WRITER_SCRIPT = textwrap.dedent("""
     except KeyboardInterrupt:
         print("interrupted", i, flush=True)
         sys.exit(3)
+    except Exception as exc:           # an ignored SIGINT: the log closed, the program went on
+        print("closed", i, type(exc).__name__, flush=True)
+        sys.exit(4)
 """)
 
 
@@ -413,7 +416,8 @@ def run_writer(tmp_path, mode):
         assert path.stat().st_size >= 60_000, (
             p.stderr.read() if p.poll() is not None else "too slow"
         )
-        p.send_signal({"kill": signal.SIGKILL, "term": signal.SIGTERM, "int": signal.SIGINT}[mode])
+        p.send_signal({"kill": signal.SIGKILL, "term": signal.SIGTERM, "int": signal.SIGINT,
+                       "ign": signal.SIGINT}[mode])
         out, err = p.communicate(timeout=20)
     finally:
         if p.poll() is None:
@@ -499,3 +503,12 @@ def test_metadata_record_is_text():
     assert rec == {"a": "1.5", "b": "x", "c": "[1, 2]", "d.e": "false", "f": "0.25"}
     with pytest.raises(ParameterError):
         metadata_record(3.0)
+
+
+def test_an_ignored_sigint_still_closes_the_log_and_stays_ignored(tmp_path):
+    path, rc, out, err = run_writer(tmp_path, "ign")
+    # the program kept running (the signal stayed ignored) and its next write found the log
+    # closed, complete and readable
+    assert rc == 4 and "ParameterError" in out, (rc, out, err)
+    log = read_log(path)
+    assert not log.recovered and len(log.force) > 100
