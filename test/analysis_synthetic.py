@@ -89,8 +89,9 @@ def make_run(*, velocity_mm_s=None, acceleration_mm_s2=None, law=ZEBRAFISH, seed
     trace = SensorChain(sensor).process(force)
     meta = {}
     if metadata:
-        meta = {"cell": {"radius_m": RADIUS_M, "thickness_m": THICKNESS_M, "tip_radius_m": TIP_M,
-                         "alpha": ALPHA},
+        meta = {"model": {"cell_radius_um": RADIUS_M * 1e6,
+                          "membrane_thickness_um": THICKNESS_M * 1e6,
+                          "tip_radius_um": TIP_M * 1e6, "alpha": ALPHA},
                 "sensor": {kk: vv for kk, vv in asdict(sensor).items()}}
     name = source or (
         f"v{velocity_mm_s:g}mm_s" if velocity_mm_s is not None else f"a{acceleration_mm_s2:g}mm_s2"

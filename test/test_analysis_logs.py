@@ -56,8 +56,8 @@ def logs(tmp_path_factory, runs):
         run,
         d / "good.csv",
         comments=[
-            "radius_um = 500",
-            "thickness_um = 3",
+            "cell_radius_um = 500",
+            "membrane_thickness_um = 3",
             "tip_radius_um = 50",
             "alpha = 0.2",
             "lowpass_cutoff_Hz = 20",
@@ -84,7 +84,7 @@ def test_csv_units_are_converted(logs, runs):
     back = load_csv(logs["csv_good"])
     assert np.allclose(back.tip_z_m, run.tip_z_m, rtol=1e-12)          # written in um
     assert np.allclose(back.force_N, run.force_N, rtol=1e-12)          # written in mN
-    assert back.metadata["csv"]["radius_um"] == "500"
+    assert back.metadata["csv"]["cell_radius_um"] == "500"
     assert any("estimated from the position" in w for w in back.warnings)
 
 
@@ -182,3 +182,26 @@ def test_cli_without_inputs_and_with_bad_option(capsys):
     assert cli.main(["analyze", "x.mcap", "--radius-um", "-3"]) == 2
     err = capsys.readouterr().err
     assert "radius_um" in err and "um" in err
+
+
+def test_the_analysis_reads_the_cell_and_chain_by_their_node_table_names():
+    from cell_injection.analysis import specs
+    from cell_injection.nodes import model_parameters as mp
+    from cell_injection.nodes import sensor_parameters as sp
+
+    # one name per quantity: what the analysis reads is what the nodes declare and log
+    for name, _ in specs.CELL_NAMES.values():
+        assert name in mp.SPECS, name
+    for name, _ in specs.CHAIN_NAMES.values():
+        assert name in sp.SPECS, name
+    # the model node's record is the lab's model of the cell; the sensor's simulated cell (its
+    # own copy of the same names, the truth of a simulated run) is never read for it
+    meta = {"sensor": {"cell_radius_um": "400.0", "lowpass_cutoff_Hz": "25.0"},
+            "model": {"cell_radius_um": "500.0", "membrane_thickness_um": "3.0",
+                      "tip_radius_um": "50.0"}}
+    cell = specs.cell_spec(meta, "test")
+    assert (cell.radius_m, cell.thickness_m, cell.tip_radius_m) == pytest.approx(
+        (500e-6, 3e-6, 50e-6))
+    assert specs.chain_spec(meta, 1000.0).lowpass_cutoff_Hz == 25.0
+    with pytest.raises(Exception, match="radius_m"):
+        specs.cell_spec({"sensor": meta["sensor"]}, "test")

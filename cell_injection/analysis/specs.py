@@ -1,12 +1,16 @@
 """
 The cell and the sensor chain of a run: from the log's metadata, or from command-line options.
 
-Metadata records (see :mod:`cell_injection.recording.writer`) hold JSON values under dotted keys;
-the names differ between nodes (``cell_radius_um`` on the model node, ``radius_m`` in a model's
-``describe()``), so each quantity is looked up under every name it is known by, with its unit.
-An option given explicitly wins over the log.  A missing cell parameter is an error (the fit
-cannot scale the master curve without it); a missing filter or amplifier parameter only means
-that its effect is not corrected, which the run's warnings say.
+Metadata records (see :mod:`cell_injection.supervision.log_records`) hold JSON values; a
+quantity is read under the one name its node's parameter table gives it, from the record of the
+node that owns it: the cell as the lab models it from ``model`` (``cell_radius_um``,
+``membrane_thickness_um``, ``tip_radius_um``, ``alpha``, ``law``, ``formulation``), the chain from
+``sensor`` (``lowpass_cutoff_Hz``, ``lowpass_order``, ``amplifier_time_constant_s``). A CSV from a
+rig gives the same names in its ``# name = value`` comments (the ``csv`` record). The sample rate
+is never read: the time stamps are what the filter ran at. An option given explicitly wins over
+the log. A missing cell parameter is an error (the fit cannot scale the master curve without
+it); a missing filter or amplifier parameter only means that its effect is not corrected, which
+the run's warnings say.
 """
 
 from __future__ import annotations
@@ -19,33 +23,20 @@ from typing import Optional
 from .chain import ChainSpec
 from .run import RunError
 
-# quantity -> ((key, factor to SI), ...); keys match the last dotted component or the full key
-_CELL_KEYS = {
-    "radius_m": (
-        ("radius_m", 1.0),
-        ("cell_radius_m", 1.0),
-        ("radius_um", 1e-6),
-        ("cell_radius_um", 1e-6),
-    ),
-    "thickness_m": (
-        ("thickness_m", 1.0),
-        ("membrane_thickness_m", 1.0),
-        ("thickness_um", 1e-6),
-        ("membrane_thickness_um", 1e-6),
-    ),
-    "tip_radius_m": (
-        ("tip_radius_m", 1.0),
-        ("tip_radius_um", 1e-6),
-        ("needle_tip_radius_um", 1e-6),
-    ),
-    "alpha": (("alpha", 1.0), ("mooney_rivlin_alpha", 1.0)),
+#: quantity -> (its name in the node's parameter table, factor to SI)
+CELL_NAMES = {
+    "radius_m": ("cell_radius_um", 1e-6),
+    "thickness_m": ("membrane_thickness_um", 1e-6),
+    "tip_radius_m": ("tip_radius_um", 1e-6),
+    "alpha": ("alpha", 1.0),
 }
-_CHAIN_KEYS = {
-    "lowpass_cutoff_Hz": (("lowpass_cutoff_Hz", 1.0), ("lowpass_cutoff_hz", 1.0)),
-    "lowpass_order": (("lowpass_order", 1.0),),
-    "amplifier_time_constant_s": (("amplifier_time_constant_s", 1.0), ("amplifier_tau_s", 1.0)),
-    "sample_rate_Hz": (("sample_rate_Hz", 1.0), ("sample_rate_hz", 1.0), ("publish_rate_Hz", 1.0)),
+CHAIN_NAMES = {
+    "lowpass_cutoff_Hz": ("lowpass_cutoff_Hz", 1.0),
+    "lowpass_order": ("lowpass_order", 1.0),
+    "amplifier_time_constant_s": ("amplifier_time_constant_s", 1.0),
 }
+#: the records the cell and the chain are read from, in order
+CELL_RECORDS, CHAIN_RECORDS = ("model", "csv"), ("sensor", "csv")
 
 
 @dataclass(frozen=True)
@@ -70,28 +61,30 @@ def _decode(text):
         return text
 
 
-def _lookup(metadata: dict, records, names):
-    """First value found under one of ``names`` in the preferred ``records``, then anywhere."""
-    order = [r for r in records if r in metadata] + [r for r in metadata if r not in records]
-    for key, factor in names:
-        for rec in order:
-            fields = metadata.get(rec) or {}
-            for k, v in fields.items():
-                if k == key or k.rsplit(".", 1)[-1] == key:
-                    v = _decode(v)
-                    if isinstance(v, bool) or not isinstance(v, (int, float)):
-                        continue
-                    return float(v) * factor
+def _lookup(metadata: dict, records, name: str, factor: float):
+    """The number under ``name`` in the first of ``records`` that has one, in SI; else None."""
+    for rec in records:
+        v = _decode((metadata.get(rec) or {}).get(name))
+        if v is not None and not isinstance(v, bool) and isinstance(v, (int, float)):
+            return float(v) * factor
+    return None
+
+
+def _text(metadata: dict, records, name: str):
+    for rec in records:
+        v = (metadata.get(rec) or {}).get(name)
+        if isinstance(v, str):
+            return _decode(v) if v.startswith('"') else v
     return None
 
 
 def cell_spec(metadata: dict, source: str, overrides: Optional[dict] = None) -> CellSpec:
     overrides = overrides or {}
     vals = {}
-    for q, names in _CELL_KEYS.items():
+    for q, (name, factor) in CELL_NAMES.items():
         v = overrides.get(q)
         if v is None:
-            v = _lookup(metadata, ("cell", "needle", "model"), names)
+            v = _lookup(metadata, CELL_RECORDS, name, factor)
         vals[q] = v
     if vals["alpha"] is None:
         # the paper's value for zebrafish embryos (Section 5.2, after Tan et al.)
@@ -102,17 +95,10 @@ def cell_spec(metadata: dict, source: str, overrides: Optional[dict] = None) -> 
                 "tip_radius_m": "--tip-radius-um", "alpha": "--alpha"}
         raise RunError(source, "cell parameters missing from the log and the options: "
                        + ", ".join(f"{m} (give {opts[m]})" for m in missing))
-    law = "mooney-rivlin"
-    for rec in ("cell", "model"):
-        v = (metadata.get(rec) or {}).get("law")
-        if isinstance(v, str):
-            law = _decode(v) if v.startswith('"') else v
+    law = _text(metadata, CELL_RECORDS, "law") or "mooney-rivlin"
     formulation = overrides.get("formulation")
     if formulation is None:
-        for rec in ("cell", "model"):
-            v = (metadata.get(rec) or {}).get("formulation")
-            if isinstance(v, str):
-                formulation = _decode(v) if v.startswith('"') else v
+        formulation = _text(metadata, CELL_RECORDS, "formulation")
     return CellSpec(vals["radius_m"], vals["thickness_m"], vals["tip_radius_m"], vals["alpha"],
                     formulation, law)
 
@@ -122,10 +108,10 @@ def chain_spec(
 ) -> ChainSpec:
     overrides = overrides or {}
     vals = {}
-    for q, names in _CHAIN_KEYS.items():
+    for q, (name, factor) in CHAIN_NAMES.items():
         v = overrides.get(q)
         if v is None:
-            v = _lookup(metadata, ("sensor",), names)
+            v = _lookup(metadata, CHAIN_RECORDS, name, factor)
         vals[q] = v
     rate = measured_rate_Hz       # the time stamps are what the filter actually ran at
     order = int(vals["lowpass_order"]) if vals["lowpass_order"] is not None else 2

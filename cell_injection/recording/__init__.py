@@ -6,7 +6,7 @@ without ROS.
 from .bag import BagWriter
 from .reader import InjectionLog, LogReadError, read_log
 from .schemas import LOGGED_TYPES, ros2msg_schema
-from .writer import METADATA_NAMES, McapLogWriter, install_signal_handlers, metadata_record
+from .writer import McapLogWriter, install_signal_handlers, metadata_record
 
 __all__ = [
     "BagWriter",
@@ -15,7 +15,6 @@ __all__ = [
     "read_log",
     "LOGGED_TYPES",
     "ros2msg_schema",
-    "METADATA_NAMES",
     "McapLogWriter",
     "install_signal_handlers",
     "metadata_record",

@@ -36,9 +36,6 @@ from ..errors import ParameterError
 from .cdr import encoder
 from .schemas import full_type_name, ros2msg_schema
 
-#: The metadata records a complete log carries, one per node (see docs/architecture.md).
-METADATA_NAMES = ("cell", "needle", "rate_law", "sensor", "stage", "supervisor")
-
 #: 32 KiB: about 0.1 s of needle state + force at 1 kHz, the most a SIGKILL can lose.
 DEFAULT_CHUNK_SIZE = 32 * 1024
 
