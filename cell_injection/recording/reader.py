@@ -38,10 +38,19 @@ class LogReadError(ParameterError):
 
 
 @dataclass(frozen=True)
-class NeedleTrack:
+class Track:
+    """What every track has: its topic and one header stamp per message."""
+
     topic: str
     stamp_ns: np.ndarray          # header stamps [ns] (int64)
     t_s: np.ndarray               # stamps relative to InjectionLog.t0_ns [s]
+
+    def __len__(self):
+        return self.stamp_ns.size
+
+
+@dataclass(frozen=True)
+class NeedleTrack(Track):
     x_m: np.ndarray
     y_m: np.ndarray
     z_m: np.ndarray
@@ -50,30 +59,21 @@ class NeedleTrack:
     motion: np.ndarray            # uint8, NeedleState.MOTION_*
     move_id: np.ndarray           # uint32
 
-    def __len__(self):
-        return self.stamp_ns.size
-
 
 @dataclass(frozen=True)
-class ForceTrack:
+class ForceTrack(Track):
     """The measured force (geometry_msgs/WrenchStamped): ``wrench.force.z``."""
 
-    topic: str
-    stamp_ns: np.ndarray
-    t_s: np.ndarray
     force_N: np.ndarray               # calibrated, filtered
-
-    def __len__(self):
-        return self.stamp_ns.size
 
 
 @dataclass(frozen=True)
-class TruthTrack:
-    """The simulation's truth (cell_injection_msgs/SimulationTruth); absent from a rig's log."""
+class TruthTrack(Track):
+    """
+    The simulation's truth (cell_injection_msgs/SimulationTruth); absent from a rig's log. Its
+    stamps are those of the force samples they belong to.
+    """
 
-    topic: str
-    stamp_ns: np.ndarray              # the same stamps as the force samples they belong to
-    t_s: np.ndarray
     true_force_N: np.ndarray
     deformation_m: np.ndarray
     c1_Pa: np.ndarray
@@ -83,15 +83,9 @@ class TruthTrack:
     voltage_V: np.ndarray             # raw amplifier output
     filtered_voltage_V: np.ndarray
 
-    def __len__(self):
-        return self.stamp_ns.size
-
 
 @dataclass(frozen=True)
-class StatusTrack:
-    topic: str
-    stamp_ns: np.ndarray
-    t_s: np.ndarray
+class StatusTrack(Track):
     phase: np.ndarray                 # uint8, SupervisorStatus.PHASE_*
     phase_name: List[str]
     reason: List[str]
@@ -100,17 +94,14 @@ class StatusTrack:
     puncture_force_N: np.ndarray
     peak_force_N: np.ndarray
 
-    def __len__(self):
-        return self.stamp_ns.size
-
 
 @dataclass(frozen=True)
-class EstimateTrack:
-    """The supervisor's live estimates (PunctureEstimate.msg; NaN where status is not "ok")."""
+class EstimateTrack(Track):
+    """
+    The supervisor's live estimates (PunctureEstimate.msg; NaN where status is not "ok"), each
+    stamped with the last force sample it uses.
+    """
 
-    topic: str
-    stamp_ns: np.ndarray              # the last force sample each estimate uses
-    t_s: np.ndarray
     status: List[str]
     message: List[str]
     samples: np.ndarray
@@ -131,9 +122,6 @@ class EstimateTrack:
     puncture_position_low_m: np.ndarray
     puncture_position_high_m: np.ndarray
     puncture_probability: np.ndarray
-
-    def __len__(self):
-        return self.stamp_ns.size
 
 
 @dataclass(frozen=True)
