@@ -129,7 +129,6 @@ def estimate_message(stamp_ns: int, estimate) -> PunctureEstimate:
     return msg
 
 
-
 class SupervisorNode(Node):
     def __init__(self, model_factory=None, **kwargs):
         """
