@@ -34,6 +34,7 @@ from mcap.writer import CompressionType, Writer
 
 from ..errors import ParameterError
 from .cdr import encoder
+from .mcap_unchunked import UnchunkedWriter
 from .schemas import full_type_name, ros2msg_schema
 
 #: 32 KiB: about 0.1 s of needle state + force at 1 kHz, the most a SIGKILL can lose.
@@ -155,7 +156,7 @@ class McapLogWriter:
         self._closed = False
         self._file = _FlushingFile(self.path, fsync)
         if chunk_size is None:
-            self._writer = Writer(self._file, use_chunking=False)
+            self._writer = UnchunkedWriter(self._file)      # the bytes mcap's Writer writes
         else:
             self._writer = Writer(self._file, chunk_size=chunk_size, compression=comp[compression])
         self._writer.start(profile="ros2", library=LIBRARY)
