@@ -69,7 +69,7 @@ def stats_ms(samples_s):
 def compute_stats(calls, reach_m):
     """The model node's own work for a force-only request, in this process and without ROS."""
     from cell_injection.nodes.model_parameters import build_model
-    from cell_injection.nodes.model_service import PredictionService, StateRequest
+    from cell_injection.mechanics.prediction import PredictionService, StateRequest
 
     service = PredictionService(build_model({}))
     service.warm_up()

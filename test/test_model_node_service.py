@@ -1,5 +1,5 @@
 """
-The model node's request handling (cell_injection.nodes.model_service), without ROS.
+The model node's request handling (cell_injection.mechanics.prediction), without ROS.
 
 The service is checked against a stand-in model (test/fake_cell_model.py) whose solves are
 counted, so "no new solve" is observable; what is asserted is the service's own contract:
@@ -14,8 +14,8 @@ import math
 import numpy as np
 import pytest
 
-from cell_injection.nodes.model_service import (ALL_ARRAYS, BY_DEFORMATION, BY_PSI_B,
-                                                PredictionService, StateRequest)
+from cell_injection.mechanics.prediction import (
+    ALL_ARRAYS, BY_DEFORMATION, BY_PSI_B, PredictionService, StateRequest)
 from fake_cell_model import DELTA_MAX, FakeCellModel
 
 R0 = 500e-6

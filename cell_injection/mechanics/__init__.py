@@ -1,4 +1,14 @@
-"""Mechanics layer: pure numpy/scipy, no ROS, no I/O."""
+"""
+Mechanics layer: pure numpy/scipy, no ROS.
+
+Its one I/O is a cache: the master curves (``model.CellModel``, ``master-curve-<key>.npz``) and
+the paper formulation's domain (``ode_solver.PaperSolver.domain``, ``paper-domain-<key>.json``)
+are kept on disk in :func:`model.cache_dir` (``$CELL_INJECTION_CACHE``, else
+``~/.cache/cell_injection``; empty disables it), written atomically and read only when their
+key (geometry, law, formulation, solver version) matches. Everything else computes.
+``cli.py`` is the command-line edge (``cell-injection predict`` and ``curve``) and
+``prediction.py`` the model node's request handling, both without ROS.
+"""
 
 from .constitutive import MembraneLaw, MooneyRivlin, NeoHookean
 from .formulations import DEFAULT_FORMULATION, FORMULATIONS

@@ -6,7 +6,7 @@ validated before it is accepted (a negative radius, a tip wider than the cell ar
 the reason), then the new model is built aside while the old one keeps serving, and swapped in
 when ready (:mod:`.rebuild`); a build that fails leaves the old model and its parameters.
 The answers themselves come
-from :class:`cell_injection.nodes.model_service.PredictionService` (no mechanics here).
+from :class:`cell_injection.mechanics.prediction.PredictionService` (no mechanics here).
 
 Run: ``model_node [--ros-args --params-file config/model.yaml -p tip_radius_um:=40.0]``
 """
@@ -29,7 +29,7 @@ from ..sensing.cell_contact import default_critical_stress_Pa
 from . import model_parameters as params
 from .cell_drawing import CellDrawing
 from .diagnostics import DiagnosticsPublisher
-from .model_service import ALL_ARRAYS, PredictionService, StateRequest
+from ..mechanics.prediction import ALL_ARRAYS, PredictionService, StateRequest
 from .rebuild import AsideBuilder, RebuiltAside
 from .runtime import run_node
 

@@ -87,6 +87,8 @@ def run_node(make_node, name: str, args=None, realtime_priority: int = 0) -> int
     previous = {sig: signal.signal(sig, lambda *_: stop.set())
                 for sig in (signal.SIGINT, signal.SIGTERM)}
     sys.setswitchinterval(SWITCH_INTERVAL_S)
+    # loopback-only discovery unless the environment says otherwise (read when rclpy starts DDS)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     scheduling = raise_priority(realtime_priority)
     code = 0
     node = None

@@ -5,7 +5,7 @@ Pure Python: :class:`PredictionService` takes a plain :class:`StateRequest` and 
 whose keys are the fields of ``cell_injection_msgs/srv/PredictState`` Response, so the node only
 copies messages in and out and the logic is testable without a ROS graph.
 
-Two paths, chosen by what the request asks for (issue 3, "skip what a scene doesn't need"):
+Two paths, chosen by what the request asks for (what a request does not need is not computed):
 
 - force only (no ``want_*`` flag), by deformation: the model's cached dimensionless master curve,
   rescaled by C1(v, a) (``from_cache`` true, ``error_bound`` the curve's relative bound);
