@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import math
+import multiprocessing
 import os
 import sys
 import time
@@ -299,7 +300,18 @@ class _Done:
 def _pool(workers: int):
     if workers <= 1:
         return _Serial()
+    if multiprocessing.get_start_method() == "fork":
+        _import_run_modules()       # once here: every forked worker inherits them
     return ProcessPoolExecutor(max_workers=workers)
+
+
+def _import_run_modules():
+    """Import what a run needs (scipy.signal alone takes about a second of CPU)."""
+    from ..mechanics import CellModel                                  # noqa: F401
+    from ..nodes import model_parameters, sensor_parameters            # noqa: F401
+    from ..recording import bag                                        # noqa: F401
+    from ..sensing import cell_contact, pvdf                           # noqa: F401
+    from . import log_records, simulate                                # noqa: F401
 
 
 def stderr_progress(msg: str):
