@@ -1,4 +1,5 @@
-# Parameters of the model_node (generated from cell_injection/nodes/model_parameters.py).
+# Parameters of the model_node (generated from cell_injection/nodes/model_parameters.py
+# by defaults_yaml(); a test checks that this file matches the tables).
 # keyed /**/<node>: applies under any namespace (-r __ns:=/rig1, the launch file)
 /**/model_node:
   ros__parameters:

@@ -1,4 +1,5 @@
-# Parameters of the sensor_node (generated from cell_injection/nodes/sensor_parameters.py).
+# Parameters of the sensor_node (generated from cell_injection/nodes/sensor_parameters.py
+# by defaults_yaml(); a test checks that this file matches the tables).
 # keyed /**/<node>: applies under any namespace (-r __ns:=/rig1, the launch file)
 /**/sensor_node:
   ros__parameters:

@@ -1,10 +1,11 @@
-# Parameters of the stage_node (generated from cell_injection/motion/parameters.py).
+# Parameters of the stage_node (generated from cell_injection/motion/parameters.py
+# by defaults_yaml(); a test checks that this file matches the tables).
 # keyed /**/<node>: applies under any namespace (-r __ns:=/rig1, the launch file)
 /**/stage_node:
   ros__parameters:
     # rate of needle_state messages [Hz]; in [1, 10000] Hz
     publish_rate_hz: 1000.0
-    # what drives the needle_state publisher; one of 'thread', 'timer'; start-up only
+    # what drives the needle_state publisher; one of: thread, timer; start-up only
     publish_mode: "timer"
     # rate of MoveStage feedback during a move [Hz]; in [1, 1000] Hz
     feedback_rate_hz: 50.0

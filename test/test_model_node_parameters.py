@@ -10,6 +10,7 @@ import pytest
 from cell_injection.errors import ParameterError
 from cell_injection.mechanics import CellModel, ConstantRateLaw, NeoHookean
 from cell_injection.nodes import model_parameters as mp
+from cell_injection.parameter_table import DOUBLE, INTEGER, STRING
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -18,7 +19,7 @@ def test_every_default_passes_its_own_row_and_has_a_description():
     for spec in mp.PARAMETERS:
         assert spec.check(spec.default) == spec.default
         assert spec.description
-        assert spec.type in (mp.DOUBLE, mp.INTEGER, mp.STRING)
+        assert spec.type in (DOUBLE, INTEGER, STRING)
 
 
 def test_config_yaml_holds_the_table_defaults():

@@ -27,4 +27,4 @@ def test_config_values_are_the_defaults_with_their_types():
 
 def test_node_parameter_defaults_validate():
     for p in NODE_PARAMETERS:
-        assert p.validate(p.default) == p.default
+        assert p.check(p.default) == p.default

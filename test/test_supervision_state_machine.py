@@ -136,7 +136,7 @@ def assert_safe_abort(rig, cmds, *words):
 # ---------------------------------------------------------------- the parameter table
 def test_defaults_are_inside_their_own_bounds():
     for p in SUPERVISOR_PARAMETERS:
-        assert p.validate(p.default) == p.default
+        assert p.check(p.default) == p.default
         assert p.description and (p.unit or p.choices or isinstance(p.default, (str, bool)))
     assert len({p.name for p in SUPERVISOR_PARAMETERS}) == len(SUPERVISOR_PARAMETERS)
 

@@ -18,7 +18,7 @@ import sys
 import threading
 
 import numpy as np
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -31,12 +31,9 @@ from . import model_parameters as params
 from .cell_drawing import CellDrawing
 from .diagnostics import DiagnosticsPublisher
 from .model_service import ALL_ARRAYS, PredictionService, StateRequest
+from .parameters import declare_table, table_changes
 from .rebuild import AsideBuilder
 from .runtime import run_node
-
-_ROS_TYPES = {params.DOUBLE: ParameterType.PARAMETER_DOUBLE,
-              params.INTEGER: ParameterType.PARAMETER_INTEGER,
-              params.STRING: ParameterType.PARAMETER_STRING}
 
 
 class ModelNode(Node):
@@ -47,14 +44,9 @@ class ModelNode(Node):
     ):
         super().__init__(node_name, **kwargs)
         self._model_factory = model_factory     # values -> CellModel (tests may pass another)
-        for spec in params.PARAMETERS:
-            unit = f" [{spec.unit}]" if spec.unit and spec.unit != "1" else ""
-            self.declare_parameter(spec.name, spec.default, ParameterDescriptor(
-                name=spec.name, type=_ROS_TYPES[spec.type], description=spec.description + unit,
-                additional_constraints=spec.constraints))
+        values = declare_table(self, params.TABLE)
         self._lock = threading.Lock()
         self._pending: dict | None = None       # values validated, not yet committed
-        values = self._current_values()
         # a bad start-up configuration is a hard error (main reports it), unlike a bad request
         self._service = self._make_service(values)
         self._values = values
@@ -72,9 +64,6 @@ class ModelNode(Node):
         self.get_logger().info(f"serving predict_state: {self._describe(values)}")
 
     # --- parameters -------------------------------------------------------------------------
-    def _current_values(self) -> dict:
-        return {spec.name: self.get_parameter(spec.name).value for spec in params.PARAMETERS}
-
     def _make_service(self, values) -> PredictionService:
         values = params.validate(values)
         model = self._model_factory({k: values[k] for k in params.MODEL_KEYS})
@@ -90,11 +79,10 @@ class ModelNode(Node):
 
     def _validate_parameters(self, changed) -> SetParametersResult:
         """Cheap checks here (the table, the geometry); the model itself is built aside."""
-        mine = [p for p in changed if p.name in params.SPECS]     # e.g. use_sim_time is rclpy's
+        mine = table_changes(params.TABLE, changed)
         if not mine or self._reverting:
             return SetParametersResult(successful=True)
-        values = dict(self._target_values)
-        values.update({p.name: p.value for p in mine})
+        values = {**self._target_values, **mine}
         try:
             params.build_model({k: params.validate(values)[k] for k in params.MODEL_KEYS})
         except ParameterError as exc:

@@ -9,67 +9,11 @@ the old model).  ``config/model.yaml`` holds the same defaults (:func:`defaults_
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Mapping
 
-from ..errors import ParameterError
 from ..mechanics.formulations import DEFAULT_FORMULATION, FORMULATIONS
 from ..mechanics.rate_law import ZEBRAFISH
-
-DOUBLE, INTEGER, STRING = "double", "integer", "string"
-
-
-@dataclass(frozen=True)
-class ParameterSpec:
-    name: str
-    type: str
-    default: object
-    unit: str
-    description: str
-    lo: float | None = None          # inclusive bounds for numbers
-    hi: float | None = None
-    lo_open: bool = False
-    choices: tuple = ()              # allowed values for strings
-
-    @property
-    def constraints(self) -> str:
-        """Human-readable constraints (ROS ParameterDescriptor.additional_constraints)."""
-        if self.choices:
-            return "one of: " + ", ".join(self.choices)
-        if self.lo is not None and self.hi is not None:
-            lb = "(" if self.lo_open else "["
-            unit = f" {self.unit}" if self.unit and self.unit != "1" else ""
-            fmt = (lambda x: str(int(x))) if self.type == INTEGER else (lambda x: f"{x:g}")
-            return f"in {lb}{fmt(self.lo)}, {fmt(self.hi)}]{unit}"
-        return ""
-
-    def check(self, value):
-        """Return the value converted to the table's type, or raise ParameterError."""
-        if self.type == STRING:
-            if not isinstance(value, str):
-                raise ParameterError(self.name, value, self.unit, "must be a string")
-            if self.choices and value not in self.choices:
-                raise ParameterError(self.name, value, self.unit,
-                                     "must be one of " + ", ".join(repr(c) for c in self.choices))
-            return value
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ParameterError(self.name, value, self.unit, f"must be a {self.type}")
-        if self.type == INTEGER:
-            if isinstance(value, float) and not value.is_integer():
-                raise ParameterError(self.name, value, self.unit, "must be an integer")
-            value = int(value)
-        else:
-            value = float(value)
-            if value != value or value in (float("inf"), float("-inf")):
-                raise ParameterError(
-                    self.name, value, self.unit, "must be finite (not NaN or inf)"
-                )
-        bad_lo = self.lo is not None and (value <= self.lo if self.lo_open else value < self.lo)
-        bad_hi = self.hi is not None and value > self.hi
-        if bad_lo or bad_hi:
-            raise ParameterError(self.name, value, self.unit, "must lie " + self.constraints)
-        return value
-
+from ..parameter_table import ParameterSpec, ParameterTable
 
 RATE_LAW_CHOICES = ("zebrafish", "simulation", "constant", "custom")
 LAW_CHOICES = ("mooney-rivlin", "neo-hookean")
@@ -82,11 +26,11 @@ _CUSTOM_LAW_ROWS = (("k0", "MPa", "static stiffness k0"), ("k1", "MPa s/mm", "k1
 #: model node shares to draw the cell (cell_markers) at the needle's depth, coloured up to the
 #: critical stress.
 CELL_TOP_ROW = ParameterSpec(
-    "cell_top_z_m", DOUBLE, 0.0, "m",
+    "cell_top_z_m", 0.0, "m",
     "stage z of the top of the cell, where the needle first touches it (the needle pierces "
     "towards -z)", -1.0, 1.0)
 CRITICAL_STRESS_ROW = ParameterSpec(
-    "critical_stress_Pa", DOUBLE, 0.0, "Pa",
+    "critical_stress_Pa", 0.0, "Pa",
     "strength of the membrane (the largest stress it bears before it breaks) when its C1 is "
     "strength_reference_c1_Pa (a sensor-node parameter); 0: the default calibration (the "
     "zebrafish preset breaks at 220 um when injected at 1 mm/s), replaced by its value at "
@@ -97,7 +41,6 @@ CRITICAL_STRESS_ROW = ParameterSpec(
 PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec(
         "cell_radius_um",
-        DOUBLE,
         500.0,
         "um",
         "radius r0 of the undeformed spherical cell",
@@ -107,7 +50,6 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ),
     ParameterSpec(
         "membrane_thickness_um",
-        DOUBLE,
         3.0,
         "um",
         "membrane thickness h (< r0)",
@@ -117,7 +59,6 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ),
     ParameterSpec(
         "tip_radius_um",
-        DOUBLE,
         50.0,
         "um",
         "radius rho0 of the flat needle tip (< r0)",
@@ -127,7 +68,6 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ),
     ParameterSpec(
         "law",
-        STRING,
         "mooney-rivlin",
         "",
         "membrane strain-energy law, Eq. (24)",
@@ -135,7 +75,6 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ),
     ParameterSpec(
         "alpha",
-        DOUBLE,
         0.2,
         "1",
         "C2 / C1 of the Mooney-Rivlin law (ignored for neo-hookean)",
@@ -144,7 +83,6 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ),
     ParameterSpec(
         "rate_law",
-        STRING,
         "zebrafish",
         "",
         "C1(v, a) of Eq. (27): a preset of the paper, 'constant' (c1_Pa, "
@@ -153,7 +91,6 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ),
     ParameterSpec(
         "c1_Pa",
-        DOUBLE,
         6.24e4,
         "Pa",
         "elastic coefficient C1 when rate_law is 'constant'",
@@ -164,7 +101,6 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     *(
         ParameterSpec(
             name,
-            DOUBLE,
             getattr(ZEBRAFISH, name),
             unit,
             f"{what} of Eq. (27) when rate_law is 'custom' (default: the zebrafish value)",
@@ -175,7 +111,6 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ),
     ParameterSpec(
         "formulation",
-        STRING,
         DEFAULT_FORMULATION,
         "",
         "which mathematical problem is solved: the paper's ODEs or an energy minimum "
@@ -184,7 +119,6 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ),
     ParameterSpec(
         "default_samples",
-        INTEGER,
         101,
         "1",
         "samples along the meridian when a request asks for 0",
@@ -193,7 +127,6 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ),
     ParameterSpec(
         "max_samples",
-        INTEGER,
         10001,
         "1",
         "largest sample count a request may ask for",
@@ -202,7 +135,6 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ),
     ParameterSpec(
         "shape_cache_size",
-        INTEGER,
         256,
         "1",
         "solved states kept (LRU, keyed by the dimensionless request)",
@@ -213,33 +145,19 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     CRITICAL_STRESS_ROW,
 )
 
-SPECS = {p.name: p for p in PARAMETERS}
+TABLE = ParameterTable("model node", PARAMETERS)
+SPECS = TABLE.specs
 MODEL_KEYS = ("cell_radius_um", "membrane_thickness_um", "tip_radius_um", "law", "alpha",
               "rate_law", "c1_Pa", "k0", "k1", "k2", "g0", "g1", "g2", "formulation")
 
 
-def table_defaults(parameters) -> dict:
-    return {p.name: p.default for p in parameters}
-
-
-def validate_table(specs: Mapping, values: Mapping, node: str) -> dict:
-    """Check every value against a node's table; unknown names are refused.  A typed copy."""
-    out = {}
-    for name, value in values.items():
-        spec = specs.get(name)
-        if spec is None:
-            raise ParameterError(name, value, "", f"is not a parameter of the {node}")
-        out[name] = spec.check(value)
-    return out
-
-
 def defaults() -> dict:
-    return table_defaults(PARAMETERS)
+    return TABLE.defaults()
 
 
 def validate(values: Mapping) -> dict:
     """Check every value against the table; unknown names are refused.  Returns a typed copy."""
-    return validate_table(SPECS, values, "model node")
+    return TABLE.validate(values)
 
 
 def build_model(values: Mapping):  # -> CellModel
@@ -255,8 +173,7 @@ def build_model(values: Mapping):  # -> CellModel
     from ..mechanics.geometry import CellGeometry
     from ..mechanics.rate_law import RATE_LAW_PRESETS, ConstantRateLaw, RateLaw
 
-    v = defaults()
-    v.update(validate(values))
+    v = TABLE.complete(values)
     geometry = CellGeometry(radius_m=v["cell_radius_um"] * 1e-6,
                             thickness_m=v["membrane_thickness_um"] * 1e-6,
                             tip_radius_m=v["tip_radius_um"] * 1e-6)
@@ -270,20 +187,6 @@ def build_model(values: Mapping):  # -> CellModel
     return CellModel(geometry, law, rate_law, v["formulation"])
 
 
-def table_yaml(parameters, node_name: str, source: str) -> str:
-    """A ROS parameter file with every default of a node's table, each documented."""
-    lines = [f"# Parameters of the {node_name} (generated from {source}).",
-             "# keyed /**/<node>: applies under any namespace (-r __ns:=/rig1, the launch file)",
-             f"/**/{node_name}:", "  ros__parameters:"]
-    for p in parameters:
-        unit = f" [{p.unit}]" if p.unit and p.unit != "1" else ""
-        extra = f"; {p.constraints}" if p.constraints else ""
-        lines.append(f"    # {p.description}{unit}{extra}")
-        value = f'"{p.default}"' if p.type == STRING else repr(p.default)
-        lines.append(f"    {p.name}: {value}")
-    return "\n".join(lines) + "\n"
-
-
 def defaults_yaml(node_name: str = "model_node") -> str:
     """``config/model.yaml``: the ROS parameter file with every default, documented."""
-    return table_yaml(PARAMETERS, node_name, "cell_injection/nodes/model_parameters.py")
+    return TABLE.yaml(node_name, "cell_injection/nodes/model_parameters.py")

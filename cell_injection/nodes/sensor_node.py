@@ -29,13 +29,7 @@ import sys
 import threading
 
 import numpy as np
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterType,
-    SetParametersResult,
-)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -51,30 +45,10 @@ from ..sensing.cell_contact import (default_critical_stress_Pa,
 from . import model_parameters as mp
 from . import sensor_parameters as params
 from .diagnostics import DiagnosticsPublisher
+from .parameters import declare_table, table_changes, table_values
 from .qos import qos_profile
 from .rebuild import AsideBuilder
 from .runtime import run_node
-
-_ROS_TYPES = {params.DOUBLE: ParameterType.PARAMETER_DOUBLE,
-              params.INTEGER: ParameterType.PARAMETER_INTEGER,
-              params.STRING: ParameterType.PARAMETER_STRING}
-
-
-def _descriptor(spec) -> ParameterDescriptor:
-    unit = f" [{spec.unit}]" if spec.unit and spec.unit != "1" else ""
-    d = ParameterDescriptor(
-        name=spec.name,
-        type=_ROS_TYPES[spec.type],
-        description=spec.description + unit,
-        additional_constraints=spec.constraints,
-    )
-    if spec.type == params.INTEGER and spec.lo is not None:
-        d.integer_range = [IntegerRange(from_value=int(spec.lo), to_value=int(spec.hi), step=1)]
-    elif spec.type == params.DOUBLE and spec.lo is not None and not spec.lo_open:
-        d.floating_point_range = [
-            FloatingPointRange(from_value=float(spec.lo), to_value=float(spec.hi), step=0.0)
-        ]
-    return d
 
 
 class SensorNode(Node):
@@ -86,11 +60,10 @@ class SensorNode(Node):
     def __init__(self, node_name: str = "sensor_node", *, model_factory=None, **kwargs):
         super().__init__(node_name, **kwargs)
         self._model_factory = model_factory      # values -> CellModel (tests may pass another)
-        for spec in params.PARAMETERS:
-            self.declare_parameter(spec.name, spec.default, _descriptor(spec))
+        declare_table(self, params.TABLE)
         self._lock = threading.Lock()
         self._resolve_defaults()
-        values = self._current_values()
+        values = table_values(self, params.TABLE)
         # a bad start-up configuration is a hard error (main reports it), unlike a bad change
         self._setup = params.build(values, model_factory)
         self._target_values = dict(self._setup.values)     # the latest accepted values
@@ -138,21 +111,16 @@ class SensorNode(Node):
         if resolved:
             self.set_parameters(resolved)
 
-    def _current_values(self) -> dict:
-        return {spec.name: self.get_parameter(spec.name).value for spec in params.PARAMETERS}
-
     def _make_setup(self, values, model=None):
         return params.build(values, self._model_factory, model=model)
 
     def _validate_parameters(self, changed) -> SetParametersResult:
         """Cheap checks here (the table, the chain, the geometry); the model is built aside."""
-        mine = [p for p in changed if p.name in params.SPECS]     # e.g. use_sim_time is rclpy's
+        mine = table_changes(params.TABLE, changed)
         if not mine or self._reverting:
             return SetParametersResult(successful=True)
-        values = dict(self._target_values)
-        values.update({p.name: p.value for p in mine})
         try:
-            values = {**params.defaults(), **params.validate(values)}
+            values = params.TABLE.complete({**self._target_values, **mine})
             params.sensor_parameters(values)
             same_model = all(values[k] == self._setup.values[k] for k in params.MODEL_KEYS)
             if same_model:       # quick: the cell and chain around the model in service

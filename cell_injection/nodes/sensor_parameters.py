@@ -15,8 +15,8 @@ from typing import Callable, Mapping, NamedTuple, Optional
 
 from ..sensing.cell_contact import DEFAULT_STRENGTH_RATE_EXPONENT, SimulatedCell
 from ..sensing.pvdf import DEFAULT_NOISE_STD_V, SensorChain, SensorParameters
+from ..parameter_table import ParameterSpec, ParameterTable
 from . import model_parameters as mp
-from .model_parameters import DOUBLE, INTEGER, STRING, ParameterSpec
 
 P = ParameterSpec
 _MODEL_ROWS = tuple(p for p in mp.PARAMETERS if p.name in mp.MODEL_KEYS)
@@ -27,7 +27,6 @@ PARAMETERS: tuple[ParameterSpec, ...] = _MODEL_ROWS + (
     mp.CRITICAL_STRESS_ROW,
     P(
         "strength_rate_exponent",
-        DOUBLE,
         DEFAULT_STRENGTH_RATE_EXPONENT,
         "1",
         "the strength follows the rate-dependent stiffness as (C1 / strength_reference_c1_Pa) to "
@@ -38,7 +37,6 @@ PARAMETERS: tuple[ParameterSpec, ...] = _MODEL_ROWS + (
     ),
     P(
         "strength_reference_c1_Pa",
-        DOUBLE,
         0.0,
         "Pa",
         "the C1 at which the strength is critical_stress_Pa; 0: the zebrafish preset's C1 at "
@@ -48,7 +46,6 @@ PARAMETERS: tuple[ParameterSpec, ...] = _MODEL_ROWS + (
     ),
     P(
         "post_puncture_force_fraction",
-        DOUBLE,
         0.1,
         "1",
         "residual force after breakage, as a fraction of the force at breakage",
@@ -57,7 +54,6 @@ PARAMETERS: tuple[ParameterSpec, ...] = _MODEL_ROWS + (
     ),
     P(
         "relaxation_time_s",
-        DOUBLE,
         0.005,
         "s",
         "time constant of the force drop after breakage",
@@ -67,7 +63,6 @@ PARAMETERS: tuple[ParameterSpec, ...] = _MODEL_ROWS + (
     # --- the PVDF sensor chain ---
     P(
         "sensitivity_N_per_V",
-        DOUBLE,
         0.0102,
         "N/V",
         "calibrated sensitivity (paper: 0.0102 mN/mV)",
@@ -77,7 +72,6 @@ PARAMETERS: tuple[ParameterSpec, ...] = _MODEL_ROWS + (
     ),
     P(
         "amplifier_time_constant_s",
-        DOUBLE,
         10.0,
         "s",
         "charge-amplifier decay time constant (first-order high-pass)",
@@ -87,7 +81,6 @@ PARAMETERS: tuple[ParameterSpec, ...] = _MODEL_ROWS + (
     ),
     P(
         "noise_std_V",
-        DOUBLE,
         DEFAULT_NOISE_STD_V,
         "V",
         "white noise on the amplifier output (1 mV: about 2 uN rms after the low-pass)",
@@ -96,7 +89,6 @@ PARAMETERS: tuple[ParameterSpec, ...] = _MODEL_ROWS + (
     ),
     P(
         "lowpass_cutoff_Hz",
-        DOUBLE,
         20.0,
         "Hz",
         "Butterworth low-pass cut-off (paper: 20 Hz)",
@@ -104,10 +96,9 @@ PARAMETERS: tuple[ParameterSpec, ...] = _MODEL_ROWS + (
         1.0e6,
         lo_open=True,
     ),
-    P("lowpass_order", INTEGER, 2, "1", "Butterworth low-pass order", 1, 8),
+    P("lowpass_order", 2, "1", "Butterworth low-pass order", 1, 8),
     P(
         "sample_rate_Hz",
-        DOUBLE,
         1000.0,
         "Hz",
         "rate of the needle states the chain is stepped with (the stage's publish_rate_hz)",
@@ -117,17 +108,17 @@ PARAMETERS: tuple[ParameterSpec, ...] = _MODEL_ROWS + (
     ),
     P(
         "seed",
-        INTEGER,
         -1,
         "1",
         "noise seed; -1: fresh entropy, replaced at start-up by the seed drawn",
         -1,
         2**31 - 1,
     ),
-    P("frame_id", STRING, "needle", "", "frame_id of the published injection_force headers"),
+    P("frame_id", "needle", "", "frame_id of the published injection_force headers"),
 )
 
-SPECS = {p.name: p for p in PARAMETERS}
+TABLE = ParameterTable("sensor node", PARAMETERS)
+SPECS = TABLE.specs
 MODEL_KEYS = mp.MODEL_KEYS
 CELL_KEYS = ("cell_top_z_m", "critical_stress_Pa", "strength_rate_exponent",
              "strength_reference_c1_Pa", "post_puncture_force_fraction", "relaxation_time_s")
@@ -143,12 +134,12 @@ SENSOR_KEYS = (
 
 
 def defaults() -> dict:
-    return mp.table_defaults(PARAMETERS)
+    return TABLE.defaults()
 
 
 def validate(values: Mapping) -> dict:
     """Check every value against the table; unknown names are refused.  Returns a typed copy."""
-    return mp.validate_table(SPECS, values, "sensor node")
+    return TABLE.validate(values)
 
 
 class SensorSetup(NamedTuple):
@@ -159,8 +150,7 @@ class SensorSetup(NamedTuple):
 
 
 def sensor_parameters(values: Mapping) -> SensorParameters:
-    v = defaults()
-    v.update(validate(values))
+    v = TABLE.complete(values)
     return SensorParameters(
         sensitivity_N_per_V=v["sensitivity_N_per_V"],
         amplifier_time_constant_s=v["amplifier_time_constant_s"], noise_std_V=v["noise_std_V"],
@@ -176,8 +166,7 @@ def build(values: Mapping, model_factory: Optional[Callable[[Mapping], object]] 
     ``model``: reuse this model (when no model parameter changed); ``model_factory``: builds one
     from the values (default: the model node's :func:`~model_parameters.build_model`).
     """
-    v = defaults()
-    v.update(validate(values))
+    v = TABLE.complete(values)
     sensor = sensor_parameters(v)                     # checks the chain (e.g. cut-off < Nyquist)
     if model is None:
         factory = model_factory or mp.build_model
@@ -204,4 +193,4 @@ def describe(setup: SensorSetup) -> dict:
 
 def defaults_yaml(node_name: str = "sensor_node") -> str:
     """``config/sensor.yaml``: the ROS parameter file with every default, documented."""
-    return mp.table_yaml(PARAMETERS, node_name, "cell_injection/nodes/sensor_parameters.py")
+    return TABLE.yaml(node_name, "cell_injection/nodes/sensor_parameters.py")

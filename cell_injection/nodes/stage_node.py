@@ -32,12 +32,7 @@ import math
 import sys
 import threading
 
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    ParameterDescriptor,
-    ParameterType,
-    SetParametersResult,
-)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import CallbackGroup
 from rclpy.node import Node
@@ -56,28 +51,9 @@ from ..motion import StageSimulator
 from ..motion import parameters as params
 from .diagnostics import DiagnosticsPublisher
 from .deadline_loop import DeadlineLoop
+from .parameters import declare_table, table_changes
 from .qos import qos_profile
 from .runtime import run_node
-
-_ROS_TYPES = {params.DOUBLE: ParameterType.PARAMETER_DOUBLE,
-              params.DOUBLE_ARRAY: ParameterType.PARAMETER_DOUBLE_ARRAY,
-              params.STRING: ParameterType.PARAMETER_STRING}
-
-
-def _descriptor(spec) -> ParameterDescriptor:
-    unit = f" [{spec.unit}]" if spec.unit else ""
-    d = ParameterDescriptor(
-        name=spec.name,
-        type=_ROS_TYPES[spec.type],
-        description=spec.description + unit,
-        additional_constraints=spec.constraints,
-        read_only=spec.read_only,
-    )
-    if spec.type == params.DOUBLE:
-        d.floating_point_range = [
-            FloatingPointRange(from_value=spec.lo, to_value=spec.hi, step=0.0)
-        ]
-    return d
 
 
 def _point(p, xyz):
@@ -103,11 +79,7 @@ class StageNode(Node):
 
     def __init__(self, node_name: str = "stage_node", **kwargs):
         super().__init__(node_name, **kwargs)
-        for spec in params.STAGE_PARAMETERS:
-            self.declare_parameter(spec.name, spec.default, _descriptor(spec))
-        values = params.validate(
-            {s.name: self.get_parameter(s.name).value for s in params.STAGE_PARAMETERS}
-        )
+        values = params.validate(declare_table(self, params.TABLE))
         # a bad start-up configuration raises (main reports it)
         limits = params.build_limits(values)
         self._values = values
@@ -419,10 +391,10 @@ class StageNode(Node):
     # --- parameters --------------------------------------------------------------------------
     def _validate_parameters(self, changed) -> SetParametersResult:
         values = dict(self._values)
-        mine = [p for p in changed if p.name in params.STAGE_PARAMETER_SPECS]   # not use_sim_time
+        mine = table_changes(params.TABLE, changed)
         try:
-            values.update(params.validate({p.name: p.value for p in mine}))
-            names = {p.name for p in mine}
+            values.update(params.validate(mine))
+            names = set(mine)
             if names & set(params.LIMIT_KEYS):
                 limits = params.build_limits(values)
                 with self._lock:

@@ -45,8 +45,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from action_msgs.msg import GoalStatus
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rcl_interfaces.srv import GetParameters, ListParameters
 from rclpy.action import ActionClient
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -64,34 +63,15 @@ from geometry_msgs.msg import WrenchStamped
 from .. import health, topics
 from ..errors import ParameterError
 from ..recording.bag import BagWriter
-from ..supervision.parameters import (NODE_PARAMETERS, SUPERVISOR_PARAMETERS, ParameterSpec,
-                                      SupervisorParameters)
+from ..supervision.parameters import NODE_TABLE, SUPERVISOR_PARAMETERS, SupervisorParameters
 from ..supervision.state_machine import InjectionSupervisor, MoveCommand, Phase, StopCommand
 from .deadline_loop import DeadlineLoop
 from .diagnostics import DiagnosticsPublisher
+from .parameters import declare_table
 from .qos import offered_profile, qos_profile
 from .runtime import run_node
 
-ALL_PARAMETERS = SUPERVISOR_PARAMETERS + NODE_PARAMETERS
-_SPECS = {p.name: p for p in ALL_PARAMETERS}
-
-
-def _descriptor(spec: ParameterSpec) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=f"{spec.description} [{spec.unit}]" if spec.unit
-                            else spec.description)
-    if spec.choices:
-        d.additional_constraints = "one of: " + ", ".join(spec.choices)
-    elif isinstance(spec.default, bool) or isinstance(spec.default, str):
-        pass
-    elif isinstance(spec.default, int):
-        if math.isfinite(spec.lo) and math.isfinite(spec.hi):
-            d.integer_range = [
-                IntegerRange(from_value=int(spec.lo), to_value=int(spec.hi), step=1)
-            ]
-    elif math.isfinite(spec.lo) and math.isfinite(spec.hi):
-        d.floating_point_range = [FloatingPointRange(from_value=float(spec.lo),
-                                                     to_value=float(spec.hi), step=0.0)]
-    return d
+_SPECS = NODE_TABLE.specs
 
 
 def status_message(status, stamp) -> SupervisorStatus:
@@ -111,11 +91,9 @@ def status_message(status, stamp) -> SupervisorStatus:
 class SupervisorNode(Node):
     def __init__(self, **kwargs):
         super().__init__("supervisor_node", **kwargs)
-        for spec in ALL_PARAMETERS:
-            self.declare_parameter(spec.name, spec.default, _descriptor(spec))
+        values = declare_table(self, NODE_TABLE)
         self._lock = threading.RLock()
-        self._values = {spec.name: spec.validate(self.get_parameter(spec.name).value)
-                        for spec in ALL_PARAMETERS}
+        self._values = NODE_TABLE.validate(values)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.sm = InjectionSupervisor(self._supervisor_parameters())
@@ -220,7 +198,7 @@ class SupervisorNode(Node):
             for p in params:
                 if p.name not in _SPECS:
                     continue          # e.g. use_sim_time
-                new[p.name] = _SPECS[p.name].validate(p.value)
+                new[p.name] = _SPECS[p.name].check(p.value)
             SupervisorParameters(**{s.name: new[s.name] for s in SUPERVISOR_PARAMETERS})
             if new["extra_metadata_json"]:
                 _parse_metadata_json(new["extra_metadata_json"])

@@ -8,60 +8,10 @@ metadata of a log.  Names carry their SI unit.
 
 from __future__ import annotations
 
-import json
-import math
-from dataclasses import dataclass
 from typing import Mapping
 
 from ..errors import ParameterError
-from ..validation import finite
-
-
-@dataclass(frozen=True)
-class ParameterSpec:
-    """One row of a parameter table."""
-
-    name: str
-    default: object
-    unit: str
-    description: str
-    lo: float = -math.inf
-    hi: float = math.inf
-    choices: tuple = ()
-
-    @property
-    def kind(self) -> type:
-        return type(self.default)
-
-    def validate(self, value):
-        """Return ``value`` converted to the row's type, or raise ParameterError."""
-        if self.choices:
-            if not isinstance(value, str) or value not in self.choices:
-                raise ParameterError(self.name, value, self.unit,
-                                     f"must be one of {', '.join(map(repr, self.choices))}")
-            return value
-        if isinstance(self.default, str):
-            if not isinstance(value, str):
-                raise ParameterError(self.name, value, self.unit, "must be a string")
-            return value
-        if isinstance(self.default, bool):
-            if not isinstance(value, bool):
-                raise ParameterError(self.name, value, self.unit, "must be true or false")
-            return value
-        if isinstance(self.default, int):
-            if (
-                isinstance(value, bool)
-                or not float(finite(self.name, value, self.unit)).is_integer()
-            ):
-                raise ParameterError(self.name, value, self.unit, "must be an integer")
-            x = int(value)
-        else:
-            x = finite(self.name, value, self.unit)
-        if not self.lo <= x <= self.hi:
-            raise ParameterError(self.name, value, self.unit,
-                                 f"must lie in [{self.lo:g}, {self.hi:g}]")
-        return x
-
+from ..parameter_table import ParameterSpec, ParameterTable
 
 _P = ParameterSpec
 
@@ -303,7 +253,8 @@ SUPERVISOR_PARAMETERS: tuple = (
     ),
 )
 
-SUPERVISOR_PARAMETER_SPECS = {p.name: p for p in SUPERVISOR_PARAMETERS}
+TABLE = ParameterTable("supervisor", SUPERVISOR_PARAMETERS)
+SUPERVISOR_PARAMETER_SPECS = TABLE.specs
 
 #: The node's own parameters (I/O, not thresholds).
 NODE_PARAMETERS: tuple = (
@@ -395,38 +346,13 @@ NODE_PARAMETERS: tuple = (
 )
 
 
+#: Both tables: every parameter the supervisor node declares.
+NODE_TABLE = ParameterTable("supervisor node", SUPERVISOR_PARAMETERS + NODE_PARAMETERS)
+
+
 def defaults_yaml(node_name: str = "supervisor_node") -> str:
     """``config/supervisor.yaml``: every default of both tables, documented."""
-    lines = [
-        f"# Parameters of the {node_name} (generated from "
-        "cell_injection/supervision/parameters.py",
-        "# by defaults_yaml(); a test checks that this file matches the tables).",
-        "# keyed /**/<node>: applies under any namespace (-r __ns:=/rig1, the launch file)",
-        f"/**/{node_name}:",
-        "  ros__parameters:",
-    ]
-    for p in SUPERVISOR_PARAMETERS + NODE_PARAMETERS:
-        unit = f" [{p.unit}]" if p.unit and p.unit != "1" else ""
-        if p.choices:
-            extra = "; one of " + ", ".join(map(str, p.choices))
-        elif isinstance(p.default, (bool, str)):
-            extra = ""
-        else:
-            extra = f"; in [{p.lo:g}, {p.hi:g}]"
-        lines.append(f"    # {p.description}{unit}{extra}")
-        if isinstance(p.default, bool):
-            value = "true" if p.default else "false"
-        elif isinstance(p.default, str):
-            value = json.dumps(p.default)
-        elif isinstance(p.default, int):
-            value = str(p.default)
-        else:
-            value = repr(float(p.default))
-            # 1e-06 -> 1.0e-06: a float for every YAML 1.1 parser
-            if "e" in value and "." not in value:
-                value = value.replace("e", ".0e")
-        lines.append(f"    {p.name}: {value}")
-    return "\n".join(lines) + "\n"
+    return NODE_TABLE.yaml(node_name, "cell_injection/supervision/parameters.py")
 
 
 def _check_cell_bounds(v: Mapping):
@@ -447,13 +373,7 @@ class SupervisorParameters:
     __slots__ = ("_values",)
 
     def __init__(self, **overrides):
-        values = {}
-        for name, value in overrides.items():
-            if name not in SUPERVISOR_PARAMETER_SPECS:
-                raise ParameterError(name, value, "", "unknown supervisor parameter")
-            values[name] = SUPERVISOR_PARAMETER_SPECS[name].validate(value)
-        for p in SUPERVISOR_PARAMETERS:
-            values.setdefault(p.name, p.default)
+        values = TABLE.complete(overrides)
         _check_cell_bounds(values)
         object.__setattr__(self, "_values", values)
 
