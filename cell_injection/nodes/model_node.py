@@ -6,7 +6,7 @@ validated before it is accepted (a negative radius, a tip wider than the cell ar
 the reason), then the new model is built aside while the old one keeps serving, and swapped in
 when ready (:mod:`.rebuild`); a build that fails leaves the old model and its parameters.
 The answers themselves come
-from :class:`cell_injection.nodes.model_service.PredictionService` (no mechanics here).
+from :class:`cell_injection.mechanics.prediction.PredictionService` (no mechanics here).
 
 Run: ``model_node [--ros-args --params-file config/model.yaml -p tip_radius_um:=40.0]``
 """
@@ -20,7 +20,6 @@ import threading
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 
 from cell_injection_msgs.srv import PredictState
 
@@ -30,14 +29,17 @@ from ..sensing.cell_contact import default_critical_stress_Pa
 from . import model_parameters as params
 from .cell_drawing import CellDrawing
 from .diagnostics import DiagnosticsPublisher
-from .model_service import ALL_ARRAYS, PredictionService, StateRequest
-from .parameters import declare_table, table_changes
-from .rebuild import AsideBuilder
+from ..mechanics.prediction import ALL_ARRAYS, PredictionService, StateRequest
+from .parameters import declare_table
+from .rebuild import AsideBuilder, RebuiltAside
 from .runtime import run_node
 
 
-class ModelNode(Node):
+class ModelNode(RebuiltAside, Node):
     """Serves ``predict_state`` from a CellModel built from the node's parameters."""
+
+    _BUILT = "model"
+    _BUILD_KEYS = tuple(params.SPECS)
 
     def __init__(
         self, node_name: str = "model_node", *, model_factory=params.build_model, **kwargs
@@ -79,10 +81,9 @@ class ModelNode(Node):
 
     def _validate_parameters(self, changed) -> SetParametersResult:
         """Cheap checks here (the table, the geometry); the model itself is built aside."""
-        mine = table_changes(params.TABLE, changed)
-        if not mine or self._reverting:
+        values = self._proposed_values(changed, params.SPECS)
+        if values is None:
             return SetParametersResult(successful=True)
-        values = {**self._target_values, **mine}
         try:
             params.build_model({k: params.validate(values)[k] for k in params.MODEL_KEYS})
         except ParameterError as exc:
@@ -108,29 +109,8 @@ class ModelNode(Node):
             self._values, self._service = values, service
         self.get_logger().info(f"model rebuilt: {self._describe(values)}")
 
-    def _build_failed(self, label, exc):
-        """Keep the model in service and put its parameters back (in the executor's thread)."""
-        self.get_logger().error(f"{label}: cannot build the model ({type(exc).__name__}: {exc}); "
-                                f"the previous model stays in service")
-        old = dict(self._values)
-        self._target_values = dict(old)
-        back = [Parameter(k, value=old[k]) for k in params.SPECS if k in old]
-
-        def revert():
-            self._reverting = True
-            try:
-                self.set_parameters(back)
-            finally:
-                self._reverting = False
-        self.executor.create_task(revert)
-
-    @property
-    def rebuilding(self) -> bool:
-        """True while a new model is being built aside."""
-        return self._builder.busy
-
-    def close(self):
-        self._builder.close()
+    def _serving_values(self) -> dict:
+        return self._values
 
     # --- service ----------------------------------------------------------------------------
     def _on_predict(self, request, response):
