@@ -163,6 +163,9 @@ def test_start_is_refused_while_a_run_is_in_progress_and_bad_parameters_are_refu
     assert wait_until(lambda: sv.sm.phase is Phase.ABORTED, 10.0)
     results = sv.set_parameters([Parameter("pierce_mode", value="jerk")])
     assert not results[0].successful and "pierce_mode" in results[0].reason
+    assert sv.parameters_dict()["pierce_mode"] == "velocity"      # a refused value is not taken
+    results = sv.set_parameters([Parameter("contact_k_sigma", value=4.0)])
+    assert results[0].successful and sv.parameters_dict()["contact_k_sigma"] == 4.0
     # a second run logs to a new file, next to the first one
     first = sv.log_path
     assert wait_until(lambda: sv._writer is None, 10.0)

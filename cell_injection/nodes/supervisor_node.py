@@ -94,7 +94,9 @@ class SupervisorNode(Node):
         values = declare_table(self, NODE_TABLE)
         self._lock = threading.RLock()
         self._values = NODE_TABLE.validate(values)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._pending_values = None       # validated by the on-set callback, not yet committed
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._commit_parameters)
 
         self.sm = InjectionSupervisor(self._supervisor_parameters())
         self._n_transitions = 0
@@ -196,7 +198,8 @@ class SupervisorNode(Node):
             **{p.name: self._values[p.name] for p in SUPERVISOR_PARAMETERS}
         )
 
-    def _on_set_parameters(self, params) -> SetParametersResult:
+    def _validate_parameters(self, params) -> SetParametersResult:
+        """Check a change against the tables and the run (nothing changes here)."""
         new = dict(self._values)
         try:
             for p in params:
@@ -212,8 +215,15 @@ class SupervisorNode(Node):
             if self.sm.phase not in (Phase.IDLE, Phase.DONE, Phase.ABORTED):
                 return SetParametersResult(successful=False,
                                            reason=f"a run is in progress ({self.sm.phase.label})")
-            self._values = new
+        self._pending_values = new
         return SetParametersResult(successful=True)
+
+    def _commit_parameters(self, _params):
+        """Take the values the validation accepted (rclpy has set them on the node)."""
+        if self._pending_values is None:
+            return
+        with self._lock:
+            self._values, self._pending_values = self._pending_values, None
 
     def parameters_dict(self) -> dict:
         return dict(self._values)
