@@ -92,10 +92,11 @@ class _FlushingFile:
         self._pos = 0
 
     def write(self, data) -> int:
-        view = memoryview(data)
-        while view:
-            n = self._raw.write(view)
-            view = view[n:]
+        n = self._raw.write(data)
+        if n != len(data):                   # a partial write: the rest, until it is all out
+            view = memoryview(data)[n:]
+            while view:
+                view = view[self._raw.write(view):]
         self._pos += len(data)
         if self._fsync:
             os.fsync(self._raw.fileno())
@@ -208,23 +209,25 @@ class McapLogWriter:
                 raise ParameterError("stamp_ns", stamp_ns, "ns", "must be a non-negative integer")
             stamp_ns = int(stamp_ns)
         with self._lock:
-            self._check_open()
+            if self._closed:
+                self._check_open()
             self._writing_thread = threading.get_ident()
             try:
-                channel_id, channel_type = self._channel(topic, full)
+                channel_id, channel_type = self._channels.get(topic) or self._channel(topic, full)
                 if channel_type != full:
                     raise ParameterError("type_name", type_name, "",
                                          f"topic {topic!r} already carries {channel_type}")
-                data = self._serialise(full, message)
-                self._writer.add_message(channel_id, log_time=stamp_ns, data=data,
-                                         publish_time=stamp_ns)
+                data = _encode_dict(full, message) if type(message) is dict \
+                    else self._serialise(full, message)
+                self._writer.add_message(channel_id, stamp_ns, data, stamp_ns)
                 self.message_count += 1
                 self.topic_counts[topic] = self.topic_counts.get(topic, 0) + 1
                 if self.first_stamp_ns is None or stamp_ns < self.first_stamp_ns:
                     self.first_stamp_ns = stamp_ns
                 if self.last_stamp_ns is None or stamp_ns > self.last_stamp_ns:
                     self.last_stamp_ns = stamp_ns
-                self._after_add(stamp_ns)
+                if self._chunk_size is not None:
+                    self._after_add(stamp_ns)
             finally:
                 self._writing_thread = None
         while self._deferred:

@@ -24,7 +24,7 @@ reliability tests: the force signal can stop at a given time.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
@@ -106,18 +106,7 @@ class SimulatedInjection:
         return math.nan
 
 
-@dataclass
-class _Recorder:
-    """Accumulates per-step values and, optionally, writes the bag."""
-
-    writer: object = None
-    rows: dict = field(default_factory=lambda: {k: [] for k in _COLUMNS})
-
-    def add(self, **values):
-        for k, v in values.items():
-            self.rows[k].append(v)
-
-
+#: the per-step arrays of SimulatedInjection, in the order the loop records them
 _COLUMNS = ("time_s", "tip_z_m", "true_tip_z_m", "velocity_m_s", "acceleration_m_s2", "motion",
             "true_force_N", "force_N", "voltage_V", "filtered_voltage_V", "deformation_m", "c1_Pa",
             "max_stress_Pa", "in_contact", "punctured", "force_delivered", "phase")
@@ -270,10 +259,18 @@ def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] 
     if log_path is not None:
         from ..recording.bag import BagWriter
         writer = BagWriter(Path(log_path), metadata)
-    rec = _Recorder(writer)
+    rows = []                    # one tuple of the _COLUMNS per step
 
     def log(topic, message, t_ns):
         writer.write(topic.log_name, topic.type_name, message, t_ns)
+
+    if writer is not None:       # the 1 kHz streams, without a lookup per message
+        write = writer.write
+        needle_topic, needle_type = topics.NEEDLE_STATE.log_name, topics.NEEDLE_STATE.type_name
+        force_topic, force_type = (topics.INJECTION_FORCE.log_name,
+                                   topics.INJECTION_FORCE.type_name)
+        truth_topic, truth_type = (topics.SIMULATION_TRUTH.log_name,
+                                   topics.SIMULATION_TRUTH.type_name)
 
     # --- the loop ---------------------------------------------------------------------------
     active_plan_id = {}          # supervisor move id -> stage plan id
@@ -333,27 +330,27 @@ def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] 
             execute(cmds, t)
 
             if writer is not None:
-                log(topics.NEEDLE_STATE, needle_state_dict(t_ns, sample), t_ns)
+                write(needle_topic, needle_type, needle_state_dict(t_ns, sample), t_ns)
                 if delivered:
-                    log(topics.INJECTION_FORCE, injection_force_dict(t_ns, reading), t_ns)
-                    log(topics.SIMULATION_TRUTH, simulation_truth_dict(t_ns, response, reading),
-                        t_ns)
-                status = sm.status()
-                for tr in sm.transitions[n_transitions:]:
-                    log(topics.SUPERVISOR_STATUS, supervisor_status_dict(t_ns, status, tr), t_ns)
-                    next_status_s = t + status_period_s
-                if t >= next_status_s:
-                    log(topics.SUPERVISOR_STATUS, supervisor_status_dict(t_ns, status), t_ns)
-                    next_status_s = t + status_period_s
+                    write(force_topic, force_type, injection_force_dict(t_ns, reading), t_ns)
+                    write(truth_topic, truth_type, simulation_truth_dict(t_ns, response, reading),
+                          t_ns)
+                if len(sm.transitions) > n_transitions or t >= next_status_s:
+                    status = sm.status()
+                    for tr in sm.transitions[n_transitions:]:
+                        log(topics.SUPERVISOR_STATUS, supervisor_status_dict(t_ns, status, tr),
+                            t_ns)
+                        next_status_s = t + status_period_s
+                    if t >= next_status_s:
+                        log(topics.SUPERVISOR_STATUS, supervisor_status_dict(t_ns, status), t_ns)
+                        next_status_s = t + status_period_s
             n_transitions = len(sm.transitions)
-            rec.add(time_s=t, tip_z_m=sample.position_m[2], true_tip_z_m=sample.true_position_m[2],
-                    velocity_m_s=vz, acceleration_m_s2=az, motion=int(sample.motion),
-                    true_force_N=response.true_force_N, force_N=reading.force_N,
-                    voltage_V=reading.raw_voltage_V, filtered_voltage_V=reading.filtered_voltage_V,
-                    deformation_m=response.deformation_m, c1_Pa=response.c1_Pa,
-                    max_stress_Pa=response.max_stress_Pa, in_contact=bool(response.in_contact),
-                    punctured=bool(response.punctured), force_delivered=delivered,
-                    phase=int(sm.phase))
+            rows.append((t, sample.position_m[2], sample.true_position_m[2], vz, az,
+                         int(sample.motion), response.true_force_N, reading.force_N,
+                         reading.raw_voltage_V, reading.filtered_voltage_V,
+                         response.deformation_m, response.c1_Pa, response.max_stress_Pa,
+                         bool(response.in_contact), bool(response.punctured), delivered,
+                         int(sm.phase)))
             # the run ends once the supervisor is done (or aborted) and the stage is at rest
             if sm.finished and not stage.moving:
                 if end_s is None:
@@ -370,7 +367,8 @@ def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] 
                 log(topics.SUPERVISOR_STATUS, supervisor_status_dict(t_ns, sm.status()), t_ns)
             writer.close()
 
-    arrays = {k: np.asarray(v) for k, v in rec.rows.items()}
+    columns = list(zip(*rows)) if rows else [()] * len(_COLUMNS)
+    arrays = {k: np.asarray(v) for k, v in zip(_COLUMNS, columns)}
     return SimulatedInjection(**arrays, transitions=tuple(sm.transitions), events=tuple(sm.events),
                               status=sm.status(), metadata=metadata,
                               log_path=str(log_path) if log_path is not None else None,
