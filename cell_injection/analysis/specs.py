@@ -78,14 +78,18 @@ def _text(metadata: dict, records, name: str):
     return None
 
 
+def _values(metadata: dict, names: dict, records, overrides: dict) -> dict:
+    """Each quantity of ``names`` from ``overrides``, else from the log (None where neither)."""
+    vals = {}
+    for q, (name, factor) in names.items():
+        v = overrides.get(q)
+        vals[q] = _lookup(metadata, records, name, factor) if v is None else v
+    return vals
+
+
 def cell_spec(metadata: dict, source: str, overrides: Optional[dict] = None) -> CellSpec:
     overrides = overrides or {}
-    vals = {}
-    for q, (name, factor) in CELL_NAMES.items():
-        v = overrides.get(q)
-        if v is None:
-            v = _lookup(metadata, CELL_RECORDS, name, factor)
-        vals[q] = v
+    vals = _values(metadata, CELL_NAMES, CELL_RECORDS, overrides)
     if vals["alpha"] is None:
         # the paper's value for zebrafish embryos (Section 5.2, after Tan et al.)
         vals["alpha"] = 0.2
@@ -106,13 +110,7 @@ def cell_spec(metadata: dict, source: str, overrides: Optional[dict] = None) -> 
 def chain_spec(
     metadata: dict, measured_rate_Hz: float, overrides: Optional[dict] = None
 ) -> ChainSpec:
-    overrides = overrides or {}
-    vals = {}
-    for q, (name, factor) in CHAIN_NAMES.items():
-        v = overrides.get(q)
-        if v is None:
-            v = _lookup(metadata, CHAIN_RECORDS, name, factor)
-        vals[q] = v
+    vals = _values(metadata, CHAIN_NAMES, CHAIN_RECORDS, overrides or {})
     rate = measured_rate_Hz       # the time stamps are what the filter actually ran at
     order = int(vals["lowpass_order"]) if vals["lowpass_order"] is not None else 2
     tau = vals["amplifier_time_constant_s"]

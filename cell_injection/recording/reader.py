@@ -13,7 +13,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence
+from typing import Any, Dict, List, NamedTuple, Optional, Sequence
 
 import numpy as np
 from mcap.exceptions import InvalidMagic
@@ -94,8 +94,9 @@ class StatusTrack(Track):
     peak_force_N: np.ndarray
 
 
-@dataclass(frozen=True)
-class TopicInfo:
+class TopicInfo(NamedTuple):
+    """A channel of the log: its topic, message type and how many messages it holds."""
+
     topic: str
     type_name: str
     message_count: int
