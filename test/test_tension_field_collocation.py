@@ -80,6 +80,25 @@ def test_observed_order_is_spectral(solver, state):
     assert order > 8.0, err
 
 
+def test_jacobian_is_the_derivative_of_the_residual(solver, state):
+    """
+    The assembled Jacobian (parameter columns by the chain rule through the region
+    intervals, integrals differentiated by hand) against complex-step derivatives of the
+    residual itself, column by column.
+    """
+    raw = state.diagnostics["warm_start"]["collocation"]
+    prob = solver.problem(raw.layout)
+    jac = prob.jacobian(raw.z, 0.3)
+    ref = np.empty_like(jac)
+    for c in range(raw.z.size):
+        dz = np.zeros(raw.z.size, complex)
+        dz[c] = 1e-30j
+        ref[:, c] = prob.residual(raw.z + dz, 0.3).imag / 1e-30
+    assert np.max(np.abs(jac - ref)) < 1e-10 * np.max(np.abs(ref))
+    # the parameter columns are not empty (each parameter enters the equations)
+    assert np.all(np.max(np.abs(jac[:, raw.layout.n_states:]), axis=0) > 0)
+
+
 def test_agrees_with_richardson_extrapolated_elements(state):
     """
     The element solver (O(h^2)), extrapolated from 200 and 400 elements, agrees within its

@@ -108,11 +108,15 @@ class TensionFieldBackend:
     def curve(self, deformations):
         d = [float(x) for x in np.asarray(deformations, float).ravel()]
         out = {}
-        for x in sorted(set(d), key=lambda v: abs(v - 0.3)):    # outwards from the seed
-            if self._use_collocation(x):
-                sol = self.collocation.solve(x, fields=True)
-                if sol.converged:
-                    out[x] = sol
+        todo = sorted(x for x in set(d) if self._use_collocation(x))
+        if todo:
+            # monotone sweeps out of the seed (the predictor extrapolates along the path)
+            x0 = min(todo, key=lambda v: abs(v - 0.3))
+            todo = [x for x in todo if x >= x0] + [x for x in reversed(todo) if x < x0]
+        for x in todo:
+            sol = self.collocation.solve(x, fields=True)
+            if sol.converged:
+                out[x] = sol
         rest = sorted(set(d) - set(out))
         if rest:
             why = ("" if self.method == "elements" else

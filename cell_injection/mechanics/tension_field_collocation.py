@@ -207,10 +207,19 @@ class CollocationProblem:
         L f at the nodes of every piece of one kind ('disc', 'taut', 'wrinkled') at once:
         the right-hand sides are pointwise, so one call serves them all.
         """
+        x, length = self._group_nodes(cls, iv)
+        y = np.hstack([ys[r] for r in self.groups[cls]])
+        return length * self._pointwise(cls, x, y, pressure)
+
+    def _group_nodes(self, cls, iv):
+        """Variable x and piece length at the nodes of every piece of one kind."""
         idx = self.groups[cls]
         x = np.concatenate([iv[r][0] + (iv[r][1] - iv[r][0]) * self.t[r] for r in idx])
         length = np.concatenate([np.full(self.t[r].size, iv[r][1] - iv[r][0]) for r in idx])
-        y = np.hstack([ys[r] for r in idx])
+        return x, length
+
+    def _pointwise(self, cls, x, y, pressure):
+        """f(x, y; P) of one region kind, pointwise (d y / d x = f)."""
         with np.errstate(all="ignore"):
             if cls == "disc":
                 f = flat_rhs(self.law, x, y[0], y[1])
@@ -218,7 +227,7 @@ class CollocationProblem:
                 f = taut_rhs(self.law, x, y[0], y[1], y[2], pressure)
             else:
                 f = wrinkled_rhs(self.law, x, y[0], y[1], y[2], pressure)
-        return length * np.vstack(f)
+        return np.vstack(f)
 
     def _split_group(self, cls, f):
         idx = self.groups[cls]
@@ -350,17 +359,17 @@ class CollocationProblem:
             m, k = y.shape
             off = lay.offsets[r]
             a, b = iv[r]
-            free = lay.kinds[r] in (TAUT, WRINKLED)
-            for c in range(m):
-                dy = np.zeros((m, k))
-                dy[c] = h
-                if free:
-                    # the integrals' dependence on the nodal states of this piece
-                    de = self._derivative(lambda yy: np.vstack(self.integrands(r, a, b, yy)),
-                                          y, dy)
-                    sl = slice(off + c * k, off + (c + 1) * k)
-                    jac[n - 2, sl] += self.q[r] * de[0]
-                    jac[n - 1, sl] += self.q[r] * de[1] / V0
+            if lay.kinds[r] in (TAUT, WRINKLED):
+                # the integrals' dependence on the nodal states of this piece:
+                # eta' = lm sin(phi), V' = pi rho^2 eta' (times the length)
+                rho, phi, lm = y
+                w = (b - a) * self.q[r]
+                sp, cp = np.sin(phi), np.cos(phi)
+                jac[n - 2, off + k: off + 2 * k] += w * lm * cp
+                jac[n - 2, off + 2 * k: off + 3 * k] += w * sp
+                jac[n - 1, off: off + k] += w * 2.0 * np.pi * rho * lm * sp / V0
+                jac[n - 1, off + k: off + 2 * k] += w * np.pi * rho**2 * lm * cp / V0
+                jac[n - 1, off + 2 * k: off + 3 * k] += w * np.pi * rho**2 * sp / V0
             for kk in range(m):
                 rows = row + kk * (k - 1) + np.arange(k - 1)
                 jac[rows, off + kk * k: off + (kk + 1) * k] += self.d[r][1:, :]
@@ -406,13 +415,74 @@ class CollocationProblem:
                 d = self._derivative(bc_of, flat_ends, dv)
                 for i in members:
                     jac[bc_row + pattern[i], columns[i]] += d[pattern[i]]
-        # parameters: derivatives of the whole residual
-        for j in range(len(lay.param_names)):
-            col = lay.n_states + j
-            dz = np.zeros(n)
-            dz[col] = h * max(1e-2, abs(float(z[col]))) if not self.complex_step else h
-            jac[:, col] = self._derivative(lambda zz: self.residual(zz, deformation), z, dz)
+        self._parameter_columns(jac, ys, p, iv, deformation, bc_row)
         return jac
+
+    def _parameter_columns(self, jac, ys, p, iv, deformation, bc_row):
+        """
+        Jacobian columns of the parameters by the chain rule.  A parameter enters the
+        collocation rows of piece r, D y - L f(x, y; P) with x = a + L t, through the
+        pressure and through the piece's interval (a, L), which is affine in the parameters;
+        so per region kind one derivative in x and one in P serve every parameter.  The
+        boundary conditions are differentiated directly, with the integrals (linear in each
+        piece's length) carried along.
+        """
+        lay = self.layout
+        names = lay.param_names
+        npar = len(names)
+        pvec = np.array([float(p[k]) for k in names])
+        h = self.step
+        pieces = len(ys)
+
+        def a_and_length(v):
+            q = dict(zip(names, v))
+            return np.array([(a, b - a) for a, b in lay.intervals(q)]).T
+
+        dav, dlen = np.empty((npar, pieces)), np.empty((npar, pieces))
+        for j in range(npar):
+            dv = np.zeros(npar)
+            dv[j] = h
+            dav[j], dlen[j] = self._derivative(a_and_length, pvec, dv)
+        j_p = names.index("P")
+        cols = lay.n_states + np.arange(npar)
+        for cls, idx in self.groups.items():
+            x, length = self._group_nodes(cls, iv)
+            y = np.hstack([ys[r] for r in idx])
+            f = self._pointwise(cls, x, y, p["P"])
+            fx = self._derivative(lambda xx: self._pointwise(cls, xx, y, p["P"]), x,
+                                  np.full_like(x, h))
+            fp = (None if cls == "disc" else
+                  self._derivative(lambda pp: self._pointwise(cls, x, y, pp[0]),
+                                   np.array([p["P"]]), np.array([h])))
+            fs, fxs = self._split_group(cls, f), self._split_group(cls, fx)
+            fps = self._split_group(cls, fp) if fp is not None else None
+            for r in idx:
+                k = lay.sizes[r]
+                t = self.t[r]
+                lr = iv[r][1] - iv[r][0]
+                # (npar, m, k): d(L f)/dp = dL f + L f_x (da + dL t) (+ L f_P for P)
+                d = (dlen[:, r, None, None] * fs[r][None]
+                     + lr * fxs[r][None] * (dav[:, r, None, None]
+                                            + dlen[:, r, None, None] * t[None, None, :]))
+                if fps is not None:
+                    d[j_p] += lr * fps[r]
+                rows = self.row0[r] + np.arange(lay.comps[r] * (k - 1))
+                jac[np.ix_(rows, cols)] = -d[:, :, 1:].reshape(npar, -1).T
+        ends = self._ends(ys)
+        free = list(range(1, pieces - 1))
+        sums = np.array([[self.q[r] @ g for g in self.integrands(r, 0.0, 1.0, ys[r])]
+                         for r in free])
+
+        def bc_of_p(v):
+            q = dict(zip(names, v))
+            ivq = lay.intervals(q)
+            lengths = np.array([ivq[r][1] - ivq[r][0] for r in free])
+            return self.boundary(ends, q, deformation, tuple(lengths @ sums))
+
+        for j in range(npar):
+            dv = np.zeros(npar)
+            dv[j] = h
+            jac[bc_row:, lay.n_states + j] = self._derivative(bc_of_p, pvec, dv)
 
     def factor(self, z, deformation):
         """
@@ -959,11 +1029,25 @@ class CollocationSolver:
                 return raw, "converged"
         return None, why2
 
-    def _predict(self, a, b, deformation):
-        if a is None or a.layout != b.layout or a.deformation == b.deformation:
-            return replace(b, deformation=deformation)
-        t = (deformation - b.deformation) / (b.deformation - a.deformation)
-        return replace(b, z=b.z + t * (b.z - a.z), deformation=deformation)
+    @staticmethod
+    def _predict(path, deformation):
+        """
+        Predictor at delta: the polynomial through the last (up to three) converged states
+        of ``path`` that have the layout of the last one (error O(h^3) with three).
+        """
+        b = path[-1]
+        pts = [s for s in path[-3:] if s.layout == b.layout]
+        ds = [s.deformation for s in pts]
+        if len(set(ds)) < len(ds):
+            pts = [b]
+        z = np.zeros_like(b.z)
+        for i, si in enumerate(pts):          # Lagrange weights
+            w = 1.0
+            for j, sj in enumerate(pts):
+                if j != i:
+                    w *= (deformation - sj.deformation) / (si.deformation - sj.deformation)
+            z += w * si.z
+        return replace(b, z=z, deformation=deformation)
 
     def continue_to(self, deformation, start=None, *, max_step=0.1, min_step=2e-3):
         """
@@ -975,9 +1059,10 @@ class CollocationSolver:
                 return self.seed(deformation)
             start = min(self.states, key=lambda s: abs(s.deformation - deformation))
         # a secant predictor through the nearest known state behind the start
-        behind = [s for s in self.states if s.layout == start.layout and
-                  (s.deformation - start.deformation) * (deformation - start.deformation) < 0]
-        prev = min(behind, key=lambda s: abs(s.deformation - start.deformation), default=None)
+        behind = sorted((s for s in self.states if s.layout == start.layout and
+                         (s.deformation - start.deformation) * (deformation - start.deformation)
+                         < 0), key=lambda s: abs(s.deformation - start.deformation))
+        path = behind[:2][::-1] + [start]
         cur = start
         step = max_step
         switches = 0
@@ -986,9 +1071,10 @@ class CollocationSolver:
             # steps relative to delta: the state changes on the scale of delta itself
             step = min(step, max_step, RELATIVE_STEP * cur.deformation)
             d = deformation if abs(gap) <= step else cur.deformation + np.sign(gap) * step
-            raw, why = self.newton(self._predict(prev, cur, d), d)
+            raw, why = self.newton(self._predict(path, d), d)
             if raw is not None:
-                prev, cur = cur, raw
+                cur = raw
+                path = path[-2:] + [cur]
                 step = min(max_step, 2.0 * step)
                 continue
             # close in on the event (a topology change is continuous there), then switch
@@ -1003,7 +1089,8 @@ class CollocationSolver:
                 raw, why2 = self.seed(d, near=cur)
             if raw is None:
                 return None, f"continuation stopped at delta = {cur.deformation:g} ({why}); {why2}"
-            prev, cur = None, raw
+            cur = raw
+            path = [cur]
             step = max(min_step, 0.5 * step)
         else:
             self.states.append(cur)
