@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import threading
 
+from .parameters import table_changes
+
 SWITCH_INTERVAL_S = 0.0005
 
 
@@ -41,12 +43,10 @@ class RebuiltAside:
         or None when the change touches none of them (``use_sim_time`` is rclpy's) or is the
         node's own put-back after a failed build.
         """
-        mine = [p for p in changed if p.name in table]
+        mine = table_changes(table, changed)
         if not mine or self._reverting:
             return None
-        values = dict(self._target_values)
-        values.update({p.name: p.value for p in mine})
-        return values
+        return {**self._target_values, **mine}
 
     def _build_failed(self, label, exc):
         """Keep the model in service and put its parameters back (in the executor's thread)."""
