@@ -30,13 +30,15 @@ import json
 import os
 import platform
 import re
-import signal
 import subprocess
 import sys
 import tempfile
 import threading
 import time
 from pathlib import Path
+
+import node_processes
+from node_processes import start, stop
 
 import numpy as np
 
@@ -45,30 +47,8 @@ RATE_HZ = 1000.0
 TARGET_JITTER_P99_MS = 0.5
 
 
-def start(argv, domain, log_dir, name):
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               ROS_LOG_DIR=log_dir)
-    env.pop("ROS_LOCALHOST_ONLY", None)
-    out = open(Path(log_dir) / f"{name}.out", "w")
-    return subprocess.Popen(argv, env=env, stdout=out, stderr=subprocess.STDOUT), out
-
-
-def stop(proc, timeout_s=10.0):
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=timeout_s)
-    return proc.returncode
-
-
 def node_argv(name, params):
-    argv = [sys.executable, "-m", f"cell_injection.nodes.{name}"]
-    if params:
-        argv += ["--ros-args"] + [x for p in params for x in ("-p", p)]
-    return argv
+    return node_processes.node_argv(f"cell_injection.nodes.{name}", params)
 
 
 def interval_stats(t_s, period_s):

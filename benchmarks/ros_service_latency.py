@@ -23,13 +23,13 @@ import argparse
 import json
 import os
 import platform
-import signal
-import subprocess
 import sys
 import tempfile
 import threading
 import time
 from pathlib import Path
+
+import node_processes
 
 import numpy as np
 
@@ -38,25 +38,10 @@ TARGET_P99_MS = {"force_only": 2.0, "full_shape": 20.0}
 
 
 def start_node(cmd, domain, ros_params, log_dir):
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               ROS_LOG_DIR=log_dir)
-    env.pop("ROS_LOCALHOST_ONLY", None)
     argv = [sys.executable] + cmd.split()
     if ros_params:
         argv += ["--ros-args"] + [x for p in ros_params for x in ("-p", p)]
-    out = open(Path(log_dir) / "model_node.out", "w")
-    return subprocess.Popen(argv, env=env, stdout=out, stderr=subprocess.STDOUT), out
-
-
-def stop_node(proc, timeout_s=10.0):
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=timeout_s)
-    return proc.returncode
+    return node_processes.start(argv, domain, log_dir, "model_node")
 
 
 def stats_ms(samples_s):
@@ -225,7 +210,7 @@ def main(argv=None) -> int:
         ex.shutdown(timeout_sec=2.0)
         node.destroy_node()
         ctx.try_shutdown()
-        code = stop_node(proc)
+        code = node_processes.stop(proc)
         out.close()
     result["node_exit_code"] = code
 
