@@ -6,7 +6,7 @@ validated before it is accepted (a negative radius, a tip wider than the cell ar
 the reason), then the new model is built aside while the old one keeps serving, and swapped in
 when ready (:mod:`.rebuild`); a build that fails leaves the old model and its parameters.
 The answers themselves come
-from :class:`cell_injection.nodes.model_service.PredictionService` (no mechanics here).
+from :class:`cell_injection.mechanics.prediction.PredictionService` (no mechanics here).
 
 Run: ``model_node [--ros-args --params-file config/model.yaml -p tip_radius_um:=40.0]``
 """
@@ -18,7 +18,7 @@ import sys
 import threading
 
 import numpy as np
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 
 from cell_injection_msgs.srv import PredictState
@@ -29,13 +29,10 @@ from ..sensing.cell_contact import default_critical_stress_Pa
 from . import model_parameters as params
 from .cell_drawing import CellDrawing
 from .diagnostics import DiagnosticsPublisher
-from .model_service import ALL_ARRAYS, PredictionService, StateRequest
+from ..mechanics.prediction import ALL_ARRAYS, PredictionService, StateRequest
+from .parameters import declare_table
 from .rebuild import AsideBuilder, RebuiltAside
 from .runtime import run_node
-
-_ROS_TYPES = {params.DOUBLE: ParameterType.PARAMETER_DOUBLE,
-              params.INTEGER: ParameterType.PARAMETER_INTEGER,
-              params.STRING: ParameterType.PARAMETER_STRING}
 
 
 class ModelNode(RebuiltAside, Node):
@@ -49,14 +46,9 @@ class ModelNode(RebuiltAside, Node):
     ):
         super().__init__(node_name, **kwargs)
         self._model_factory = model_factory     # values -> CellModel (tests may pass another)
-        for spec in params.PARAMETERS:
-            unit = f" [{spec.unit}]" if spec.unit and spec.unit != "1" else ""
-            self.declare_parameter(spec.name, spec.default, ParameterDescriptor(
-                name=spec.name, type=_ROS_TYPES[spec.type], description=spec.description + unit,
-                additional_constraints=spec.constraints))
+        values = declare_table(self, params.TABLE)
         self._lock = threading.Lock()
         self._pending: dict | None = None       # values validated, not yet committed
-        values = self._current_values()
         # a bad start-up configuration is a hard error (main reports it), unlike a bad request
         self._service = self._make_service(values)
         self._values = values
@@ -74,9 +66,6 @@ class ModelNode(RebuiltAside, Node):
         self.get_logger().info(f"serving predict_state: {self._describe(values)}")
 
     # --- parameters -------------------------------------------------------------------------
-    def _current_values(self) -> dict:
-        return {spec.name: self.get_parameter(spec.name).value for spec in params.PARAMETERS}
-
     def _make_service(self, values) -> PredictionService:
         values = params.validate(values)
         model = self._model_factory({k: values[k] for k in params.MODEL_KEYS})

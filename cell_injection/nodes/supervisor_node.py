@@ -53,8 +53,7 @@ from pathlib import Path
 
 import numpy as np
 from action_msgs.msg import GoalStatus
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rcl_interfaces.srv import GetParameters, ListParameters
 from rclpy.action import ActionClient
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -73,37 +72,18 @@ from geometry_msgs.msg import WrenchStamped
 from .. import health, topics
 from ..errors import ParameterError
 from ..recording.bag import BagWriter
-from ..supervision.parameters import (NODE_PARAMETERS, SUPERVISOR_PARAMETERS, ParameterSpec,
-                                      SupervisorParameters)
 from ..supervision.live_feed import (ESTIMATED_PHASES, LiveFeed, estimate_fields,
                                      rig_estimator)
+from ..supervision.parameters import NODE_TABLE, SUPERVISOR_PARAMETERS, SupervisorParameters
 from ..supervision.state_machine import InjectionSupervisor, MoveCommand, Phase, StopCommand
 from .deadline_loop import DeadlineLoop
 from .rebuild import AsideBuilder
 from .diagnostics import DiagnosticsPublisher
+from .parameters import declare_table
 from .qos import offered_profile, qos_profile
 from .runtime import REALTIME_PRIORITY, run_node
 
-ALL_PARAMETERS = SUPERVISOR_PARAMETERS + NODE_PARAMETERS
-_SPECS = {p.name: p for p in ALL_PARAMETERS}
-
-
-def _descriptor(spec: ParameterSpec) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=f"{spec.description} [{spec.unit}]" if spec.unit
-                            else spec.description)
-    if spec.choices:
-        d.additional_constraints = "one of: " + ", ".join(spec.choices)
-    elif isinstance(spec.default, bool) or isinstance(spec.default, str):
-        pass
-    elif isinstance(spec.default, int):
-        if math.isfinite(spec.lo) and math.isfinite(spec.hi):
-            d.integer_range = [
-                IntegerRange(from_value=int(spec.lo), to_value=int(spec.hi), step=1)
-            ]
-    elif math.isfinite(spec.lo) and math.isfinite(spec.hi):
-        d.floating_point_range = [FloatingPointRange(from_value=float(spec.lo),
-                                                     to_value=float(spec.hi), step=0.0)]
-    return d
+_SPECS = NODE_TABLE.specs
 
 
 def status_message(status, stamp) -> SupervisorStatus:
@@ -138,12 +118,12 @@ class SupervisorNode(Node):
         """
         super().__init__("supervisor_node", **kwargs)
         self._model_factory = model_factory
-        for spec in ALL_PARAMETERS:
-            self.declare_parameter(spec.name, spec.default, _descriptor(spec))
+        values = declare_table(self, NODE_TABLE)
         self._lock = threading.RLock()
-        self._values = {spec.name: spec.validate(self.get_parameter(spec.name).value)
-                        for spec in ALL_PARAMETERS}
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._values = NODE_TABLE.validate(values)
+        self._pending_values = None       # validated by the on-set callback, not yet committed
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._commit_parameters)
 
         self.sm = InjectionSupervisor(self._supervisor_parameters())
         self._n_transitions = 0
@@ -262,13 +242,14 @@ class SupervisorNode(Node):
             **{p.name: self._values[p.name] for p in SUPERVISOR_PARAMETERS}
         )
 
-    def _on_set_parameters(self, params) -> SetParametersResult:
+    def _validate_parameters(self, params) -> SetParametersResult:
+        """Check a change against the tables and the run (nothing changes here)."""
         new = dict(self._values)
         try:
             for p in params:
                 if p.name not in _SPECS:
                     continue          # e.g. use_sim_time
-                new[p.name] = _SPECS[p.name].validate(p.value)
+                new[p.name] = _SPECS[p.name].check(p.value)
             SupervisorParameters(**{s.name: new[s.name] for s in SUPERVISOR_PARAMETERS})
             if new["extra_metadata_json"]:
                 _parse_metadata_json(new["extra_metadata_json"])
@@ -278,8 +259,15 @@ class SupervisorNode(Node):
             if self.sm.phase not in (Phase.IDLE, Phase.DONE, Phase.ABORTED):
                 return SetParametersResult(successful=False,
                                            reason=f"a run is in progress ({self.sm.phase.label})")
-            self._values = new
+        self._pending_values = new
         return SetParametersResult(successful=True)
+
+    def _commit_parameters(self, _params):
+        """Take the values the validation accepted (rclpy has set them on the node)."""
+        if self._pending_values is None:
+            return
+        with self._lock:
+            self._values, self._pending_values = self._pending_values, None
 
     def parameters_dict(self) -> dict:
         return dict(self._values)

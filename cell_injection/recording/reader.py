@@ -14,7 +14,7 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence
+from typing import Any, Dict, List, NamedTuple, Optional, Sequence
 
 import numpy as np
 from mcap.exceptions import InvalidMagic
@@ -124,8 +124,9 @@ class EstimateTrack(Track):
     puncture_probability: np.ndarray
 
 
-@dataclass(frozen=True)
-class TopicInfo:
+class TopicInfo(NamedTuple):
+    """A channel of the log: its topic, message type and how many messages it holds."""
+
     topic: str
     type_name: str
     message_count: int
