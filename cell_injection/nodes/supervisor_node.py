@@ -64,6 +64,7 @@ from .. import health, topics
 from ..errors import ParameterError
 from ..recording.bag import BagWriter
 from ..supervision.parameters import NODE_TABLE, SUPERVISOR_PARAMETERS, SupervisorParameters
+from ..supervision.log_records import cell_disagreement
 from ..supervision.state_machine import InjectionSupervisor, MoveCommand, Phase, StopCommand
 from .deadline_loop import DeadlineLoop
 from .diagnostics import DiagnosticsPublisher
@@ -95,6 +96,7 @@ class SupervisorNode(Node):
         self._lock = threading.RLock()
         self._values = NODE_TABLE.validate(values)
         self._pending_values = None       # validated by the on-set callback, not yet committed
+        self._peer_values = {}            # record -> the peer's parameters fetched for this run
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._commit_parameters)
 
@@ -509,6 +511,7 @@ class SupervisorNode(Node):
 
     def _fetch_peer_parameters(self):
         writer = self._writer
+        self._peer_values = {}
         deadline = self._now_s() + self._values["peer_timeout_s"]
         for node_name, (list_cli, get_cli) in self._peers.items():
             record = node_name[:-5] if node_name.endswith("_node") else node_name
@@ -536,6 +539,18 @@ class SupervisorNode(Node):
         with self._lock:
             if writer is self._writer and writer is not None and not writer.closed:
                 writer.add_metadata(record, values)
+                self._peer_values[record] = values
+                self._check_one_cell()
+
+    def _check_one_cell(self):
+        """Abort a run whose simulated sensor and model node describe different cells."""
+        model, sensor = self._peer_values.get("model"), self._peer_values.get("sensor")
+        if model is None or sensor is None or self.sm.finished:
+            return
+        why = cell_disagreement(model, sensor)
+        if why is not None:
+            self._execute(self.sm.abort(self._now_s(), why))
+            self._after_input()
 
     # ------------------------------------------------------------------ diagnostics
     def _health(self, now_s):

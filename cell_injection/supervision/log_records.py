@@ -26,6 +26,33 @@ ROS_NODE_PARAMETERS = {"use_sim_time": False, "start_type_description_service": 
 #: The supervisor's peers and the record each is stored under (its ``peer_nodes`` default).
 PEER_RECORDS = {"stage_node": "stage", "sensor_node": "sensor", "model_node": "model"}
 
+#: The cell's geometry and membrane law, which the sensor's simulated cell and the model node
+#: must share (the rate law may differ: the simulated embryo's C1 is not the lab's prior model).
+CELL_GEOMETRY_KEYS = ("cell_radius_um", "membrane_thickness_um", "tip_radius_um", "law", "alpha")
+
+
+def cell_disagreement(model: Mapping, sensor: Mapping, rel_tol: float = 1e-9) -> Optional[str]:
+    """
+    Why the sensor's simulated cell and the model node describe different cells (None: they
+    agree, or a record lacks the rows, as a real sensor's does). ``alpha`` counts only for a
+    Mooney-Rivlin law.
+    """
+    keys = [k for k in CELL_GEOMETRY_KEYS if k in model and k in sensor]
+    if len(keys) < 3:
+        return None
+    for k in keys:
+        if k == "alpha" and model.get("law") == "neo-hookean":
+            continue
+        a, b = model[k], sensor[k]
+        if isinstance(a, (int, float)) and isinstance(b, (int, float)):
+            same = abs(a - b) <= rel_tol * max(abs(a), abs(b))
+        else:
+            same = a == b
+        if not same:
+            return (f"the sensor's simulated cell and the model node describe different cells: "
+                    f"{k} = {b!r} (sensor_node) against {a!r} (model_node)")
+    return None
+
 
 def model_values(model) -> dict:
     """
