@@ -266,11 +266,8 @@ def test_sigkill_mid_run_leaves_a_readable_log(ros_context, spin, node_process, 
     )
 
 
-def test_full_injection_with_the_four_nodes(ros_context, spin, tmp_path):
-    """
-    Stage, sensor, model and supervisor nodes in one process: approach, pierce at 1 mm/s,
-    puncture, retract, done; the log holds every topic and every node's parameters.
-    """
+def _four_nodes(ros_context, spin, tmp_path, sensor_overrides=()):
+    """Stage, sensor (stand-in cell), model and supervisor nodes in this process at 200 Hz."""
     from cell_injection.nodes.model_node import ModelNode
     from cell_injection.nodes.sensor_node import SensorNode
     from fake_cell_model import fake_model_factory
@@ -287,6 +284,7 @@ def test_full_injection_with_the_four_nodes(ros_context, spin, tmp_path):
                 Parameter("critical_stress_Pa", value=FAKE_CRITICAL_STRESS_PA),
                 Parameter("sample_rate_Hz", value=rate),
                 Parameter("seed", value=7),
+                *sensor_overrides,
             ],
         )
     )
@@ -303,6 +301,17 @@ def test_full_injection_with_the_four_nodes(ros_context, spin, tmp_path):
             tick_rate_hz=50.0,
         )
     )
+    return sv
+
+
+def test_full_injection_with_the_four_nodes(ros_context, spin, tmp_path):
+    """
+    Stage, sensor, model and supervisor nodes in one process: approach, pierce at 1 mm/s,
+    puncture, retract, done; the log holds every topic and every node's parameters.
+    """
+    from supervision_fakes import FAKE_CRITICAL_STRESS_PA, FakeModel
+
+    sv = _four_nodes(ros_context, spin, tmp_path)
     watcher = spin(Watcher(context=ros_context))
     start_run(watcher)
     assert wait_until(lambda: sv.sm.finished, 30.0), sv.sm.phase
@@ -368,3 +377,16 @@ def test_full_injection_with_the_four_nodes(ros_context, spin, tmp_path):
         channels = make_reader(f).get_summary().channels.values()
     offered = {c.topic: c.metadata["offered_qos_profiles"] for c in channels}
     assert offered == {t: offered_qos_text(p) for t, p in TOPIC_QOS.items()}
+
+
+def test_a_sensor_cell_unlike_the_models_aborts_the_run_naming_the_row(ros_context, spin,
+                                                                        tmp_path):
+    sv = _four_nodes(ros_context, spin, tmp_path,
+                     sensor_overrides=[Parameter("tip_radius_um", value=60.0)])
+    watcher = spin(Watcher(context=ros_context))
+    start_run(watcher)
+    assert wait_until(lambda: sv.sm.finished, 30.0), sv.sm.phase
+    assert sv.sm.phase is Phase.ABORTED, sv.sm.reason
+    assert "different cells" in sv.sm.reason and "tip_radius_um = 60.0" in sv.sm.reason
+    # before any pierce: the check runs when the peers' parameters arrive, during the approach
+    assert Phase.PIERCE not in [tr.to_phase for tr in sv.sm.transitions]
