@@ -379,8 +379,7 @@ def test_full_injection_with_the_four_nodes(ros_context, spin, tmp_path):
     assert offered == {t: offered_qos_text(p) for t, p in TOPIC_QOS.items()}
 
 
-def test_a_sensor_cell_unlike_the_models_aborts_the_run_naming_the_row(ros_context, spin,
-                                                                        tmp_path):
+def test_a_sensor_cell_unlike_the_models_aborts_the_run(ros_context, spin, tmp_path):
     sv = _four_nodes(ros_context, spin, tmp_path,
                      sensor_overrides=[Parameter("tip_radius_um", value=60.0)])
     watcher = spin(Watcher(context=ros_context))
