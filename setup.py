@@ -17,6 +17,8 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(include=[package_name, package_name + ".*"]),
+    # stored tension-field states (the collocation solver's cold start)
+    package_data={package_name + ".mechanics": ["data/*.npz"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),

@@ -9,7 +9,8 @@ Rows:
 - energy / tension-field: the variational (element) solver at several element counts;
 - tension-field collocation: the high-order solver of the default formulation
   (:mod:`tension_field_collocation`) at several resolutions, as a warm step from a neighbour
-  (0.02 r0 away, its factorised Jacobian kept) and cold (element seed, then Newton); its errors
+  (0.02 r0 away, its factorised Jacobian kept) and cold (from the nearest stored state of
+  another cell, :mod:`tension_field_seeds`, and from an element seed, then Newton); its errors
   against its own finest resolution and against the element solver's Richardson extrapolation;
 - master curve: the cached dimensionless curve at several table sizes (build time, query time,
   error against direct solves of the same formulation).
@@ -148,16 +149,19 @@ def collocation_rows(delta, quick, element_ref=None):
                                  f"(Richardson) {abs(sol.force / element_ref - 1):.1e}"
                          if element_ref else f"force balance {sol.force_balance_error:.1e}"})
 
-        def cold():
-            return tc.CollocationSolver(TIP, LAW, resolution=res).solve(delta, fields=False)
+        for stored in (True, False):
+            def cold():
+                return tc.CollocationSolver(TIP, LAW, resolution=res,
+                                            stored_seeds=stored).solve(delta, fields=False)
 
-        sol, dt = timed(cold, repeat=1 if quick else 2)
-        if sol.converged:
-            rows.append({"method": "tension-field collocation (cold)",
-                         "setting": f"resolution={res:g}",
-                         "time_s": dt, "cpu_s": CPU["last"],
-                         "force_rel_error": abs(sol.force / ref.force - 1),
-                         "note": "element seed (100 elements) + Newton"})
+            sol, dt = timed(cold, repeat=1 if quick else 2)
+            if sol.converged:
+                rows.append({"method": "tension-field collocation (cold)" if stored else
+                             "tension-field collocation (cold, element seed)",
+                             "setting": f"resolution={res:g}",
+                             "time_s": dt, "cpu_s": CPU["last"],
+                             "force_rel_error": abs(sol.force / ref.force - 1),
+                             "note": f"seed: {sol.diagnostics['seed']}, then Newton"})
     return rows, {"reference_force": ref.force, "reference": "collocation at resolution 2.5",
                   "reference_force_balance": ref.force_balance_error}
 

@@ -894,6 +894,7 @@ def to_solution(problem, raw, *, fields=True, samples=201):
         "tension_m_at_e": tm_e, "kink_angle_e_rad": float(phi_e - np.pi),
         "crest_height": float(eta[j] - (2.0 - raw.deformation)),
         "peak_stress": peak, "newton_iterations": raw.iterations,
+        "seed": raw.extra.get("seed", "continuation"),
         "warm_start": {"collocation": raw},
     }
     return DimensionlessSolution(
@@ -922,10 +923,11 @@ RELATIVE_STEP = 0.3
 class CollocationSolver:
     """Tension-field states by collocation, continued in delta from the nearest known state."""
 
-    def __init__(self, tip_ratio, law, *, resolution=1.0, seed_elements=100):
+    def __init__(self, tip_ratio, law, *, resolution=1.0, seed_elements=100, stored_seeds=True):
         self.tip_ratio, self.law = float(tip_ratio), law
         self.resolution = float(resolution)
         self.seed_elements = int(seed_elements)
+        self.stored_seeds = bool(stored_seeds)
         self._problems = {}
         self.states: list[RawState] = []
 
@@ -1000,6 +1002,25 @@ class CollocationSolver:
                 return raw, "converged"
         return None, f"collocation from the element seed ({topo.describe()}) failed: {why}"
 
+    def cold_start(self, deformation):
+        """
+        A first state: Newton from the nearest stored states of other cells
+        (:mod:`tension_field_seeds`), else from an element solution (:meth:`seed`).
+        """
+        if self.stored_seeds:
+            from .tension_field_seeds import nearest
+
+            for name, g in nearest(self.law, self.tip_ratio, deformation):
+                raw, _ = self.newton(g, deformation)
+                if raw is not None:
+                    raw.extra["seed"] = name
+                    self.states.append(raw)
+                    return raw, "converged"
+        raw, why = self.seed(deformation)
+        if raw is not None:
+            raw.extra["seed"] = f"element solution ({self.seed_elements} elements)"
+        return raw, why
+
     def _core_switch(self, cur, deformation, why):
         """
         A slack core appears at a pole (its disc centre has fallen below the natural state):
@@ -1056,7 +1077,7 @@ class CollocationSolver:
         """
         if start is None:
             if not self.states:
-                return self.seed(deformation)
+                return self.cold_start(deformation)
             start = min(self.states, key=lambda s: abs(s.deformation - deformation))
         # a secant predictor through the nearest known state behind the start
         behind = sorted((s for s in self.states if s.layout == start.layout and

@@ -1,0 +1,60 @@
+"""
+The cold start of the tension-field collocation solver from stored states of other cells
+(:mod:`tension_field_seeds`) reaches the same state as the element-seeded cold start.
+"""
+
+import numpy as np
+import pytest
+
+from cell_injection.mechanics import MooneyRivlin
+from cell_injection.mechanics import tension_field_collocation as tc
+from cell_injection.mechanics import tension_field_seeds as ts
+
+
+@pytest.mark.parametrize("tip, alpha, d", [(0.08, 0.2, 0.7), (0.15, 0.35, 0.25),
+                                           (0.35, 0.6, 0.5)])
+def test_stored_seed_reaches_the_element_seeded_state(tip, alpha, d):
+    """
+    Off the stored grid in all three numbers.  The two cold starts may end on differently
+    cut B-layer pieces (each within the solver's error of the exact state); on the same
+    pieces they are the same discrete solution.
+    """
+    law = MooneyRivlin(alpha)
+    new = tc.CollocationSolver(tip, law).solve(d, fields=False)
+    old = tc.CollocationSolver(tip, law, stored_seeds=False).solve(d, fields=False)
+    assert new.converged and old.converged, (new.message, old.message)
+    assert new.diagnostics["seed"].startswith("stored state")
+    assert old.diagnostics["seed"].startswith("element solution")
+    assert new.diagnostics["topology"] == old.diagnostics["topology"]
+    assert abs(new.force / old.force - 1) < 1e-6
+    raw_new = new.diagnostics["warm_start"]["collocation"]
+    raw_old = old.diagnostics["warm_start"]["collocation"]
+    moved = tc.relayout(raw_new, raw_old.layout.b_cuts)
+    assert moved.layout == raw_old.layout
+    prob = tc.CollocationProblem(tip, law, raw_old.layout)
+    z, why, *_ = prob.newton(moved.z, d)
+    assert z is not None, why
+    assert np.max(np.abs(z - raw_old.z)) < 1e-8
+    same = tc.to_solution(prob, tc.RawState(raw_old.layout, z, d), fields=False)
+    assert abs(same.force / old.force - 1) < 1e-9
+
+
+def test_stored_states_are_states_of_their_own_cells():
+    """Two table entries, solved at their own cell from the stored (coarse) values."""
+    entries, _ = ts.table()
+    assert len(entries) > 50
+    for i in (0, len(entries) // 2):
+        alpha, tip, d, layout, z = entries[i]
+        law = MooneyRivlin(alpha)
+        solver = tc.CollocationSolver(tip, law, stored_seeds=False)
+        raw, why = solver.newton(tc.RawState(layout, z.copy(), d), d)
+        assert raw is not None, why
+        fresh = solver.solve(d, fields=False)     # element-seeded
+        stored = tc.to_solution(solver.problem(raw.layout), raw, fields=False)
+        assert abs(stored.force / fresh.force - 1) < 1e-6
+
+
+def test_without_a_stored_state_the_element_seed_takes_over(monkeypatch):
+    monkeypatch.setattr(ts, "table", lambda: ((), np.zeros((0, 3))))
+    sol = tc.CollocationSolver(0.08, MooneyRivlin(0.2)).solve(0.4, fields=False)
+    assert sol.converged and sol.diagnostics["seed"].startswith("element solution")
