@@ -49,6 +49,12 @@
     puncture_drop_k_sigma: 6.0
     # consecutive samples below the drop threshold needed to declare a puncture; in [1, 10000]
     puncture_samples: 3
+    # stop the advance as soon as the live estimate says the tip has passed the predicted puncture with early_stop_probability and the force has fallen from its peak by early_stop_drop_k_sigma noise deviations (before the full drop above)
+    early_stop: false
+    # probability that the tip has passed the predicted puncture needed for an early stop; in [0.5, 0.999999]
+    early_stop_probability: 0.99
+    # an early stop needs the force this many baseline noise deviations below its running peak; in [0, 1000]
+    early_stop_drop_k_sigma: 3.0
     # the retract (normal or after an abort) goes to this height above the expected cell top [m]; in [1e-06, 0.03] m
     retract_height_m: 0.001
     # cruise speed of the retract [m/s]; in [1e-06, 0.05] m/s

@@ -148,3 +148,27 @@ def test_bad_feed_parameters_are_named():
         LiveFeed(0.0)
     with pytest.raises(ParameterError, match="max_blocks"):
         LiveFeed(0.02, max_blocks=0)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_early_stop_reduces_the_overshoot_after_the_breakage(run, seed):
+    """
+    1 mm/s, the same seed with the early stop off and on: the stop comes after the membrane
+    broke in both, sooner with it on (the reason says so), and the tip travels less beyond the
+    breakage (about 30 um without, 20 um with it: benchmarks/early_stop.py).
+    """
+    model, _, _ = run
+    out = {}
+    for early in (False, True):
+        cell = SimulatedCell(model, cell_top_z_m=0.0)
+        sim = simulate_injection(cell=cell, seed=seed, velocity_mm_s=1.0,
+                                 supervisor={"early_stop": early})
+        k = sim.true_puncture_index
+        assert k is not None and sim.final_phase.label == "done"
+        assert bool(sim.estimates) == early        # the estimate runs for the early stop
+        (detected,) = [tr for tr in sim.transitions if tr.to_phase.label == "punctured"]
+        assert detected.time_s > sim.time_s[k]     # never before the membrane broke
+        assert ("early stop" in detected.reason) == early
+        out[early] = (detected.time_s, sim.true_tip_z_m[k] - sim.true_tip_z_m[k:].min())
+    assert out[True][0] < out[False][0] - 5e-3
+    assert out[True][1] < out[False][1] - 5e-6

@@ -621,3 +621,34 @@ def test_a_late_force_sample_is_placed_where_the_needle_was_when_it_was_taken():
         rig.sm.on_force(rig.t, 20e-6, z_m=z_taken)
     assert rig.sm.phase is Phase.PIERCE
     assert rig.sm.contact_position_m == z_taken
+
+
+@pytest.mark.parametrize("passed", [False, True])
+def test_early_stop_needs_the_prediction_passed_and_a_force_drop(passed):
+    """
+    With early_stop a drop of a few noise deviations (far from the full drop to half the peak)
+    ends the pierce only when the live estimate puts the puncture above the tip with 99 %; the
+    same drop with the prediction still ahead of the tip, or the option off, goes on.
+    """
+    for early in (False, True):
+        rig = Rig(early_stop=early)
+        rig.to_pierce()
+        for f in np.linspace(30e-6, 200e-6, 80):
+            rig.step(f, z=rig.z - 1e-6)
+        z_tip = rig.z
+        # predicted puncture 3 um above the tip (interval +-1 um) or 3 um below it
+        z_p = z_tip + (3e-6 if passed else -3e-6)
+        assert rig.sm.on_estimate(rig.t, z_p, z_p - 1e-6, z_p + 1e-6) == []
+        sigma = rig.sm.noise_force_N
+        cmds = []
+        for _ in range(5):             # 10 noise deviations below the peak, 95 % of it
+            cmds += rig.step(200e-6 - 10 * sigma, z=rig.z, noise=0.0)
+        stopped = rig.sm.phase is Phase.PUNCTURED
+        assert stopped == (early and passed)
+        if stopped:
+            assert "early stop" in rig.sm.reason and isinstance(cmds[0], StopCommand)
+            assert rig.sm.puncture_position_m == pytest.approx(z_tip)
+    # NaN (no prediction) is ignored
+    rig = Rig(early_stop=True)
+    assert rig.sm.on_estimate(0.0, math.nan, math.nan, math.nan) == []
+    assert rig.sm._predicted is None

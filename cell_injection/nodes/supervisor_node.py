@@ -673,7 +673,11 @@ class SupervisorNode(Node):
         with self._lock:
             self._estimate_costs.append((wall / len(out), cpu / len(out)))
             self._estimate_count += len(out)
-            self._last_estimate = out[-1][1]
+            self._last_estimate = last = out[-1][1]
+            if last.ok and self._feed is feed:
+                self._execute(self.sm.on_estimate(self._now_s(), last.puncture_position_m,
+                                                  *last.puncture_position_ci95_m))
+                self._after_input()
             for stamp_ns, estimate in out:
                 data = serialize_message(estimate_message(stamp_ns, estimate))
                 try:

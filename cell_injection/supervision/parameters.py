@@ -207,6 +207,30 @@ SUPERVISOR_PARAMETERS: tuple = (
         1,
         10000,
     ),
+    _P(
+        "early_stop",
+        False,
+        "",
+        "stop the advance as soon as the live estimate says the tip has passed the predicted "
+        "puncture with early_stop_probability and the force has fallen from its peak by "
+        "early_stop_drop_k_sigma noise deviations (before the full drop above)",
+    ),
+    _P(
+        "early_stop_probability",
+        0.99,
+        "1",
+        "probability that the tip has passed the predicted puncture needed for an early stop",
+        0.5,
+        0.999999,
+    ),
+    _P(
+        "early_stop_drop_k_sigma",
+        3.0,
+        "1",
+        "an early stop needs the force this many baseline noise deviations below its running peak",
+        0.0,
+        1000.0,
+    ),
     # --- retract --------------------------------------------------------------------------------
     _P(
         "retract_height_m",

@@ -207,8 +207,8 @@ def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] 
       ``extra_metadata`` records (as the node's ``extra_metadata_json``).
     - ``estimate_rate_hz``: run the live estimate of the puncture as the supervisor node does
       (:mod:`.live_feed`, one estimate per 1 / rate of the samples' time, logged on
-      ``/puncture_estimate``); default: the supervisor node's rate when a log is written, none
-      otherwise.
+      ``/puncture_estimate``, given to the supervisor for its ``early_stop``); default: the
+      supervisor node's rate when a log is written or the early stop is on, none otherwise.
     """
     from ..motion import MoveRejected, StageSimulator
     from ..sensing import SensorChain, SensorParameters
@@ -271,7 +271,8 @@ def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] 
     stage = StageSimulator(stage_limits, position_m=(0.0, 0.0, start_z_m))
     sm = InjectionSupervisor(sup_params)
     if estimate_rate_hz is None:
-        estimate_rate_hz = _NODE_ESTIMATE_RATE_HZ if log_path is not None else 0.0
+        wanted = log_path is not None or sup_params.early_stop
+        estimate_rate_hz = _NODE_ESTIMATE_RATE_HZ if wanted else 0.0
     feed = None
     if estimate_rate_hz > 0:
         from .live_feed import LiveFeed, rig_estimator
@@ -364,6 +365,9 @@ def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] 
                               int(sample.motion))
                 for stamp_ns, estimate in feed.update():
                     estimates.append(((stamp_ns - EPOCH_NS) * 1e-9, estimate))
+                    if estimate.ok:
+                        execute(sm.on_estimate(t, estimate.puncture_position_m,
+                                               *estimate.puncture_position_ci95_m), t)
                     if writer is not None:
                         log(topics.PUNCTURE_ESTIMATE, puncture_estimate_dict(stamp_ns, estimate),
                             t_ns)

@@ -25,7 +25,12 @@ checks that never change the motion.
   peak (a peak above the contact threshold), by more than ``puncture_drop_k_sigma`` noise
   deviations, for ``puncture_samples`` samples (the membrane broke, the force collapses); also
   when the membrane breaks before the online contact fired.  The needle is stopped and a retract
-  is sent; ``retract`` once accepted, ``done`` once it completes.
+  is sent; ``retract`` once accepted, ``done`` once it completes.  With ``early_stop`` the pierce
+  also ends as soon as the live estimate (:meth:`InjectionSupervisor.on_estimate`: the predicted
+  puncture position and its interval) gives the tip a probability of at least
+  ``early_stop_probability`` of having passed the puncture while the force has fallen
+  ``early_stop_drop_k_sigma`` noise deviations from its running peak: the stop comes before the
+  full drop that the filtered force needs to confirm alone.
 - The run's label: over the whole contact interval (every needle state of the pierce move from
   ``contact_window_k_sigma`` x ``cell_top_std_m`` above the expected cell top, where the cell may
   first be touched, down to the puncture) the motion must be what the run is labelled (constant
@@ -45,6 +50,7 @@ import math
 from dataclasses import dataclass
 from typing import List, Optional, Tuple, Union
 
+from ..analysis.live import passed_probability
 from ..errors import ParameterError
 from ..validation import finite
 from .parameters import SupervisorParameters
@@ -188,6 +194,7 @@ class InjectionSupervisor:
         self._peak_rel = -math.inf           # running peak of force - baseline since contact [N]
         self._peak_z = math.nan
         self._drop_streak = 0
+        self._predicted = None               # latest live estimate: puncture z and its interval
         self.contact_position_m = math.nan
         self.contact_time_s = math.nan
         self.puncture_position_m = math.nan  # needle z at the force peak that preceded the drop
@@ -273,6 +280,18 @@ class InjectionSupervisor:
         # the search depth and the overrun are judged from the force samples (on_force), where
         # they were taken; the pierce move's own end bounds how deep the needle can go
         return []
+
+    def on_estimate(self, time_s: float, puncture_position_m: float, low_m: float,
+                    high_m: float) -> List[Command]:
+        """
+        The live estimate's predicted puncture position and its 95 % interval (the early stop
+        judges each later force sample against it).  NaN: no prediction (ignored).
+        """
+        t = self._clock(time_s)
+        values = (puncture_position_m, low_m, high_m)
+        if all(math.isfinite(v) for v in values) and low_m <= puncture_position_m <= high_m:
+            self._predicted = values
+        return self._check_timeouts(t) if self.phase in NEAR_CELL else []
 
     def on_force(
         self, time_s: float, force_N: float, z_m: Optional[float] = None
@@ -536,6 +555,20 @@ class InjectionSupervisor:
         return self._abort(t, "contact during the fast approach, above the standoff: the cell is "
                               "higher than expected_cell_top_z_m")
 
+    def _early_stop(self, rel: float, min_peak: float, sigma: float) -> float:
+        """
+        The probability that the tip has passed the predicted puncture, when the early stop is on
+        and the force confirms it (fallen early_stop_drop_k_sigma deviations from a real peak);
+        else 0.
+        """
+        if not self.p.early_stop or self._predicted is None or self.phase is not Phase.PIERCE:
+            return 0.0
+        if not (self._peak_rel >= min_peak
+                and self._peak_rel - rel > self.p.early_stop_drop_k_sigma * sigma):
+            return 0.0
+        p = passed_probability(self._force_z, *self._predicted)
+        return p if p >= self.p.early_stop_probability else 0.0
+
     def _puncture_force(self, t: float, f: float) -> List[Command]:
         if self._baseline.n < self.p.baseline_min_samples:
             return []
@@ -551,11 +584,15 @@ class InjectionSupervisor:
             self._drop_streak += 1
         else:
             self._drop_streak = 0
-        if self._drop_streak < self.p.puncture_samples:
+        early = self._early_stop(rel, min_peak, sigma)
+        if self._drop_streak < self.p.puncture_samples and not early:
             return []
         self.puncture_position_m = self._peak_z
         self.puncture_force_N = self._peak_rel + self._baseline.mean
         self.puncture_time_s = t
+        how = (f"{self._drop_streak} samples" if not early else
+               f"{self._drop_streak} samples, early stop: the tip passed the predicted puncture "
+               f"with probability {early:.4f}")
         early = "" if self.phase is not Phase.APPROACH else " (before the online contact fired)"
         if self._label_fault is not None and self._label_fault[0] >= self.puncture_position_m:
             return self._abort(t, f"motion over the contact interval not as labelled "
@@ -564,5 +601,5 @@ class InjectionSupervisor:
                                   f"{self.puncture_position_m * 1e6:.1f} um")
         self._enter(t, Phase.PUNCTURED,
                     f"force fell to {rel / self._peak_rel:.0%} of its peak "
-                    f"{self.puncture_force_N:.4g} N for {self._drop_streak} samples{early}")
+                    f"{self.puncture_force_N:.4g} N for {how}{early}")
         return [StopCommand("punctured"), self._retract(t)]
