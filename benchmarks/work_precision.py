@@ -44,6 +44,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from cell_injection.mechanics import MooneyRivlin  # noqa: E402
 from cell_injection.mechanics.baseline import guess_from, solve_baseline  # noqa: E402
+from cell_injection.mechanics.model import DEFAULT_TABLE  # noqa: E402
 from cell_injection.mechanics.ode_solver import PaperSolver  # noqa: E402
 
 TIP = 0.08
@@ -209,16 +210,23 @@ def master_rows(formulation, quick):
 
     rows = []
     base = CellModel(CellGeometry(500e-6, 3e-6, TIP * 500e-6), LAW, formulation=formulation)
-    lo = 0.34 if formulation == "paper" else 0.005
+    # the tension-field table starts where the default table does (the element solver's reach
+    # for this cell; a state below it only costs failing cold starts)
+    lo = {"paper": 0.34, "tension-field": float(DEFAULT_TABLE[0])}.get(formulation, 0.005)
     # direct solves at random deformations (the reference of the cached curve)
     backend = base.backend
     rng = np.random.default_rng(0)
     probe = np.sort(rng.uniform(max(lo, 0.02), 0.6, 8 if quick else 20))
     direct = np.array([s.force for s in backend.curve(probe)])
-    for n in ([13, 26] if quick else [13, 26, 52, 104]):
-        table = np.unique(np.concatenate([np.geomspace(lo, 0.1, max(n // 4, 2)),
-                                          np.linspace(0.1, 0.8, n - n // 4)])) if lo < 0.1 \
-            else np.linspace(lo, 0.8, n)
+    sizes = [13, 26] if quick else [13, 26, 52, 104]
+    for n in sizes + (["default"] if formulation == "tension-field" else []):
+        if n == "default":
+            table = None                      # CellModel's own table (what a new cell costs)
+        elif lo < 0.1:
+            table = np.unique(np.concatenate([np.geomspace(lo, 0.1, max(n // 4, 2)),
+                                              np.linspace(0.1, 0.8, n - n // 4)]))
+        else:
+            table = np.linspace(lo, 0.8, n)
         model = CellModel(base.geometry, LAW, formulation=formulation, table=table)
         curve, dt = timed(model.build_master_curve)
         build_cpu = CPU["last"]
@@ -233,7 +241,8 @@ def master_rows(formulation, quick):
         rows.append(
             {
                 "method": f"master curve ({formulation})",
-                "setting": f"table={curve.delta.size}",
+                "setting": f"table={curve.delta.size}" + (" (default)" if n == "default" else ""),
+                "states_below_0.05": int(np.sum(curve.delta < 0.05)),
                 "build_time_s": dt,
                 "build_cpu_s": build_cpu,
                 "force_rel_error": err,
@@ -312,7 +321,8 @@ def main(argv=None):
         if "build_time_s" in r:
             t = (f"build {r['build_time_s']:.3g} s (CPU {r['build_cpu_s']:.3g} s); "
                  f"query {r['query_time_s'] * 1e6:.2f} us")
-            note = (f"{r['vector_queries_per_s']:.3g} vectorised queries/s; est. error "
+            note = (f"{r['states_below_0.05']} states below d/r0 0.05 (element solver); "
+                    f"{r['vector_queries_per_s']:.3g} vectorised queries/s; est. error "
                     f"{r['estimated_error']:.1e}; error for d/r0 >= 0.05: "
                     f"{r['force_rel_error_above_0.05']:.1e}")
         else:

@@ -1100,6 +1100,8 @@ class CollocationSolver:
                 continue
             # close in on the event (a topology change is continuous there), then switch
             if step > min(min_step, 0.02 * cur.deformation):
+                # shorter than the step that failed (which may have been the remaining gap)
+                step = min(step, abs(d - cur.deformation))
                 step *= 0.25 if any(e in why for e in TOPOLOGY_EVENTS) else 0.5
                 continue
             switches += 1
