@@ -678,6 +678,16 @@ def relayout(raw: RawState, b_cuts) -> RawState:
     return RawState(lay, z, raw.deformation)
 
 
+def _on_layout(raw: RawState, layout: Layout):
+    """The state on ``layout`` (same topology: resampled and re-cut), or None."""
+    if raw.layout == layout:
+        return raw
+    if raw.layout.topology != layout.topology:
+        return None
+    moved = relayout(resample(raw, layout.resolution), layout.b_cuts)
+    return moved if moved.layout == layout else None
+
+
 def wanted_cuts(law, raw):
     """B-layer cuts for the state's own layer width T_m(B) / (P lm(B))."""
     ys, p = raw.layout.split(raw.z)
@@ -1054,10 +1064,11 @@ class CollocationSolver:
     def _predict(path, deformation):
         """
         Predictor at delta: the polynomial through the last (up to three) converged states
-        of ``path`` that have the layout of the last one (error O(h^3) with three).
+        of ``path``, each brought onto the last one's layout (the B-layer pieces are re-cut
+        as delta falls; spectral interpolation), error O(h^3) with three.
         """
         b = path[-1]
-        pts = [s for s in path[-3:] if s.layout == b.layout]
+        pts = [s for s in (_on_layout(s, b.layout) for s in path[-3:]) if s is not None]
         ds = [s.deformation for s in pts]
         if len(set(ds)) < len(ds):
             pts = [b]
@@ -1080,7 +1091,7 @@ class CollocationSolver:
                 return self.cold_start(deformation)
             start = min(self.states, key=lambda s: abs(s.deformation - deformation))
         # a secant predictor through the nearest known state behind the start
-        behind = sorted((s for s in self.states if s.layout == start.layout and
+        behind = sorted((s for s in self.states if s.layout.topology == start.layout.topology and
                          (s.deformation - start.deformation) * (deformation - start.deformation)
                          < 0), key=lambda s: abs(s.deformation - start.deformation))
         path = behind[:2][::-1] + [start]
