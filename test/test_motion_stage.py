@@ -305,3 +305,33 @@ def test_targets_below_the_dish_are_refused_and_brakes_end_on_it():
     stage.stop()
     zs = [stage.step(1e-5).true_position_m[2] for _ in range(2000)]
     assert min(zs) >= -1e-3 - 1e-12 and not stage.moving
+
+
+def test_samples_are_the_plan_vectors_bit_for_bit():
+    """
+    A sample's vectors are start + s * direction, v * direction, a * direction, evaluated
+    element by element in float64 (the stage computes them without numpy): the same bits as
+    the vector formula, signed zeros included, over oblique moves of every profile.
+    """
+    rng = np.random.default_rng(4)
+    for k in range(12):
+        st = stage()
+        target = tuple(np.asarray(START) + rng.uniform(-2e-3, 2e-3, 3) * (k % 3 > 0))
+        profile = [Profile.TRAPEZOID, Profile.CONSTANT_VELOCITY, Profile.CONSTANT_ACCELERATION][
+            k % 3]
+        plan = st.start_move(target, profile, float(rng.uniform(1e-4, 2e-3)),
+                             float(rng.uniform(1e-3, 2e-2)), True)
+        for _ in range(int(rng.integers(50, 400))):
+            smp = st.step(1e-3)
+            s, v, a, motion = plan.path_state(smp.time_s)
+            if smp.time_s - plan.t_start_s >= plan.duration_s:
+                expect = (plan.target_m, np.zeros(3), np.zeros(3))
+            else:
+                expect = (plan.start_m + s * plan.direction, v * plan.direction,
+                          a * plan.direction)
+            for got, want in zip((smp.true_position_m, smp.velocity_m_s,
+                                  smp.acceleration_m_s2), expect):
+                assert np.asarray(got).tobytes() == np.asarray(want, dtype=float).tobytes()
+            r = LIM.encoder_resolution_m
+            encoder = np.round(np.asarray(expect[0], dtype=float) / r) * r
+            assert np.asarray(smp.position_m).tobytes() == encoder.tobytes()

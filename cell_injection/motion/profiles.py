@@ -177,6 +177,9 @@ def plan_brake(v0_m_s: float, a_m_s2: float, room_m: float = math.inf) -> tuple:
     return tuple(segs)
 
 
+_ZERO3 = (0.0, 0.0, 0.0)
+
+
 @dataclass(frozen=True)
 class MovePlan:
     """A planned straight-line move: start point, unit direction, path segments, start time."""
@@ -213,7 +216,15 @@ class MovePlan:
 
     def state(self, t_s: float):
         """(position [m], velocity [m/s], acceleration [m/s^2], Motion) as 3-vectors at ``t_s``."""
+        p, v, a, motion = self.state_tuples(t_s)
+        return np.array(p), np.array(v), np.array(a), motion
+
+    def state_tuples(self, t_s: float):
+        """:meth:`state` with (x, y, z) tuples of floats (the stage's samples, without numpy)."""
         s, v, a, motion = self.path_state(t_s)
         if t_s - self.t_start_s >= self.duration_s:
-            return self.target_m.copy(), np.zeros(3), np.zeros(3), Motion.IDLE
-        return self.start_m + s * self.direction, v * self.direction, a * self.direction, motion
+            return tuple(self.target_m.tolist()), _ZERO3, _ZERO3, Motion.IDLE
+        s, v, a = float(s), float(v), float(a)
+        (ox, oy, oz), (dx, dy, dz) = self.start_m.tolist(), self.direction.tolist()
+        return ((ox + s * dx, oy + s * dy, oz + s * dz), (v * dx, v * dy, v * dz),
+                (a * dx, a * dy, a * dz), motion)

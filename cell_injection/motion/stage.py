@@ -9,7 +9,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..validation import positive
 from .limits import MoveRejected, StageLimits, vector3
-from .profiles import Motion, MovePlan, Profile, plan_brake, plan_path
+from .profiles import _ZERO3, Motion, MovePlan, Profile, plan_brake, plan_path
 
 # A current velocity counts as "along the new path" if its sideways part is below this fraction.
 _PARALLEL_TOL = 1e-9
@@ -81,14 +81,17 @@ class StageSimulator:
 
     def sample(self) -> StageSample:
         """The stage now, without advancing time."""
-        p, v, a, motion = self._state()
+        if self._plan is None:
+            p, v, a, motion = tuple(self._rest.tolist()), _ZERO3, _ZERO3, Motion.IDLE
+        else:
+            p, v, a, motion = self._plan.state_tuples(self._t)
         q = self.limits.quantise(p)
         return StageSample(
             self._t,
-            tuple(map(float, q)),
-            tuple(map(float, p)),
-            tuple(map(float, v)),
-            tuple(map(float, a)),
+            tuple(q.tolist()),
+            p,
+            v,
+            a,
             Motion(motion),
             self._last_id,
             self.moving,
