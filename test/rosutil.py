@@ -6,6 +6,7 @@ Helpers shared by the ROS graph tests (imported by test/conftest.py and by tests
 - ``wait_future(fut, timeout_s)``: wait for an rclpy future that a background executor completes
   (never spin the node from the test thread: that moves it off the executor).
 - ``wait_until(predicate, timeout_s)``: bounded polling for a condition set by callbacks.
+- ``send_goal(client, goal)``: send an action goal from the client node's executor thread.
 - ``NodeProcess``: start a node executable or ``python -m module`` in a subprocess with loopback
   discovery and a given domain id; stop it with SIGINT, falling back to SIGKILL.
 - ``start_heartbeat(node)``: renew the stage's deadman lease from a test's client node.
@@ -35,6 +36,20 @@ def wait_future(fut, timeout_s: float = 5.0):
     if not done.wait(timeout_s):
         raise TimeoutError(f"future not done after {timeout_s} s")
     return fut.result()
+
+
+def send_goal(client, goal, feedback=None, timeout_s: float = 10.0):
+    """
+    ``client.send_goal_async`` called from the client node's executor thread, and its goal
+    handle. Called from another thread, rclpy's ActionClient can take the server's answer before
+    it has registered the request, drops it ("Ignoring unexpected goal response") and never
+    completes the future.
+    """
+    async def _send():
+        return await client.send_goal_async(goal, feedback_callback=feedback)
+
+    executor = client._node.executor       # the node's executor (rclpy keeps no public handle)
+    return wait_future(executor.create_task(_send), timeout_s)
 
 
 def wait_until(predicate, timeout_s: float = 5.0, period_s: float = 0.01) -> bool:

@@ -21,7 +21,7 @@ from cell_injection_msgs.msg import NeedleState  # noqa: E402
 from cell_injection.errors import ParameterError  # noqa: E402
 from cell_injection.motion import parameters as params  # noqa: E402
 from cell_injection.nodes.stage_node import StageNode  # noqa: E402
-from rosutil import start_heartbeat, wait_future, wait_until  # noqa: E402
+from rosutil import send_goal, start_heartbeat, wait_future, wait_until  # noqa: E402
 
 Z0 = 0.002            # default initial_position_m z
 RES = 0.25e-6         # default encoder resolution
@@ -52,8 +52,7 @@ def stage(ros_context, spin):
 
 
 def send(client, g, feedback=None):
-    handle = wait_future(client.send_goal_async(g, feedback_callback=feedback), 10.0)
-    return handle
+    return send_goal(client, g, feedback)
 
 
 def test_move_executes_through_the_action(stage):

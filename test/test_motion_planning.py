@@ -12,7 +12,8 @@ from cell_injection.mechanics import CellModel
 from cell_injection.motion.planning import (KIND_CONSTANT_ACCELERATION, KIND_CONSTANT_VELOCITY,
                                             InjectionPlanner, PlanLimits, SCurve,
                                             VibrationMode)
-from cell_injection.sensing.cell_contact import (MOTION_CONSTANT_ACCELERATION, SimulatedCell,
+from cell_injection.motion.profiles import Motion
+from cell_injection.sensing.cell_contact import (SimulatedCell,
                                                  rate_law_acceleration)
 
 SMALL = dict(n_velocity=8, n_acceleration=4, n_jerk=3)
@@ -132,7 +133,7 @@ def test_predicted_puncture_is_where_the_simulated_cell_breaks(model, planned):
         # the needle descends from the standoff above the cell top (z = 0); the acceleration
         # enters the rate law (the planner's default), as in a constant-acceleration pierce
         for k in np.flatnonzero(s >= p.standoff_m):
-            acc = rate_law_acceleration(max(a[k], 0.0), MOTION_CONSTANT_ACCELERATION)
+            acc = rate_law_acceleration(max(a[k], 0.0), Motion.CONSTANT_ACCELERATION)
             if cell.step(p.standoff_m - s[k], v[k], acc, time_s=t[k]).punctured:
                 break
         assert cell.punctured

@@ -28,7 +28,7 @@ from cell_injection.nodes.deadline_loop import DeadlineLoop  # noqa: E402
 from cell_injection.nodes.stage_node import StageNode  # noqa: E402
 from cell_injection.nodes.supervisor_node import SupervisorNode  # noqa: E402
 from cell_injection.supervision.state_machine import Phase  # noqa: E402
-from rosutil import start_heartbeat, wait_future, wait_until  # noqa: E402
+from rosutil import send_goal, start_heartbeat, wait_future, wait_until  # noqa: E402
 
 SIM = [Parameter("use_sim_time", value=True)]
 T0 = 100.0
@@ -96,7 +96,7 @@ def test_stage_moves_and_leases_on_the_simulated_clock(ros_context, spin):
     g = MoveStage.Goal(profile=MoveStage.Goal.PROFILE_CONSTANT_VELOCITY, velocity_m_s=1e-3,
                        acceleration_m_s2=5e-2, stop_at_target=True)
     g.target_m.z = 1.0e-3
-    handle = wait_future(action.send_goal_async(g), 10.0)
+    handle = send_goal(action, g)
     assert handle.accepted
     clock.run_until(T0 + 0.2)
     # paused: however long the wall clock runs, nothing moves, nothing lapses, nothing repeats

@@ -8,7 +8,7 @@ import pytest
 from cell_injection.errors import ParameterError
 from cell_injection.supervision.parameters import (SUPERVISOR_PARAMETERS, SupervisorParameters)
 from cell_injection.supervision.state_machine import (InjectionSupervisor, MoveCommand,
-                                                      MoveProfile, Phase, StopCommand)
+                                                      Profile, Phase, StopCommand)
 
 DT = 1e-3
 TOP = 0.0                 # expected cell top [m]
@@ -174,7 +174,7 @@ def test_start_goes_to_approach_with_a_fast_move_to_the_standoff():
     cmds = rig.run_start()
     assert rig.sm.phase is Phase.APPROACH and rig.sm.reason == "start"
     (fast,) = moves(cmds)
-    assert fast.purpose == "approach_fast" and fast.profile is MoveProfile.TRAPEZOID
+    assert fast.purpose == "approach_fast" and fast.profile is Profile.TRAPEZOID
     assert fast.target_m[2] == pytest.approx(TOP + rig.sm.p.standoff_m)
     assert fast.velocity_m_s == rig.sm.p.approach_velocity_m_s
     with pytest.raises(RuntimeError, match="not idle"):
@@ -186,7 +186,7 @@ def test_standoff_reached_starts_the_one_pierce_move():
     pierce = rig.to_pierce_move()
     p = rig.sm.p
     assert rig.sm.phase is Phase.APPROACH
-    assert pierce.purpose == "pierce" and pierce.profile is MoveProfile.CONSTANT_VELOCITY
+    assert pierce.purpose == "pierce" and pierce.profile is Profile.CONSTANT_VELOCITY
     assert pierce.velocity_m_s == p.pierce_velocity_m_s
     assert pierce.acceleration_m_s2 == p.pierce_ramp_acceleration_m_s2
     # through contact and puncture, down to the deepest point the safety checks allow
@@ -196,7 +196,7 @@ def test_standoff_reached_starts_the_one_pierce_move():
 def test_acceleration_mode_accelerates_from_rest_at_the_standoff():
     rig = Rig(pierce_mode="acceleration", pierce_acceleration_m_s2=3e-3)
     pierce = rig.to_pierce_move()
-    assert pierce.profile is MoveProfile.CONSTANT_ACCELERATION
+    assert pierce.profile is Profile.CONSTANT_ACCELERATION
     assert pierce.acceleration_m_s2 == 3e-3
     assert pierce.velocity_m_s == rig.sm.p.pierce_max_velocity_m_s
     assert not pierce.stop_at_target      # no braking half-way: accelerated all the way

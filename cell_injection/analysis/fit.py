@@ -42,6 +42,7 @@ from .bound import C1Bound, c1_bound
 from .chain import ForwardChain
 from .events import Events, detect_events
 from .run import Run, RunError
+from ..motion.profiles import Motion
 
 _PHI_STEP = 1e-6
 
@@ -331,8 +332,6 @@ class _Problem:
 #: relaxation times of the force after the puncture tried by the fit [s]
 POST_PUNCTURE_TAUS_S = (0.0, 0.002, 0.005, 0.012)
 
-#: NeedleState.MOTION_CONSTANT_ACCELERATION
-MOTION_CONSTANT_ACCELERATION = 2
 
 #: how far before the detected onset the contact point is searched, in units of the feed from
 #: the onset to the peak.  A membrane's force rises as about d^2.5 (the zebrafish master curve),
@@ -354,7 +353,7 @@ def injection_rate(velocity_m_s, acceleration_m_s2, motion=None):
     a = np.asarray(acceleration_m_s2, float)
     acc = np.clip(-a, 0.0, None)
     if motion is not None:
-        acc = np.where(np.asarray(motion) == MOTION_CONSTANT_ACCELERATION, acc, 0.0)
+        acc = np.where(np.asarray(motion) == Motion.CONSTANT_ACCELERATION, acc, 0.0)
     return np.clip(-v, 0.0, None), acc
 
 
@@ -478,7 +477,7 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
     speed, accel = injection_rate(run.velocity_m_s[sl], run.acceleration_m_s2[sl], motion)
     z = z_all[sl]
     k_peak = ev.peak_index - i0
-    accelerating = None if motion is None else (np.asarray(motion) == MOTION_CONSTANT_ACCELERATION)
+    accelerating = None if motion is None else (np.asarray(motion) == Motion.CONSTANT_ACCELERATION)
     if c1v is None:
         weights, shape_name = _first_pass_weights(
             speed, k_peak, z < z_b0 + 0.5 * depth0, accelerating

@@ -43,7 +43,8 @@ from scipy import signal
 from ..errors import ParameterError
 from ..validation import positive
 from .chain import ForwardChain
-from .fit import CHI2_95, MOTION_CONSTANT_ACCELERATION, CellCurve, injection_rate
+from ..motion.profiles import Motion
+from .fit import CHI2_95, CellCurve, injection_rate
 
 #: statuses of a :class:`LiveEstimate`
 STATUS_OK = "ok"
@@ -342,7 +343,7 @@ class LiveEstimator:
         t_now, z_now, v_now, a_now, motion, w_now = self._last
         r0 = self.cell.radius_m
         d_now = z_b - z_now
-        accelerating = motion == MOTION_CONSTANT_ACCELERATION and a_now > 0
+        accelerating = motion == Motion.CONSTANT_ACCELERATION and a_now > 0
         if not accelerating and self.planned_rate is None:
             ratio = self.criterion.strength_Pa(c1_now) / c1_now
             delta = np.interp(ratio, self._s_tab, self._d_tab, right=np.inf)

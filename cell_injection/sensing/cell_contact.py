@@ -54,6 +54,7 @@ from typing import Optional
 
 from ..errors import ParameterError
 from ..validation import finite, in_range, non_negative, positive
+from ..motion.profiles import Motion
 
 #: The default puncture criterion, chosen as follows.  The paper gives its forces and deformations
 #: at breakage only as curves (Fig. 9 and 11): forces in the uN range its PVDF sensor resolves
@@ -98,13 +99,9 @@ class CellResponse:
     puncture_reason: str = ""
 
 
-#: NeedleState.MOTION_CONSTANT_ACCELERATION (= cell_injection.motion.Motion.CONSTANT_ACCELERATION)
-MOTION_CONSTANT_ACCELERATION = 2
-
-
 def rate_law_acceleration(acceleration_m_s2: float, motion_code: int) -> float:
     """The acceleration Eq. (27) sees: the stage's in a constant-acceleration injection, else 0."""
-    return float(acceleration_m_s2) if int(motion_code) == MOTION_CONSTANT_ACCELERATION else 0.0
+    return float(acceleration_m_s2) if int(motion_code) == Motion.CONSTANT_ACCELERATION else 0.0
 
 
 def injection_rate(velocity_m_s: float, acceleration_m_s2: float):

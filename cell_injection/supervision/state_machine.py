@@ -46,6 +46,7 @@ from dataclasses import dataclass
 from typing import List, Optional, Tuple, Union
 
 from ..errors import ParameterError
+from ..motion.profiles import Motion, Profile
 from ..validation import finite
 from .parameters import SupervisorParameters
 
@@ -67,17 +68,6 @@ class Phase(enum.IntEnum):
         return self.name.lower()
 
 
-class MoveProfile(enum.IntEnum):
-    """Values of MoveStage.Goal.PROFILE_* (msg_defs/action/MoveStage.action)."""
-
-    TRAPEZOID = 0
-    CONSTANT_VELOCITY = 1
-    CONSTANT_ACCELERATION = 2
-
-
-#: NeedleState.MOTION_CONSTANT_VELOCITY and MOTION_CONSTANT_ACCELERATION
-_MOTION_CONSTANT_VELOCITY, _MOTION_CONSTANT_ACCELERATION = 1, 2
-
 # : Phases in which the needle is heading for, or is inside, the cell: watched by every safety
 # check.
 NEAR_CELL = frozenset({Phase.APPROACH, Phase.CONTACT, Phase.PIERCE, Phase.PUNCTURED})
@@ -90,7 +80,7 @@ class MoveCommand:
 
     move_id: int
     purpose: str                 # "approach_fast", "pierce", "retract"
-    profile: MoveProfile
+    profile: Profile
     target_m: Tuple[float, float, float]
     velocity_m_s: float
     acceleration_m_s2: float
@@ -247,7 +237,7 @@ class InjectionSupervisor:
         z = self._needle[2]
         standoff_z = self.p.expected_cell_top_z_m + self.p.standoff_m
         if z > standoff_z:
-            return [self._move(t, "approach_fast", MoveProfile.TRAPEZOID, standoff_z,
+            return [self._move(t, "approach_fast", Profile.TRAPEZOID, standoff_z,
                                self.p.approach_velocity_m_s, self.p.approach_acceleration_m_s2)]
         self._event(t, "needle already below the standoff height: the pierce starts here")
         return self._pierce_move(t)
@@ -435,10 +425,10 @@ class InjectionSupervisor:
                                       f"{(self._window_top_z() - ramp_end_z) * 1e6:.1f} um below "
                                       f"where the cell may be touched: raise standoff_m or "
                                       f"pierce_ramp_acceleration_m_s2")
-            return [self._move(t, "pierce", MoveProfile.CONSTANT_VELOCITY, target, v, a)]
+            return [self._move(t, "pierce", Profile.CONSTANT_VELOCITY, target, v, a)]
         # from rest, no braking towards the target: the stage would brake at the commanded
         # acceleration over the second half of the path, and the pierce would not be accelerated
-        return [self._move(t, "pierce", MoveProfile.CONSTANT_ACCELERATION, target,
+        return [self._move(t, "pierce", Profile.CONSTANT_ACCELERATION, target,
                            self.p.pierce_max_velocity_m_s, self.p.pierce_acceleration_m_s2,
                            stop_at_target=False)]
 
@@ -456,18 +446,18 @@ class InjectionSupervisor:
         tol = self.p.label_tolerance
         if self.p.pierce_mode == "velocity":
             v = self.p.pierce_velocity_m_s
-            ok = abs(speed - v) <= tol * v and motion in (None, _MOTION_CONSTANT_VELOCITY)
+            ok = abs(speed - v) <= tol * v and motion in (None, Motion.CONSTANT_VELOCITY)
             what = f"velocity {speed * 1e3:.4g} mm/s (commanded {v * 1e3:.4g} mm/s)"
         else:
             a = self.p.pierce_acceleration_m_s2
-            ok = abs(acc - a) <= tol * a and motion in (None, _MOTION_CONSTANT_ACCELERATION)
+            ok = abs(acc - a) <= tol * a and motion in (None, Motion.CONSTANT_ACCELERATION)
             what = f"acceleration {acc * 1e3:.4g} mm/s^2 (commanded {a * 1e3:.4g} mm/s^2)"
         if not ok:
             code = "" if motion is None else f", motion code {motion}"
             self._label_fault = (z, f"{what}{code} at z = {z * 1e6:.1f} um")
 
     def _retract(self, t) -> MoveCommand:
-        return self._move(t, "retract", MoveProfile.TRAPEZOID,
+        return self._move(t, "retract", Profile.TRAPEZOID,
                           self.p.expected_cell_top_z_m + self.p.retract_height_m,
                           self.p.retract_velocity_m_s, self.p.approach_acceleration_m_s2)
 
