@@ -87,13 +87,17 @@ class LiveFeed:
         self._block_end_ns = None        # the current block takes samples stamped before this
         self._blocks = []                # complete blocks not estimated yet (lists of samples)
         self._backlog = []               # complete blocks waiting for the estimator
+        self._latest_ns = None           # the latest stamp pushed
         self.updates = 0
 
     def push(self, stamp_ns: int, tip_z_m: float, velocity_m_s: float, acceleration_m_s2: float,
              force_N: float, motion: int = 0):
         """One force sample with the needle state it was computed from."""
-        self._pending.append((int(stamp_ns), tip_z_m, velocity_m_s, acceleration_m_s2, force_N,
+        stamp_ns = int(stamp_ns)
+        self._pending.append((stamp_ns, tip_z_m, velocity_m_s, acceleration_m_s2, force_N,
                               motion))
+        if self._latest_ns is None or stamp_ns > self._latest_ns:
+            self._latest_ns = stamp_ns
 
     def _split(self):
         """Move the pending samples into blocks; the last (open) block stays pending."""
@@ -126,6 +130,9 @@ class LiveFeed:
         The estimate of every block completed since the last call, each with the stamp [ns] of
         its last sample.
         """
+        if (self._block_end_ns is not None and self._latest_ns < self._block_end_ns
+                and not self._blocks and not self._backlog):
+            return []                     # the open block is still open: nothing to do
         self._split()
         blocks, self._blocks = self._blocks, []
         out = []
