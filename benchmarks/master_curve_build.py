@@ -1,0 +1,83 @@
+"""
+Where the build of a tension-field master curve spends its time: the default table
+(CellModel's, 49 states from d/r0 0.012 to 0.8) of a new cell, split into the collocation
+states (d/r0 >= 0.05, continuation from a stored seed) and the element-solver states below
+(continuation from the element solver's own prestressed cold start).  CPU time, one run.
+
+    python benchmarks/master_curve_build.py [--tips 0.08,0.1,0.2] [--alpha 0.2]
+Writes benchmarks/results/master_curve_build.json and .md.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from cell_injection.mechanics import MooneyRivlin, variational  # noqa: E402
+from cell_injection.mechanics.formulations import TensionFieldBackend  # noqa: E402
+from cell_injection.mechanics.model import DEFAULT_TABLE  # noqa: E402
+
+OUT = Path(__file__).resolve().parent / "results"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--tips", default="0.08,0.1,0.2")
+    ap.add_argument("--alpha", type=float, default=0.2)
+    args = ap.parse_args(argv)
+    law = MooneyRivlin(args.alpha)
+    TensionFieldBackend(0.08, law).curve([0.3, 0.32])            # imports, stored seeds
+    spent = {"elements": 0.0}
+    inner = variational.energy_curve
+
+    def timed_energy_curve(*a, **k):
+        c0 = time.process_time()
+        try:
+            return inner(*a, **k)
+        finally:
+            spent["elements"] += time.process_time() - c0
+
+    variational.energy_curve = timed_energy_curve
+    rows = []
+    for tip in (float(t) for t in args.tips.split(",")):
+        spent["elements"] = 0.0
+        c0, t0 = time.process_time(), time.perf_counter()
+        sols = TensionFieldBackend(tip, law).curve(DEFAULT_TABLE)
+        cpu, wall = time.process_time() - c0, time.perf_counter() - t0
+        methods = [s.diagnostics.get("method") for s in sols if s.converged]
+        rows.append({"tip_ratio": tip, "cpu_s": cpu, "wall_s": wall,
+                     "elements_cpu_s": spent["elements"],
+                     "collocation_cpu_s": cpu - spent["elements"],
+                     "collocation_states": methods.count("collocation"),
+                     "element_states": methods.count("elements"),
+                     "failed": sum(not s.converged for s in sols)})
+    variational.energy_curve = inner
+    lines = ["| rho0/r0 | build CPU (wall) | collocation states: CPU | element states: CPU | "
+             "failed |", "|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['tip_ratio']:g} | {r['cpu_s']:.2f} s ({r['wall_s']:.2f} s) | "
+                     f"{r['collocation_states']}: {r['collocation_cpu_s']:.2f} s | "
+                     f"{r['element_states']}: {r['elements_cpu_s']:.2f} s | {r['failed']} |")
+    table = "\n".join(lines)
+    print(table)
+    OUT.mkdir(exist_ok=True)
+    (OUT / "master_curve_build.json").write_text(json.dumps(
+        {"alpha": args.alpha, "table": [float(x) for x in DEFAULT_TABLE], "rows": rows},
+        indent=2))
+    (OUT / "master_curve_build.md").write_text(
+        f"Default table ({len(DEFAULT_TABLE)} states), MooneyRivlin(alpha={args.alpha:g}), "
+        f"CPU time of one run\n\n{table}\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
