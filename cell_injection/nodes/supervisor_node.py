@@ -16,11 +16,14 @@ Supervisor node: a thin rclpy adapter over
 - publishes ``supervisor_status`` on every phase change and at ``status_rate_hz``;
 - publishes the live estimate of the coming puncture on ``puncture_estimate`` during a run
   (:mod:`~cell_injection.supervision.live_feed`): the force callback only appends the sample
-  with its needle state; a thread of its own feeds them to the estimator in blocks of
-  1 / ``estimate_rate_hz`` of the samples' time and publishes one estimate per block (the cost
-  of each is in /diagnostics).  The cell model, its simulated cell and the sensor chain are
-  those the sensor node's parameters describe (fetched with its parameters, the model built
-  aside); until they are there, and before contact, the estimate carries no numbers;
+  with its needle state; a thread of its own (which never takes the node's lock) feeds them to
+  the estimator in blocks of 1 / ``estimate_rate_hz`` of the samples' time and publishes one
+  estimate per block (the cost of each is in /diagnostics); the executor thread logs them and
+  gives the latest to the state machine (its early stop).  The cell model, its simulated cell
+  and the sensor chain are those the sensor node's parameters describe (asked for between
+  runs, the model built aside before a run needs it; ``autostart`` waits for it up to
+  ``peer_timeout_s``); until they are there, and before contact, the estimate carries no
+  numbers;
 - logs every topic it sees to one rosbag2 bag per run (a folder with ``metadata.yaml`` and the
   MCAP file, :class:`~cell_injection.recording.bag.BagWriter`), each channel with the QoS profiles
   its publishers offered (asked of the graph, as ``ros2 bag record`` does), and every node's
@@ -185,11 +188,14 @@ class SupervisorNode(Node):
         self._feed = None                # LiveFeed of the current run
         self._rig = None                 # (sensor values, model, cell, SensorParameters)
         self._rig_error = ""
+        self._rig_asked_s = -math.inf     # when the sensor's parameters were last asked for
+        self._rig_building = None         # the sensor values of the model being built
         self._rig_builder = AsideBuilder(self._on_rig_ready, self._on_rig_failed,
                                          name="estimate_model")
         self._estimate_costs = deque(maxlen=500)     # per estimate: (wall, cpu) [s]
         self._estimate_count = 0
         self._last_estimate = None
+        self._estimates_out = deque()    # (feed, estimate, CDR bytes) for the executor thread
         self._estimate_pub = self.create_publisher(PunctureEstimate,
                                                    topics.PUNCTURE_ESTIMATE.name,
                                                    qos_profile(topics.PUNCTURE_ESTIMATE.qos))
@@ -362,6 +368,8 @@ class SupervisorNode(Node):
                     and self.sm.phase in ESTIMATED_PHASES):
                 self._feed.push(stamp, needle.position_m.z, needle.velocity_m_s.z,
                                 needle.acceleration_m_s2.z, f, needle.motion)
+            if self._estimates_out:
+                self._take_estimates()
 
     def _on_truth(self, data: bytes):
         with self._lock:
@@ -371,7 +379,10 @@ class SupervisorNode(Node):
         self._alive_mono = time.monotonic()
         with self._lock:
             now = self._now_s()
+            if self._estimates_out:
+                self._take_estimates()
             if self.sm.phase is Phase.IDLE:
+                self._prefetch_sensor(now)
                 if (
                     self._values["autostart"]
                     and self.run_count == 0
@@ -379,6 +390,7 @@ class SupervisorNode(Node):
                     and now - self._last_force_t <= self._values["force_timeout_s"]
                     and self._move.server_is_ready()
                     and self._heartbeat_pub.get_subscription_count() > 0
+                    and not self._rig_pending(now)
                 ):
                     ok, message = self.start_run()
                     if ok:
@@ -612,6 +624,29 @@ class SupervisorNode(Node):
             self._after_input()
 
     # ------------------------------------------------------------------ the live estimate
+    def _prefetch_sensor(self, now):
+        """
+        Between runs, ask the sensor node for its parameters and build the estimate's model
+        aside before any run needs it (a build during a run shares the GIL with the 1 kHz
+        callbacks); asked again after peer_timeout_s while no model came.
+        """
+        if (self._estimate_loop is None or self._rig is not None
+                or now < self._rig_asked_s + self._values["peer_timeout_s"]):
+            return
+        for node_name, (list_cli, get_cli) in self._peers.items():
+            if node_name.rsplit("/", 1)[-1] == "sensor_node" and list_cli.service_is_ready() \
+                    and get_cli.service_is_ready():
+                self._rig_asked_s = now
+                deadline = now + self._values["peer_timeout_s"]
+                list_cli.call_async(ListParameters.Request()).add_done_callback(
+                    lambda f, g=get_cli: self._on_param_names(f, g, "sensor", None, deadline))
+
+    def _rig_pending(self, now) -> bool:
+        """The estimate's model was asked for (or is building) and may still come."""
+        if self._rig is not None or self._rig_error:
+            return False
+        return self._rig_builder.busy or now < self._rig_asked_s + self._values["peer_timeout_s"]
+
     def _use_sensor_values(self, values):
         """Build the estimate's model from the sensor's parameters, aside, if they changed."""
         from . import sensor_parameters as sp
@@ -620,6 +655,9 @@ class SupervisorNode(Node):
         with self._lock:
             if self._rig is not None and self._rig[0] == values:
                 return
+            if self._rig_builder.busy and self._rig_building == values:
+                return                    # already on its way
+            self._rig_building = values
         factory = self._model_factory
 
         def build():
@@ -653,41 +691,44 @@ class SupervisorNode(Node):
 
     def _estimate_tick(self):
         """
-        The estimate thread: the blocks completed since the last tick, estimated and published
-        (the samples are taken without the node's lock; only publishing and logging hold it).
+        The estimate thread: the blocks completed since the last tick, estimated and published.
+        It never takes the node's lock (the executor thread, busy with 2 kHz of samples, would
+        win it every time): the log and the state machine get the estimates from the executor
+        thread (:meth:`_take_estimates`).
         """
-        with self._lock:
-            feed = self._feed
-            active = self.sm.phase in ESTIMATED_PHASES
+        feed = self._feed
         if feed is None:
             return
         t0, c0 = time.perf_counter(), time.thread_time()
         out = feed.update()
         wall, cpu = time.perf_counter() - t0, time.thread_time() - c0
         if not out:
-            if not active:
-                with self._lock:
-                    if self._feed is feed:
-                        self._feed = None
             return
-        with self._lock:
-            self._estimate_costs.append((wall / len(out), cpu / len(out)))
-            self._estimate_count += len(out)
-            self._last_estimate = last = out[-1][1]
-            if last.ok and self._feed is feed:
-                self._execute(self.sm.on_estimate(self._now_s(), last.puncture_position_m,
-                                                  *last.puncture_position_ci95_m))
-                self._after_input()
-            for stamp_ns, estimate in out:
-                data = serialize_message(estimate_message(stamp_ns, estimate))
-                try:
-                    self._estimate_pub.publish(data)
-                except Exception:          # the context went away at shutdown
-                    if self.context.ok():
-                        raise
-                    return
-                if self._feed is feed:
-                    self._log(topics.PUNCTURE_ESTIMATE, data)
+        self._estimate_costs.append((wall / len(out), cpu / len(out)))
+        self._estimate_count += len(out)
+        self._last_estimate = out[-1][1]
+        for stamp_ns, estimate in out:
+            data = serialize_message(estimate_message(stamp_ns, estimate))
+            try:
+                self._estimate_pub.publish(data)
+            except Exception:              # the context went away at shutdown
+                if self.context.ok():
+                    raise
+                return
+            self._estimates_out.append((feed, estimate, data))
+
+    def _take_estimates(self):
+        """(Executor thread, under the lock.)  Log the new estimates; the latest to the run."""
+        latest = None
+        while self._estimates_out:
+            feed, estimate, data = self._estimates_out.popleft()
+            if feed is self._feed:
+                self._log(topics.PUNCTURE_ESTIMATE, data)
+                latest = estimate if estimate.ok else latest
+        if latest is not None and self.sm.phase in ESTIMATED_PHASES:
+            self._execute(self.sm.on_estimate(self._now_s(), latest.puncture_position_m,
+                                              *latest.puncture_position_ci95_m))
+            self._after_input()
 
     # ------------------------------------------------------------------ diagnostics
     def _health(self, now_s):
@@ -726,10 +767,9 @@ class SupervisorNode(Node):
 
     def _estimate_health(self):
         st = health.Status("live estimate")
-        with self._lock:
-            costs = list(self._estimate_costs)
-            count, last, rig_error = self._estimate_count, self._last_estimate, self._rig_error
-            loaded = self._rig is not None
+        costs = list(self._estimate_costs)
+        count, last, rig_error = self._estimate_count, self._last_estimate, self._rig_error
+        loaded = self._rig is not None
         if self._estimate_loop is None:
             st.message = "off (estimate_rate_hz 0)"
             return st

@@ -1,0 +1,234 @@
+"""
+The supervisor node's live estimate on the graph: its cost, its rate, and what it does to the
+1 kHz streams.
+
+Runs the full demo (the four nodes as processes, 1 kHz, a 1 mm/s injection of the zebrafish
+preset) ``--runs`` times with the estimate on (``estimate_rate_hz`` 50) and as many times off
+(0), alternating.  From each run's log: the latency of every ``injection_force`` and
+``needle_state`` sample at the supervisor (the log time, taken in the subscription callback,
+less the header stamp, the stage's): p50, p99, max; and, with the estimate on, the estimates
+logged, their spacing in sample time, the statuses, and the prediction at the last update before
+the membrane broke against the truth.  From the supervisor's ``/diagnostics`` ("live estimate"):
+the cost of an update, wall and CPU.
+
+    .venv/bin/python benchmarks/ros_live_estimate.py [--runs 5] [--domain-id 93]
+
+Writes benchmarks/results/ros_live_estimate.json and .md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+RESULTS = ROOT / "benchmarks" / "results"
+COST_KEYS = ("update_ms_median", "update_ms_max", "update_cpu_ms_median", "update_cpu_ms_max",
+             "estimates")
+
+
+class _EstimateListener:
+    """Keeps the last 'live estimate' status per supervisor (hardware id) on /diagnostics."""
+
+    def __init__(self, domain_id: int):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain_id)
+        self.node = Node("live_estimate_benchmark", context=self.ctx)
+        self.lock = threading.Lock()
+        self.last = {}
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on, 50)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+
+    def _on(self, msg):
+        for s in msg.status:
+            if s.name.endswith("live estimate"):
+                with self.lock:
+                    self.last[s.hardware_id] = {kv.key: kv.value for kv in s.values}
+
+    def take(self, hardware_id: str):
+        with self.lock:
+            return self.last.pop(hardware_id, None)
+
+    def close(self):
+        self.executor.shutdown(timeout_sec=2.0)
+        self.node.destroy_node()
+        self.ctx.try_shutdown()
+
+
+def _run_demo(namespace, domain_id, log_dir, rate_hz):
+    cmd = [sys.executable, "-m", "cell_injection.cli", "demo", "--json", "--namespace", namespace,
+           "--domain-id", str(domain_id), "--log-dir", log_dir, "--velocity-mm-s", "1.0",
+           "--timeout-s", "120", "--node-param", f"supervisor_node:estimate_rate_hz:={rate_hz}"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    try:
+        return json.loads(proc.stdout)
+    except json.JSONDecodeError:
+        return {"status": "failed", "reason": f"exit {proc.returncode}: {proc.stderr[-300:]}"}
+
+
+def _latencies(bag):
+    """Per topic: log time less header stamp [ms] of every message."""
+    from mcap.reader import make_reader
+
+    from cell_injection.recording.bag import bag_paths
+
+    out = {}
+    with open(bag_paths(bag)[0], "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(
+                topics=["/injection_force", "/needle_state"]):
+            sec, nsec = struct.unpack_from("<iI", message.data, 4)
+            out.setdefault(channel.topic, []).append(
+                (message.log_time - (sec * 1_000_000_000 + nsec)) * 1e-6)
+    return {t: np.asarray(v) for t, v in out.items()}
+
+
+def _estimates(bag):
+    from cell_injection.recording.reader import read_log
+
+    log = read_log(bag)
+    est, truth = log.estimate, log.truth
+    if est is None or len(est) < 2:
+        return {"estimates": 0 if est is None else len(est)}
+    rec = {"estimates": len(est),
+           "spacing_ms_mean": float(np.mean(np.diff(est.stamp_ns))) * 1e-6,
+           "spacing_ms_max": float(np.max(np.diff(est.stamp_ns))) * 1e-6,
+           "statuses": {s: est.status.count(s) for s in sorted(set(est.status))}}
+    k = np.flatnonzero(truth.punctured)
+    if k.size:
+        t_break, d_true = truth.stamp_ns[k[0]], float(truth.deformation_m[k[0] - 1])
+        ok = [i for i in range(len(est)) if est.status[i] == "ok" and est.stamp_ns[i] < t_break]
+        if ok:
+            i = ok[-1]
+            rec.update(true_deformation_um=1e6 * d_true,
+                       predicted_um=1e6 * float(est.puncture_deformation_m[i]),
+                       interval_um=[1e6 * float(est.puncture_deformation_low_m[i]),
+                                    1e6 * float(est.puncture_deformation_high_m[i])])
+    return rec
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    ap.add_argument("--runs", type=int, default=5, help="demo runs per mode")
+    ap.add_argument("--domain-id", type=int, default=93)
+    ap.add_argument("--out", default=str(RESULTS / "ros_live_estimate"))
+    args = ap.parse_args(argv)
+    if not 1 <= args.runs <= 100:
+        ap.error(f"--runs = {args.runs} is outside [1, 100]")
+    os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+                      ROS_DOMAIN_ID=str(args.domain_id))
+    os.environ.pop("ROS_LOCALHOST_ONLY", None)
+    os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="live_estimate_roslog_"))
+    listener = _EstimateListener(args.domain_id)
+    runs = []
+    try:
+        with tempfile.TemporaryDirectory(prefix="live_estimate_") as tmp:
+            for k in range(args.runs):
+                for rate in (50.0, 0.0):
+                    ns = f"/le_{os.getpid()}_{k}_{int(rate)}"
+                    log_dir = f"{tmp}/run_{k}_{int(rate)}"
+                    summary = _run_demo(ns, args.domain_id, log_dir, rate)
+                    time.sleep(1.5)              # the supervisor's last diagnostics (1 Hz)
+                    cost = listener.take(f"{ns}/supervisor_node") or {}
+                    run = {"estimate_rate_hz": rate, "status": summary.get("status"),
+                           "reason": summary.get("reason", ""),
+                           "load_1min": os.getloadavg()[0]}
+                    run.update({key: float(cost[key]) for key in COST_KEYS if key in cost})
+                    bags = sorted(Path(log_dir).glob("*")) if Path(log_dir).exists() else []
+                    if bags:
+                        for topic, lat in _latencies(bags[-1]).items():
+                            name = topic.strip("/")
+                            run[f"{name}_latency_ms_p50"] = float(np.percentile(lat, 50))
+                            run[f"{name}_latency_ms_p99"] = float(np.percentile(lat, 99))
+                            run[f"{name}_latency_ms_max"] = float(lat.max())
+                        if rate > 0:
+                            run["log"] = _estimates(bags[-1])
+                    runs.append(run)
+                    print(f"[{k + 1}/{args.runs} rate {rate:g}] {run['status']}: force latency "
+                          f"p99 {run.get('injection_force_latency_ms_p99', float('nan')):.1f} ms"
+                          f", update {run.get('update_ms_median', float('nan')):.2f} ms "
+                          f"{run['reason'][:60]}", file=sys.stderr, flush=True)
+    finally:
+        listener.close()
+
+    def med(rs, key):
+        vals = [r[key] for r in rs if key in r]
+        return statistics.median(vals) if vals else float("nan")
+
+    rows = []
+    for rate in (50.0, 0.0):
+        rs = [r for r in runs if r["estimate_rate_hz"] == rate]
+        row = {"estimate_rate_hz": rate, "runs": len(rs),
+               "done": sum(r["status"] == "done" for r in rs),
+               "median_load_1min": med(rs, "load_1min")}
+        for key in ("injection_force_latency_ms_p50", "injection_force_latency_ms_p99",
+                    "needle_state_latency_ms_p50", "needle_state_latency_ms_p99",
+                    "update_ms_median", "update_cpu_ms_median"):
+            row[key] = med(rs, key)
+        for key in ("injection_force_latency_ms_max", "needle_state_latency_ms_max",
+                    "update_ms_max", "update_cpu_ms_max"):
+            row[key] = max((r[key] for r in rs if key in r), default=float("nan"))
+        rows.append(row)
+    header = ("| estimate | runs | done | force latency p50 / p99 / max [ms] | needle-state "
+              "latency p50 / p99 / max [ms] | update wall median / max [ms] | update CPU median "
+              "/ max [ms] | load |")
+    lines = [header, "|" + "---|" * 8]
+    for r in rows:
+        lines.append(
+            f"| {'50 Hz' if r['estimate_rate_hz'] else 'off'} | {r['runs']} | {r['done']} | "
+            f"{r['injection_force_latency_ms_p50']:.2f} / "
+            f"{r['injection_force_latency_ms_p99']:.1f} / "
+            f"{r['injection_force_latency_ms_max']:.0f} | "
+            f"{r['needle_state_latency_ms_p50']:.2f} / {r['needle_state_latency_ms_p99']:.1f} / "
+            f"{r['needle_state_latency_ms_max']:.0f} | {r['update_ms_median']:.2f} / "
+            f"{r['update_ms_max']:.1f} | {r['update_cpu_ms_median']:.2f} / "
+            f"{r['update_cpu_ms_max']:.1f} | {r['median_load_1min']:.1f} |")
+    est_lines = ["| run | estimates | spacing mean / max [ms] | statuses | predicted [um] "
+                 "(95 % interval) | true [um] |", "|---|---|---|---|---|---|"]
+    for i, r in enumerate(x for x in runs if x["estimate_rate_hz"] > 0):
+        e = r.get("log", {})
+        if "spacing_ms_mean" not in e:
+            est_lines.append(f"| {i + 1} | {e.get('estimates', 0)} | | | | |")
+            continue
+        pred = (f"{e['predicted_um']:.1f} ({e['interval_um'][0]:.1f}-{e['interval_um'][1]:.1f})"
+                if "predicted_um" in e else "none")
+        est_lines.append(f"| {i + 1} | {e['estimates']} | {e['spacing_ms_mean']:.1f} / "
+                         f"{e['spacing_ms_max']:.1f} | "
+                         + ", ".join(f"{k} {v}" for k, v in e["statuses"].items())
+                         + f" | {pred} | {e.get('true_deformation_um', float('nan')):.1f} |")
+    text = "\n".join(lines) + "\n\n" + "\n".join(est_lines)
+    print(text)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.with_suffix(".json").write_text(json.dumps({"rows": rows, "runs": runs}, indent=1) + "\n")
+    out.with_suffix(".md").write_text(
+        "# The live estimate on the graph\n\n"
+        f"`{' '.join(['python', 'benchmarks/ros_live_estimate.py'] + (argv or sys.argv[1:]))}`"
+        f": {args.runs} demo runs (1 kHz, 1 mm/s) with the estimate on and off, alternating; "
+        "latencies are medians over the runs of each run's quantile, max the largest of all "
+        "(log time in the supervisor's callback less the stage's header stamp).\n\n"
+        + text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
