@@ -369,7 +369,7 @@ class SupervisorNode(Node):
                 self._feed.push(stamp, needle.position_m.z, needle.velocity_m_s.z,
                                 needle.acceleration_m_s2.z, f, needle.motion)
             if self._estimates_out:
-                self._take_estimates()
+                self._take_estimates(self._last_force_t)
 
     def _on_truth(self, data: bytes):
         with self._lock:
@@ -380,7 +380,7 @@ class SupervisorNode(Node):
         with self._lock:
             now = self._now_s()
             if self._estimates_out:
-                self._take_estimates()
+                self._take_estimates(now)
             if self.sm.phase is Phase.IDLE:
                 self._prefetch_sensor(now)
                 if (
@@ -717,8 +717,11 @@ class SupervisorNode(Node):
                 return
             self._estimates_out.append((feed, estimate, data))
 
-    def _take_estimates(self):
-        """(Executor thread, under the lock.)  Log the new estimates; the latest to the run."""
+    def _take_estimates(self, t):
+        """
+        (Executor thread, under the lock.)  Log the new estimates; the latest to the run at
+        ``t``, the time of the callback (the state machine's clock never goes back).
+        """
         latest = None
         while self._estimates_out:
             feed, estimate, data = self._estimates_out.popleft()
@@ -726,7 +729,7 @@ class SupervisorNode(Node):
                 self._log(topics.PUNCTURE_ESTIMATE, data)
                 latest = estimate if estimate.ok else latest
         if latest is not None and self.sm.phase in ESTIMATED_PHASES:
-            self._execute(self.sm.on_estimate(self._now_s(), latest.puncture_position_m,
+            self._execute(self.sm.on_estimate(t, latest.puncture_position_m,
                                               *latest.puncture_position_ci95_m))
             self._after_input()
 
