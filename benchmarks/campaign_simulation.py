@@ -47,6 +47,31 @@ def one(spec, workers):
             "cpu_s": cpu, "load_average_1min": os.getloadavg()[0]}
 
 
+def cpu_split(seed):
+    """
+    CPU per run of the three parts of a logged run, in this process (1 worker, one run per
+    setting): the simulation alone (no log), + the log (no live estimate), + the live estimate.
+    """
+    from cell_injection.supervision import simulate as sim
+
+    spec = CampaignSpec(runs_per_setting=1, seed=seed)
+    original = sim.simulate_injection
+    out = {}
+    try:
+        with tempfile.TemporaryDirectory(prefix="campaign_split_") as tmp:
+            run_campaign(spec, f"{tmp}/warm", workers=1)          # imports, master curves
+            for name, over in (("simulation", {"log_path": None}),
+                               ("simulation + log", {"estimate_rate_hz": 0.0}),
+                               ("simulation + log + live estimate", {})):
+                sim.simulate_injection = lambda _o=over, **kw: original(**{**kw, **_o})
+                t0 = time.process_time()
+                run_campaign(spec, f"{tmp}/{len(out)}", workers=1)
+                out[name] = (time.process_time() - t0) / spec.n_runs
+    finally:
+        sim.simulate_injection = original
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.strip().split("\n\n")[0])
     ap.add_argument("--workers", type=int, default=2)
@@ -63,7 +88,11 @@ def main(argv=None):
               f"{row['runs_per_s']:.2f} runs/s; master curves {row['curve_build_s']:.1f} s; "
               f"median run {row['per_run_wall_s_median']:.2f} s; CPU {row['cpu_s']:.1f} s; "
               f"load {row['load_average_1min']:.1f}", flush=True)
+    split = cpu_split(args.seed)
+    print("CPU per run (1 worker, in process): " + ", ".join(
+        f"{k} {v * 1e3:.0f} ms" for k, v in split.items()), flush=True)
     out = {"benchmark": "campaign_simulation", "workers": args.workers,
+           "cpu_per_run_s": split, "load_average_1min_after": os.getloadavg()[0],
            "runs_per_setting": args.runs_per_setting, "repeats": rows,
            "cpus": len(os.sched_getaffinity(0)), "python": platform.python_version(),
            "command": "python benchmarks/campaign_simulation.py " + " ".join(argv or sys.argv[1:])}
@@ -79,6 +108,8 @@ def main(argv=None):
                   f"{r['runs_per_s']:.2f} | {r['curve_build_s']:.1f} | "
                   f"{r['per_run_wall_s_median']:.2f} | {r['cpu_s']:.1f} | "
                   f"{r['load_average_1min']:.1f} |")
+    parts = ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in split.items())
+    md += ["", f"CPU per run, one run per setting in one process (1 worker): {parts}."]
     (res / "campaign_simulation.md").write_text("\n".join(md) + "\n")
     return 0
 
