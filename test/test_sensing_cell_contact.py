@@ -288,3 +288,17 @@ def test_critical_stress_for_inverts_the_rate_dependent_breakage(zebrafish):
     cell = SimulatedCell(zebrafish, TOP, critical_stress_Pa=s, strength_rate_exponent=0.5)
     press(cell, 2e-3)
     assert cell.puncture_deformation_m == pytest.approx(150e-6, abs=2e-3 * DT + 1e-9)
+
+
+def test_a_stage_sample_is_pressed_along_minus_z():
+    # the stage frame's rule, once: a needle moving towards -z at 1 mm/s presses the cell at
+    # +1 mm/s; its acceleration counts for Eq. (27) only in a constant-acceleration injection
+    from cell_injection.motion.profiles import Motion
+
+    a, b = SimulatedCell(FakeCellModel(), TOP), SimulatedCell(FakeCellModel(), TOP)
+    for k in range(1, 40):
+        z = TOP - 2e-6 * k
+        for motion, acc in ((Motion.CONSTANT_ACCELERATION, 0.2), (Motion.RAMP, 0.0)):
+            got = a.step_stage(z, -1e-3, -0.2, motion, time_s=k * DT)
+            want = b.step(z, 1e-3, acc, time_s=k * DT)
+            assert got == want

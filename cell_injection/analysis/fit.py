@@ -42,7 +42,7 @@ from .bound import C1Bound, c1_bound
 from .chain import ForwardChain
 from .events import Events, detect_events
 from .run import Run, RunError
-from ..motion.profiles import Motion
+from ..motion.profiles import Motion, along_injection
 
 _PHI_STEP = 1e-6
 
@@ -351,10 +351,10 @@ def injection_rate(velocity_m_s, acceleration_m_s2, motion=None):
     """
     v = np.asarray(velocity_m_s, float)
     a = np.asarray(acceleration_m_s2, float)
-    acc = np.clip(-a, 0.0, None)
+    acc = np.clip(along_injection(a), 0.0, None)
     if motion is not None:
         acc = np.where(np.asarray(motion) == Motion.CONSTANT_ACCELERATION, acc, 0.0)
-    return np.clip(-v, 0.0, None), acc
+    return np.clip(along_injection(v), 0.0, None), acc
 
 
 def _first_pass_weights(speed, k_peak, in_reach, accelerating):

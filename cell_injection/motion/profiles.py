@@ -32,6 +32,15 @@ from .limits import MoveRejected
 _EPS_M = 1e-12
 
 
+def along_injection(stage_z):
+    """
+    A stage-frame z velocity or acceleration (or array of them) along the injection direction,
+    positive into the cell: the needle pierces the cell towards -z (the stage frame's rule, here
+    once for the sensor, the simulated runs, the supervisor and the analysis).
+    """
+    return -stage_z
+
+
 class Profile(IntEnum):
     TRAPEZOID = 0
     CONSTANT_VELOCITY = 1

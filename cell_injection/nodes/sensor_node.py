@@ -40,8 +40,7 @@ from geometry_msgs.msg import WrenchStamped
 
 from .. import health, topics
 from ..errors import ParameterError
-from ..sensing.cell_contact import (default_critical_stress_Pa,
-                                    default_strength_reference_c1_Pa, rate_law_acceleration)
+from ..sensing.cell_contact import default_critical_stress_Pa, default_strength_reference_c1_Pa
 from . import model_parameters as mp
 from . import sensor_parameters as params
 from .diagnostics import DiagnosticsPublisher
@@ -170,11 +169,8 @@ class SensorNode(RebuiltAside, Node):
         with self._lock:
             setup = self._setup
             try:
-                # stage z components -> along the injection direction (the needle pierces towards
-                # -z)
-                r = setup.cell.step(msg.position_m.z, -msg.velocity_m_s.z,
-                                    rate_law_acceleration(-msg.acceleration_m_s2.z, msg.motion),
-                                    time_s=t_s)
+                r = setup.cell.step_stage(msg.position_m.z, msg.velocity_m_s.z,
+                                          msg.acceleration_m_s2.z, msg.motion, time_s=t_s)
                 s = setup.chain.step(r.true_force_N)
             except ParameterError as exc:
                 self._dropped += 1

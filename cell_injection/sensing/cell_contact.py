@@ -54,7 +54,7 @@ from typing import Optional
 
 from ..errors import ParameterError
 from ..validation import finite, in_range, non_negative, positive
-from ..motion.profiles import Motion
+from ..motion.profiles import Motion, along_injection
 
 #: The default puncture criterion, chosen as follows.  The paper gives its forces and deformations
 #: at breakage only as curves (Fig. 9 and 11): forces in the uN range its PVDF sensor resolves
@@ -206,6 +206,16 @@ class SimulatedCell:
             return self.critical_stress_Pa
         return self.critical_stress_Pa * (c1_Pa / self.strength_reference_c1_Pa) \
             ** self.strength_rate_exponent
+
+    def step_stage(self, tip_z_m: float, velocity_z_m_s: float, acceleration_z_m_s2: float,
+                   motion: int, time_s: Optional[float] = None) -> CellResponse:
+        """
+        One sample from a needle state in the stage frame (z components, the motion code):
+        :meth:`step` along the injection direction, with the acceleration Eq. (27) sees.
+        """
+        return self.step(tip_z_m, along_injection(velocity_z_m_s),
+                         rate_law_acceleration(along_injection(acceleration_z_m_s2), motion),
+                         time_s=time_s)
 
     def step(self, tip_z_m: float, velocity_m_s: float, acceleration_m_s2: float,
              time_s: Optional[float] = None) -> CellResponse:

@@ -33,7 +33,6 @@ import numpy as np
 from .. import topics
 from ..errors import ParameterError
 from ..validation import finite, positive
-from ..sensing.cell_contact import rate_law_acceleration
 from .live_feed import ESTIMATED_PHASES
 from .parameters import NODE_TABLE, SupervisorParameters
 from .state_machine import InjectionSupervisor, MoveCommand, Phase, StopCommand
@@ -347,10 +346,8 @@ def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] 
                 move_id, _ = stage_move
                 stage_move = None
                 cmds += sm.on_move_finished(t, move_id, True, "target reached")
-            # the cell is pressed along -z: injection speed and acceleration are -vz, -az
             vz, az = sample.velocity_m_s[2], sample.acceleration_m_s2[2]
-            response = cell.step(sample.true_position_m[2], -vz,
-                                 rate_law_acceleration(-az, sample.motion))
+            response = cell.step_stage(sample.true_position_m[2], vz, az, sample.motion)
             reading = chain.step(response.true_force_N)
             delivered = force_dropout_s is None or t < force_dropout_s
             if delivered:

@@ -46,7 +46,7 @@ from dataclasses import dataclass
 from typing import List, Optional, Tuple, Union
 
 from ..errors import ParameterError
-from ..motion.profiles import Motion, Profile
+from ..motion.profiles import Motion, Profile, along_injection
 from ..validation import finite
 from .parameters import SupervisorParameters
 
@@ -259,7 +259,7 @@ class InjectionSupervisor:
             return cmds
         if not self._piercing():
             return []
-        self._check_label(self._needle[2], -vz, -az, motion)
+        self._check_label(self._needle[2], along_injection(vz), along_injection(az), motion)
         # the search depth and the overrun are judged from the force samples (on_force), where
         # they were taken; the pierce move's own end bounds how deep the needle can go
         return []
