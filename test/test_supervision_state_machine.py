@@ -8,7 +8,7 @@ import pytest
 from cell_injection.errors import ParameterError
 from cell_injection.supervision.parameters import (SUPERVISOR_PARAMETERS, SupervisorParameters)
 from cell_injection.supervision.state_machine import (InjectionSupervisor, MoveCommand,
-                                                      MoveProfile, Phase, StopCommand)
+                                                      Profile, Phase, StopCommand)
 
 DT = 1e-3
 TOP = 0.0                 # expected cell top [m]
@@ -174,7 +174,7 @@ def test_start_goes_to_approach_with_a_fast_move_to_the_standoff():
     cmds = rig.run_start()
     assert rig.sm.phase is Phase.APPROACH and rig.sm.reason == "start"
     (fast,) = moves(cmds)
-    assert fast.purpose == "approach_fast" and fast.profile is MoveProfile.TRAPEZOID
+    assert fast.purpose == "approach_fast" and fast.profile is Profile.TRAPEZOID
     assert fast.target_m[2] == pytest.approx(TOP + rig.sm.p.standoff_m)
     assert fast.velocity_m_s == rig.sm.p.approach_velocity_m_s
     with pytest.raises(RuntimeError, match="not idle"):
@@ -186,7 +186,7 @@ def test_standoff_reached_starts_the_one_pierce_move():
     pierce = rig.to_pierce_move()
     p = rig.sm.p
     assert rig.sm.phase is Phase.APPROACH
-    assert pierce.purpose == "pierce" and pierce.profile is MoveProfile.CONSTANT_VELOCITY
+    assert pierce.purpose == "pierce" and pierce.profile is Profile.CONSTANT_VELOCITY
     assert pierce.velocity_m_s == p.pierce_velocity_m_s
     assert pierce.acceleration_m_s2 == p.pierce_ramp_acceleration_m_s2
     # through contact and puncture, down to the deepest point the safety checks allow
@@ -196,7 +196,7 @@ def test_standoff_reached_starts_the_one_pierce_move():
 def test_acceleration_mode_accelerates_from_rest_at_the_standoff():
     rig = Rig(pierce_mode="acceleration", pierce_acceleration_m_s2=3e-3)
     pierce = rig.to_pierce_move()
-    assert pierce.profile is MoveProfile.CONSTANT_ACCELERATION
+    assert pierce.profile is Profile.CONSTANT_ACCELERATION
     assert pierce.acceleration_m_s2 == 3e-3
     assert pierce.velocity_m_s == rig.sm.p.pierce_max_velocity_m_s
     assert not pierce.stop_at_target      # no braking half-way: accelerated all the way
@@ -621,3 +621,34 @@ def test_a_late_force_sample_is_placed_where_the_needle_was_when_it_was_taken():
         rig.sm.on_force(rig.t, 20e-6, z_m=z_taken)
     assert rig.sm.phase is Phase.PIERCE
     assert rig.sm.contact_position_m == z_taken
+
+
+@pytest.mark.parametrize("passed", [False, True])
+def test_early_stop_needs_the_prediction_passed_and_a_force_drop(passed):
+    """
+    With early_stop a drop of a few noise deviations (far from the full drop to half the peak)
+    ends the pierce only when the live estimate puts the puncture above the tip with 99 %; the
+    same drop with the prediction still ahead of the tip, or the option off, goes on.
+    """
+    for early in (False, True):
+        rig = Rig(early_stop=early)
+        rig.to_pierce()
+        for f in np.linspace(30e-6, 200e-6, 80):
+            rig.step(f, z=rig.z - 1e-6)
+        z_tip = rig.z
+        # predicted puncture 3 um above the tip (interval +-1 um) or 3 um below it
+        z_p = z_tip + (3e-6 if passed else -3e-6)
+        assert rig.sm.on_estimate(rig.t, z_p, z_p - 1e-6, z_p + 1e-6) == []
+        sigma = rig.sm.noise_force_N
+        cmds = []
+        for _ in range(5):             # 10 noise deviations below the peak, 95 % of it
+            cmds += rig.step(200e-6 - 10 * sigma, z=rig.z, noise=0.0)
+        stopped = rig.sm.phase is Phase.PUNCTURED
+        assert stopped == (early and passed)
+        if stopped:
+            assert "early stop" in rig.sm.reason and isinstance(cmds[0], StopCommand)
+            assert rig.sm.puncture_position_m == pytest.approx(z_tip)
+    # NaN (no prediction) is ignored
+    rig = Rig(early_stop=True)
+    assert rig.sm.on_estimate(0.0, math.nan, math.nan, math.nan) == []
+    assert rig.sm._predicted is None
