@@ -173,7 +173,10 @@ def test_two_demos_at_once_on_one_domain_each_report_their_own_run(tmp_path):
         assert s["status"] == "done" or named_load_abort(s), f"{why}\n{out[name][1]}"
         log = read_log(s["log_path"])
         z, t = log.needle.z_m, log.needle.stamp_ns * 1e-9
-        assert len(z) == s["needle_samples"] > 100 and (t[1:] > t[:-1]).all()
+        # a run aborted for a load reason may end within its first 0.1 s (a deadman lapse in
+        # the approach): its log still holds every sample it counted, in order
+        floor = 100 if s["status"] == "done" else 1
+        assert len(z) == s["needle_samples"] > floor and (t[1:] > t[:-1]).all()
         # no step faster than the stage can move (5 mm/s) plus an encoder count
         assert (abs(z[1:] - z[:-1]) <= 5e-3 * (t[1:] - t[:-1]) + 0.5e-6).all(), \
             "the needle jumped between samples: two stages in one log"
