@@ -58,3 +58,21 @@ def test_without_a_stored_state_the_element_seed_takes_over(monkeypatch):
     monkeypatch.setattr(ts, "table", lambda: ((), np.zeros((0, 3))))
     sol = tc.CollocationSolver(0.08, MooneyRivlin(0.2)).solve(0.4, fields=False)
     assert sol.converged and sol.diagnostics["seed"].startswith("element solution")
+
+
+def test_continued_curve_agrees_with_independent_cold_solves():
+    """
+    The master-curve path (monotone sweeps out of a seed, quadratic predictor, Jacobians kept
+    from state to state, pieces re-cut on the way) against cold solves of fresh solvers:
+    within the solver's error (1e-6; the two may end on differently cut pieces).
+    """
+    from cell_injection.mechanics.formulations import backend
+
+    law = MooneyRivlin(0.2)
+    table = np.unique(np.concatenate([np.geomspace(0.05, 0.15, 6), np.linspace(0.15, 0.8, 14)]))
+    sols = backend("tension-field", 0.1, law).curve(table)
+    assert all(s.converged and s.diagnostics["method"] == "collocation" for s in sols)
+    for i in (0, 3, 8, 13, len(table) - 1):
+        cold = tc.CollocationSolver(0.1, law).solve(float(table[i]), fields=False)
+        assert cold.converged, cold.message
+        assert abs(sols[i].force / cold.force - 1) < 1e-6, table[i]
