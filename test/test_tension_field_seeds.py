@@ -15,9 +15,8 @@ from cell_injection.mechanics import tension_field_seeds as ts
                                            (0.35, 0.6, 0.5)])
 def test_stored_seed_reaches_the_element_seeded_state(tip, alpha, d):
     """
-    Off the stored grid in all three numbers.  The two cold starts may end on differently
-    cut B-layer pieces (each within the solver's error of the exact state); on the same
-    pieces they are the same discrete solution.
+    Off the stored grid in all three numbers.  The B-layer pieces follow from the state's own
+    layer width, so both cold starts end on the same pieces and are the same discrete solution.
     """
     law = MooneyRivlin(alpha)
     new = tc.CollocationSolver(tip, law).solve(d, fields=False)
@@ -26,7 +25,7 @@ def test_stored_seed_reaches_the_element_seeded_state(tip, alpha, d):
     assert new.diagnostics["seed"].startswith("stored state")
     assert old.diagnostics["seed"].startswith("element solution")
     assert new.diagnostics["topology"] == old.diagnostics["topology"]
-    assert abs(new.force / old.force - 1) < 1e-6
+    assert abs(new.force / old.force - 1) < 1e-9
     raw_new = new.diagnostics["warm_start"]["collocation"]
     raw_old = old.diagnostics["warm_start"]["collocation"]
     moved = tc.relayout(raw_new, raw_old.layout.b_cuts)
@@ -51,7 +50,7 @@ def test_stored_states_are_states_of_their_own_cells():
         assert raw is not None, why
         fresh = solver.solve(d, fields=False)     # element-seeded
         stored = tc.to_solution(solver.problem(raw.layout), raw, fields=False)
-        assert abs(stored.force / fresh.force - 1) < 1e-6
+        assert abs(stored.force / fresh.force - 1) < 1e-9
 
 
 def test_without_a_stored_state_the_element_seed_takes_over(monkeypatch):
@@ -63,8 +62,9 @@ def test_without_a_stored_state_the_element_seed_takes_over(monkeypatch):
 def test_continued_curve_agrees_with_independent_cold_solves():
     """
     The master-curve path (monotone sweeps out of a seed, quadratic predictor, Jacobians kept
-    from state to state, pieces re-cut on the way) against cold solves of fresh solvers:
-    within the solver's error (1e-6; the two may end on differently cut pieces).
+    from state to state, pieces re-cut on the way) against cold solves of fresh solvers: the
+    pieces depend on the state alone, so they are the same discrete states (F a function of d
+    alone, not of the path).
     """
     from cell_injection.mechanics.formulations import backend
 
@@ -75,4 +75,4 @@ def test_continued_curve_agrees_with_independent_cold_solves():
     for i in (0, 3, 8, 13, len(table) - 1):
         cold = tc.CollocationSolver(0.1, law).solve(float(table[i]), fields=False)
         assert cold.converged, cold.message
-        assert abs(sols[i].force / cold.force - 1) < 1e-6, table[i]
+        assert abs(sols[i].force / cold.force - 1) < 1e-9, table[i]

@@ -83,8 +83,10 @@ END_CUTS = (0.75, 0.9, 0.97, 0.99)
 def b_layer_cuts(width_fraction):
     """Cuts of the free region next to B for a boundary layer of the given relative width."""
     cuts = []
-    c = max(width_fraction, 1e-7) / B_LAYER_RATIO
-    while c < B_LAYER_CUTS[-1] / 2.0:
+    # the first cut on a power of 2: a state's pieces depend on its own layer width only, not
+    # on the path that reached it (a cold solve and a continued one are the same discrete state)
+    c = 2.0 ** round(np.log2(max(width_fraction, 1e-7) / B_LAYER_RATIO))
+    while c <= B_LAYER_CUTS[-1] / 2.0:
         cuts.append(c)
         c *= B_LAYER_RATIO
     return tuple(cuts) + (B_LAYER_CUTS[-1],)
@@ -960,7 +962,10 @@ class CollocationSolver:
         for _ in range(4):
             cuts = wanted_cuts(self.law, guess)
             first = guess.layout.b_cuts[0]
-            if not 0.5 * first <= cuts[0] <= 2.0 * first:
+            # a guess is re-cut before its first solve only when far off (its own layer width
+            # is an extrapolation: T_m(B) is small); a solution whenever its pieces are not
+            # its own
+            if cuts != guess.layout.b_cuts and (its or not 0.5 * first <= cuts[0] <= 2 * first):
                 guess = relayout(guess, cuts)
             elif its:
                 break
