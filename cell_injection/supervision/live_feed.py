@@ -183,14 +183,3 @@ def estimate_fields(estimate: LiveEstimate) -> dict:
         unit = {"c1": "pa", "puncture_force": "n"}.get(name, "m")
         out[f"{name}_low_{unit}"], out[f"{name}_high_{unit}"] = pair(value)
     return out
-
-
-def summary(estimate: LiveEstimate) -> str:
-    """One line for a status display."""
-    e = estimate
-    if not e.ok:
-        return f"puncture estimate: {e.status}"
-    lo, hi = e.puncture_deformation_ci95_m
-    return (f"puncture predicted at {1e6 * e.puncture_deformation_m:.1f} um "
-            f"({1e6 * lo:.1f} to {1e6 * hi:.1f}), {1e6 * e.puncture_force_N:.1f} uN, "
-            f"C1 {e.c1_Pa:.4g} Pa")
