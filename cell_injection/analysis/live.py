@@ -216,6 +216,7 @@ class LiveEstimator:
         self._integral = 0.0
         self._prev_v = 0.0
         self._last = None                            # (t, z, speed, accel, motion, W)
+        self._z_min = math.inf                       # the lowest tip z fed so far
         self._scale = cell.thickness_m * cell.radius_m
         # the stress ratio tabulated for the forecast (monotone on the reach)
         self._d_tab = np.linspace(0.0, criterion.max_delta, 2001)
@@ -240,13 +241,18 @@ class LiveEstimator:
         accel = np.broadcast_to(accel, t.shape)
         f = self._undo_decay(f)
         w = np.asarray(self.c1_shape(speed, accel), float)
-        delta = np.clip((self.grid_m[:, None] - z[None, :]) / self.cell.radius_m, 0.0, None)
-        g = self._scale * np.asarray(self.cell.phi(delta), float) * w[None, :]
-        g[delta <= 0.0] = 0.0
-        y, self._zi = signal.lfilter(self._b, self._a, g, axis=1, zi=self._zi)
-        self._syy += np.einsum("ij,ij->i", y, y)
-        self._sy += y.sum(axis=1)
-        self._syf += y @ f
+        # only the candidate contacts the tip has been below so far: the others (a prefix of
+        # the descending grid is reached) have had a zero model, filter state and sums
+        self._z_min = min(self._z_min, float(z.min()))
+        k = int(np.searchsorted(-self.grid_m, -self._z_min))
+        if k > 0:
+            delta = np.clip((self.grid_m[:k, None] - z[None, :]) / self.cell.radius_m, 0.0, None)
+            g = self._scale * np.asarray(self.cell.phi(delta), float) * w[None, :]
+            g[delta <= 0.0] = 0.0
+            y, self._zi[:k] = signal.lfilter(self._b, self._a, g, axis=1, zi=self._zi[:k])
+            self._syy[:k] += np.einsum("ij,ij->i", y, y)
+            self._sy[:k] += y.sum(axis=1)
+            self._syf[:k] += y @ f
         self._n += f.size
         self._sf += float(f.sum())
         self._sff += float(f @ f)
