@@ -61,7 +61,7 @@ def cpu_split(seed):
         with tempfile.TemporaryDirectory(prefix="campaign_split_") as tmp:
             run_campaign(spec, f"{tmp}/warm", workers=1)          # imports, master curves
             for name, over in (("simulation", {"log_path": None}),
-                               ("simulation + log", {"estimate_rate_hz": 0.0}),
+                               ("simulation + log", {"estimate_rate_Hz": 0.0}),
                                ("simulation + log + live estimate", {})):
                 sim.simulate_injection = lambda _o=over, **kw: original(**{**kw, **_o})
                 t0 = time.process_time()

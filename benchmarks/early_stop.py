@@ -49,7 +49,7 @@ def one_run(args):
     for early in (False, True):
         cell = SimulatedCell(_MODEL["model"], cell_top_z_m=0.0)
         sim = simulate_injection(cell=cell, seed=seed, supervisor={"early_stop": early},
-                                 estimate_rate_hz=50.0, **kw)
+                                 estimate_rate_Hz=50.0, **kw)
         k = sim.true_puncture_index
         detected = [tr for tr in sim.transitions if tr.to_phase is Phase.PUNCTURED]
         rec = {"final": sim.final_phase.label, "broke": k is not None}

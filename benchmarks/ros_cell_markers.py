@@ -134,7 +134,7 @@ def main():
         "shape_table_ready_s": ready_s, "states": model.drawing.state()["shapes"],
         "frame_ms_median": 1e3 * statistics.median(times),
         "frame_ms_max": 1e3 * max(times),
-        "viewer_rate_hz": rate, "nominal_rate_hz": 15.0, "frames_received": len(got),
+        "viewer_rate_Hz": rate, "nominal_rate_Hz": 15.0, "frames_received": len(got),
         "predict_state_ms": {k: {"calls": len(v), "p50": float(np.percentile(v, 50)),
                                  "p90": float(np.percentile(v, 90)), "max": float(max(v))}
                              for k, v in latency.items() if v},

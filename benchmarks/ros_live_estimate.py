@@ -3,7 +3,7 @@ The supervisor node's live estimate on the graph: its cost, its rate, and what i
 1 kHz streams.
 
 Runs the full demo (the four nodes as processes, 1 kHz, a 1 mm/s injection of the zebrafish
-preset) ``--runs`` times with the estimate on (``estimate_rate_hz`` 50) and as many times off
+preset) ``--runs`` times with the estimate on (``estimate_rate_Hz`` 50) and as many times off
 (0), alternating.  From each run's log: the latency of every ``injection_force`` and
 ``needle_state`` sample at the supervisor (the log time, taken in the subscription callback,
 less the header stamp, the stage's): p50, p99, max; and, with the estimate on, the estimates
@@ -75,10 +75,10 @@ class _EstimateListener:
         self.ctx.try_shutdown()
 
 
-def _run_demo(namespace, domain_id, log_dir, rate_hz):
+def _run_demo(namespace, domain_id, log_dir, rate_Hz):
     cmd = [sys.executable, "-m", "cell_injection.cli", "demo", "--json", "--namespace", namespace,
            "--domain-id", str(domain_id), "--log-dir", log_dir, "--velocity-mm-s", "1.0",
-           "--timeout-s", "120", "--node-param", f"supervisor_node:estimate_rate_hz:={rate_hz}"]
+           "--timeout-s", "120", "--node-param", f"supervisor_node:estimate_rate_Hz:={rate_Hz}"]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     try:
         return json.loads(proc.stdout)
@@ -149,7 +149,7 @@ def main(argv=None):
                     summary = _run_demo(ns, args.domain_id, log_dir, rate)
                     time.sleep(1.5)              # the supervisor's last diagnostics (1 Hz)
                     cost = listener.take(f"{ns}/supervisor_node") or {}
-                    run = {"estimate_rate_hz": rate, "status": summary.get("status"),
+                    run = {"estimate_rate_Hz": rate, "status": summary.get("status"),
                            "reason": summary.get("reason", ""),
                            "load_1min": os.getloadavg()[0]}
                     run.update({key: float(cost[key]) for key in COST_KEYS if key in cost})
@@ -176,8 +176,8 @@ def main(argv=None):
 
     rows = []
     for rate in (50.0, 0.0):
-        rs = [r for r in runs if r["estimate_rate_hz"] == rate]
-        row = {"estimate_rate_hz": rate, "runs": len(rs),
+        rs = [r for r in runs if r["estimate_rate_Hz"] == rate]
+        row = {"estimate_rate_Hz": rate, "runs": len(rs),
                "done": sum(r["status"] == "done" for r in rs),
                "median_load_1min": med(rs, "load_1min")}
         for key in ("injection_force_latency_ms_p50", "injection_force_latency_ms_p99",
@@ -194,7 +194,7 @@ def main(argv=None):
     lines = [header, "|" + "---|" * 8]
     for r in rows:
         lines.append(
-            f"| {'50 Hz' if r['estimate_rate_hz'] else 'off'} | {r['runs']} | {r['done']} | "
+            f"| {'50 Hz' if r['estimate_rate_Hz'] else 'off'} | {r['runs']} | {r['done']} | "
             f"{r['injection_force_latency_ms_p50']:.2f} / "
             f"{r['injection_force_latency_ms_p99']:.1f} / "
             f"{r['injection_force_latency_ms_max']:.0f} | "
@@ -204,7 +204,7 @@ def main(argv=None):
             f"{r['update_cpu_ms_max']:.1f} | {r['median_load_1min']:.1f} |")
     est_lines = ["| run | estimates | spacing mean / max [ms] | statuses | predicted [um] "
                  "(95 % interval) | true [um] |", "|---|---|---|---|---|---|"]
-    for i, r in enumerate(x for x in runs if x["estimate_rate_hz"] > 0):
+    for i, r in enumerate(x for x in runs if x["estimate_rate_Hz"] > 0):
         e = r.get("log", {})
         if "spacing_ms_mean" not in e:
             est_lines.append(f"| {i + 1} | {e.get('estimates', 0)} | | | | |")

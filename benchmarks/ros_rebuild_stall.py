@@ -112,7 +112,7 @@ def _measure(args, sensor_log):
     ctx.try_shutdown()
 
     def stats(d):
-        return {"samples": int(d.size + 1), "rate_hz": float(1.0 / d.mean()),
+        return {"samples": int(d.size + 1), "rate_Hz": float(1.0 / d.mean()),
                 "p99_interval_ms": float(np.percentile(d, 99) * 1e3),
                 "max_gap_ms": float(d.max() * 1e3)}
     result = {"benchmark": "ros_rebuild_stall", "formulation": args.formulation,
@@ -125,10 +125,10 @@ def _measure(args, sensor_log):
     q, r = result["quiet"], result["during_rebuild"]
     lines = ["| window | samples | rate [Hz] | p99 interval [ms] | max gap [ms] |",
              "|---|---|---|---|---|",
-             f"| quiet ({args.quiet_s:g} s) | {q['samples']} | {q['rate_hz']:.0f} | "
+             f"| quiet ({args.quiet_s:g} s) | {q['samples']} | {q['rate_Hz']:.0f} | "
              f"{q['p99_interval_ms']:.2f} | {q['max_gap_ms']:.1f} |",
              f"| rebuild to {args.formulation} ({build_s:.1f} s) | {r['samples']} | "
-             f"{r['rate_hz']:.0f} | {r['p99_interval_ms']:.2f} | {r['max_gap_ms']:.1f} |", "",
+             f"{r['rate_Hz']:.0f} | {r['p99_interval_ms']:.2f} | {r['max_gap_ms']:.1f} |", "",
              f"set_parameters answered after {answered_s * 1e3:.0f} ms; load average "
              f"{result['load_average'][0]:.1f}"]
     out.with_suffix(".md").write_text("\n".join(lines) + "\n")

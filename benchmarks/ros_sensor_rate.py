@@ -1,7 +1,7 @@
 """
 Achieved rate and jitter of injection_force at 1 kHz, with the model in the loop.
 
-stage_node publishes needle_state at ``publish_rate_hz`` (1 kHz) with the needle held inside
+stage_node publishes needle_state at ``publish_rate_Hz`` (1 kHz) with the needle held inside
 the cell (so every sample of sensor_node evaluates the cell model: deformation, C1(v, a), the
 master-curve force and peak stress, then the PVDF chain); sensor_node answers each needle state
 with an injection_force sample.  This process subscribes to both topics (raw, so decoding costs
@@ -58,7 +58,7 @@ def interval_stats(t_s, period_s):
     dt = np.diff(t)
     jitter = np.abs(dt - period_s) * 1e3
     span = t[-1] - t[0]
-    return {"messages": int(t.size), "rate_hz": float((t.size - 1) / span) if span > 0 else None,
+    return {"messages": int(t.size), "rate_Hz": float((t.size - 1) / span) if span > 0 else None,
             "interval_p50_ms": float(np.percentile(dt, 50) * 1e3),
             "interval_p99_ms": float(np.percentile(dt, 99) * 1e3),
             "interval_max_ms": float(dt.max() * 1e3),
@@ -291,7 +291,7 @@ def print_rows(title, topics):
             if s is None:
                 continue
             print(
-                f"  {topic:26s} {clock:8s} {s['messages']:6d} {s['rate_hz']:8.1f} "
+                f"  {topic:26s} {clock:8s} {s['messages']:6d} {s['rate_Hz']:8.1f} "
                 f"{s['interval_p50_ms']:7.3f} {s['interval_p99_ms']:7.3f} "
                 f"{s['interval_max_ms']:7.2f} "
                 f"{s['jitter_p99_ms']:8.3f} {s['gaps_over_2ms']:8d}"
@@ -338,7 +338,7 @@ def main(argv=None) -> int:
 
     cell_top_z = 0.0
     tip_z = cell_top_z - args.depth_um * 1e-6
-    stage_params = [f"publish_rate_hz:={RATE_HZ}", f"initial_position_m:=[0.0, 0.0, {tip_z!r}]"]
+    stage_params = [f"publish_rate_Hz:={RATE_HZ}", f"initial_position_m:=[0.0, 0.0, {tip_z!r}]"]
     stage_params += args.stage_param
     sensor_params = [f"cell_top_z_m:={cell_top_z!r}"] + args.sensor_param
     load_before = os.getloadavg()
@@ -348,7 +348,7 @@ def main(argv=None) -> int:
     result = {"benchmark": "ros_sensor_rate",
               "machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
                           "platform": platform.platform(), "load_average_before": load_before},
-              "rate_hz": RATE_HZ, "duration_s": args.duration_s, "depth_um": args.depth_um,
+              "rate_Hz": RATE_HZ, "duration_s": args.duration_s, "depth_um": args.depth_um,
               "sensor": not args.without_sensor, "stage_params": stage_params,
               "sensor_params": sensor_params, "runs": [], "reference": {}}
     try:
@@ -417,10 +417,10 @@ def main(argv=None) -> int:
         f = run["topics"].get("injection_force", {}).get("arrival")
         if not f:
             continue
-        ok_rate = f["rate_hz"] >= 0.99 * RATE_HZ
+        ok_rate = f["rate_Hz"] >= 0.99 * RATE_HZ
         ok_jit = f["jitter_p99_ms"] <= TARGET_JITTER_P99_MS
         print(
-            f"{run['label']}: injection_force rate {f['rate_hz']:.1f} Hz "
+            f"{run['label']}: injection_force rate {f['rate_Hz']:.1f} Hz "
             f"({'met' if ok_rate else 'MISSED'}), p99 jitter {f['jitter_p99_ms']:.3f} ms (target "
             f"<= {TARGET_JITTER_P99_MS} ms: "
             + ("met" if ok_jit

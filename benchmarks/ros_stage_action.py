@@ -124,7 +124,7 @@ def main(argv=None) -> int:
             "accept_latency_ms": {"p50": pct(accept, 50), "p99": pct(accept, 99)},
             "result_lag_ms": {"p50": pct(lag, 50), "p99": pct(lag, 99)},
             "reject_latency_ms": {"p50": pct(reject, 50), "p99": pct(reject, 99)},
-            "needle_state_rate_hz": float(len(arr) / (t_rate1 - t_rate0)),
+            "needle_state_rate_Hz": float(len(arr) / (t_rate1 - t_rate0)),
             "needle_state_jitter_ms": {
                 "p50": pct(np.abs(dt - 1e-3), 50),
                 "p99": pct(np.abs(dt - 1e-3), 99),
@@ -155,7 +155,7 @@ def main(argv=None) -> int:
         "needle_state_jitter_ms",
     ):
         print(f"{key:<28}{results[key]['p50']:>10.3f}{results[key]['p99']:>10.3f}")
-    print(f"{'needle_state_rate_hz':<28}{results['needle_state_rate_hz']:>10.1f}")
+    print(f"{'needle_state_rate_Hz':<28}{results['needle_state_rate_Hz']:>10.1f}")
     out = HERE / "results" / "ros_stage_action.json"
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(results, indent=2) + "\n")

@@ -85,7 +85,7 @@ def main():
             stage.kill()
     union = got["reliable"] | got["sensor_data"]
     row = {"duration_s": args.duration, "slow_ms": args.slow_ms, "stamps_seen": len(union),
-           "rate_hz": len(union) / args.duration,
+           "rate_Hz": len(union) / args.duration,
            "lost": {k: len(union - v) for k, v in got.items()},
            "load_average": os.getloadavg()}
     print(json.dumps(row, indent=2))

@@ -60,10 +60,10 @@ class RateMonitor:
     one clock (the node's).  Thread-safe.
     """
 
-    def __init__(self, nominal_hz: float):
-        if not nominal_hz > 0:
-            raise ValueError("nominal_hz must be > 0")
-        self.nominal_hz = float(nominal_hz)
+    def __init__(self, nominal_Hz: float):
+        if not nominal_Hz > 0:
+            raise ValueError("nominal_Hz must be > 0")
+        self.nominal_Hz = float(nominal_Hz)
         self._lock = threading.Lock()
         self._last: Optional[float] = None     # time of the last event
         self._since: Optional[float] = None    # start of the report period
@@ -78,7 +78,7 @@ class RateMonitor:
             last = self._last
             if last is not None and t_s > last:
                 dt = t_s - last
-                skipped = int(round(dt * self.nominal_hz)) - 1
+                skipped = int(round(dt * self.nominal_Hz)) - 1
                 if skipped > 0:
                     self._missed += skipped
                     self.total_missed += skipped
@@ -92,7 +92,7 @@ class RateMonitor:
 
     def report(self, now_s: float) -> dict:
         """
-        {'rate_hz', 'events', 'missed_deadlines', 'max_interval_s', 'period_s', 'age_s'}:
+        {'rate_Hz', 'events', 'missed_deadlines', 'max_interval_s', 'period_s', 'age_s'}:
         the figures since the previous report (the period starts at the first event ever).
         """
         with self._lock:
@@ -100,7 +100,7 @@ class RateMonitor:
                 self._last
             self._since, self._n, self._missed, self._max_dt = now_s, 0, 0, 0.0
         span = now_s - since if since is not None else 0.0
-        return {"rate_hz": n / span if span > 0 else 0.0, "events": n,
+        return {"rate_Hz": n / span if span > 0 else 0.0, "events": n,
                 "missed_deadlines": missed, "max_interval_s": max_dt, "period_s": span,
                 "age_s": now_s - last if last is not None else math.inf}
 
@@ -108,16 +108,16 @@ class RateMonitor:
         """The period's figures as a Status: WARN when the stream is silent, slow or gappy."""
         r = self.report(now_s)
         s = Status(name)
-        s.add("rate_hz", r["rate_hz"]).add("nominal_rate_hz", self.nominal_hz)
+        s.add("rate_Hz", r["rate_Hz"]).add("nominal_rate_Hz", self.nominal_Hz)
         s.add("messages", r["events"]).add("missed_deadlines", r["missed_deadlines"])
         s.add("max_interval_ms", 1e3 * r["max_interval_s"])
         s.add("messages_total", self.total).add("missed_deadlines_total", self.total_missed)
-        expected = self.nominal_hz * r["period_s"]
+        expected = self.nominal_Hz * r["period_s"]
         if r["events"] == 0:
             s.worsen(WARN, "no messages" if self.total == 0 else
                      f"no message for {r['age_s']:.3g} s")
-        elif r["rate_hz"] < MIN_RATE_FRACTION * self.nominal_hz:
-            s.worsen(WARN, f"{r['rate_hz']:.4g} Hz of {self.nominal_hz:g} Hz")
+        elif r["rate_Hz"] < MIN_RATE_FRACTION * self.nominal_Hz:
+            s.worsen(WARN, f"{r['rate_Hz']:.4g} Hz of {self.nominal_Hz:g} Hz")
         if expected > 0 and r["missed_deadlines"] > MAX_MISSED_FRACTION * expected:
             s.worsen(WARN, f"{r['missed_deadlines']} missed deadlines")
         return s

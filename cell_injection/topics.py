@@ -56,7 +56,7 @@ class Topic:
     name: str
     type_name: str           # pkg/msg/Type
     qos: Qos
-    rate_hz: float = 0.0     # nominal rate (0: on change)
+    rate_Hz: float = 0.0     # nominal rate (0: on change)
 
     @property
     def log_name(self) -> str:
@@ -70,7 +70,7 @@ SIMULATION_TRUTH = Topic("simulation_truth", "cell_injection_msgs/msg/Simulation
                          1000.0)
 SUPERVISOR_STATUS = Topic("supervisor_status", "cell_injection_msgs/msg/SupervisorStatus",
                           Qos(depth=50))
-#: the supervisor's live estimate of the coming puncture, one per estimate_rate_hz of samples
+#: the supervisor's live estimate of the coming puncture, one per estimate_rate_Hz of samples
 PUNCTURE_ESTIMATE = Topic("puncture_estimate", "cell_injection_msgs/msg/PunctureEstimate",
                           Qos(depth=50), 50.0)
 DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", Qos(depth=10), 1.0)

@@ -53,7 +53,7 @@
     lowpass_cutoff_Hz: 20.0
     # Butterworth low-pass order; in [1, 8]
     lowpass_order: 2
-    # rate of the needle states the chain is stepped with (the stage's publish_rate_hz) [Hz]; in (0, 1e+06] Hz
+    # rate of the needle states the chain is stepped with (the stage's publish_rate_Hz) [Hz]; in (0, 1e+06] Hz
     sample_rate_Hz: 1000.0
     # noise seed; -1: fresh entropy, replaced at start-up by the seed drawn; in [-1, 2147483647]
     seed: -1

@@ -4,11 +4,11 @@
 /**/stage_node:
   ros__parameters:
     # rate of needle_state messages [Hz]; in [1, 10000] Hz
-    publish_rate_hz: 1000.0
+    publish_rate_Hz: 1000.0
     # what drives the needle_state publisher; one of: thread, timer; start-up only
     publish_mode: "timer"
     # rate of MoveStage feedback during a move [Hz]; in [1, 1000] Hz
-    feedback_rate_hz: 50.0
+    feedback_rate_Hz: 50.0
     # lower travel limit of each axis (x, y, z) [m]; each in [-1, 1] m
     travel_lower_m: [-0.015, -0.015, -0.015]
     # upper travel limit of each axis (x, y, z); must exceed the lower one [m]; each in [-1, 1] m

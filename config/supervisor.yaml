@@ -76,11 +76,11 @@
     # keep logging this long after the run ends, then close the log [s]; in [0, 60] s
     log_tail_s: 0.3
     # rate of the periodic status (it is also sent on every phase change) [Hz]; in [0.1, 1000] Hz
-    status_rate_hz: 10.0
+    status_rate_Hz: 10.0
     # rate of the timeout checks [Hz]; in [1, 10000] Hz
-    tick_rate_hz: 200.0
+    tick_rate_Hz: 200.0
     # rate of the live puncture estimate on puncture_estimate, in the time of the force samples (0: no estimate) [Hz]; in [0, 1000] Hz
-    estimate_rate_hz: 50.0
+    estimate_rate_Hz: 50.0
     # name of the stage's MoveStage action
     stage_action: "move_stage"
     # the stage's emergency-stop Trigger service (relative names resolve in the supervisor's namespace, as every name of the graph)
@@ -90,7 +90,7 @@
     # std_msgs/Header topic renewing the stage's deadman lease
     stage_heartbeat_topic: "stage_node/heartbeat"
     # rate of the heartbeat to the stage (its lease is at most 0.1 s; 20 Hz at the least) [Hz]; in [20, 1000] Hz
-    heartbeat_rate_hz: 50.0
+    heartbeat_rate_Hz: 50.0
     # comma-separated nodes whose parameters go into the log's metadata (record name: the node name without its _node suffix)
     peer_nodes: "stage_node,sensor_node,model_node"
     # how long to wait for a peer's parameters [s]; in [0.01, 60] s

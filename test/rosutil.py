@@ -75,7 +75,7 @@ class NodeProcess:
     A ROS node in a subprocess. Use as a context manager; ``stop()`` returns the exit code.
 
     ``cmd`` is an executable name on PATH (e.g. ``"stage_node"``), a module (``"-m pkg.mod"``) or a
-    list. ROS arguments go in ``ros_args`` (e.g. ``["-p", "publish_rate_hz:=100.0"]``).
+    list. ROS arguments go in ``ros_args`` (e.g. ``["-p", "publish_rate_Hz:=100.0"]``).
     """
 
     def __init__(self, cmd, domain: int | None = None, ros_args=(), env=None):
@@ -148,11 +148,11 @@ def named_load_abort(summary: dict) -> bool:
     return summary.get("status") == "aborted" and any(r in reason for r in LOAD_ABORT_REASONS)
 
 
-def start_heartbeat(node, stage: str = "stage_node", rate_hz: float = 50.0):
+def start_heartbeat(node, stage: str = "stage_node", rate_Hz: float = 50.0):
     """
     Renew the stage's deadman lease from ``node`` as a commanding client must (the supervisor
     does the same, from its own thread): a std_msgs/Header on ``<stage>/heartbeat`` at
-    ``rate_hz``. Returns the loop (``stop()`` it to let the lease lapse); it ends by itself when
+    ``rate_Hz``. Returns the loop (``stop()`` it to let the lease lapse); it ends by itself when
     the node is destroyed.
     """
     from std_msgs.msg import Header
@@ -169,6 +169,6 @@ def start_heartbeat(node, stage: str = "stage_node", rate_hz: float = 50.0):
         except Exception:        # the node or its context went away: the client is gone
             loop.stop()
 
-    loop = DeadlineLoop(beat, 1.0 / rate_hz, name=f"heartbeat {node.get_name()}")
+    loop = DeadlineLoop(beat, 1.0 / rate_Hz, name=f"heartbeat {node.get_name()}")
     loop.start()
     return loop

@@ -42,7 +42,7 @@ def test_injection_under_a_cpu_hog_completes_or_aborts_for_a_named_reason(
     k, d_break = 0.5, 100e-6
     cell = spin(BreakingCell("/", k, d_break, context=ros_context))
     stage = node_process("stage_node", ros_args=[
-        "-p", "initial_position_m:=[0.0, 0.0, 0.0003]", "-p", "publish_rate_hz:=250.0"])
+        "-p", "initial_position_m:=[0.0, 0.0, 0.0003]", "-p", "publish_rate_Hz:=250.0"])
     sup = node_process("-m cell_injection.nodes.supervisor_node", ros_args=[
         "-p", "autostart:=true", "-p", f"log_dir:={tmp_path}", "-p", "log_name:=run",
         "-p", "peer_nodes:=stage_node", "-p", "approach_at_pierce_velocity:=false",

@@ -20,7 +20,7 @@ def test_a_steady_stream_is_ok_and_its_rate_is_exact():
     feed(m, [k * 1e-3 for k in range(1001)])            # 1 s at exactly 1 kHz
     s = m.status("needle_state", 1.0)
     assert s.level == health.OK, s.message
-    assert float(s.values["rate_hz"]) == pytest.approx(1001.0)   # 1001 events over 1 s
+    assert float(s.values["rate_Hz"]) == pytest.approx(1001.0)   # 1001 events over 1 s
     assert s.values["missed_deadlines"] == "0"
     assert float(s.values["max_interval_ms"]) == pytest.approx(1.0)
 
@@ -40,7 +40,7 @@ def test_gaps_count_the_deadlines_that_fell_into_them():
     feed(m, [times[-1] + k * 1e-3 for k in range(1, 11)])
     r2 = m.report(times[-1] + 10e-3)
     assert r2["missed_deadlines"] == 0 and r2["events"] == 10
-    assert r2["rate_hz"] == pytest.approx(1000.0)
+    assert r2["rate_Hz"] == pytest.approx(1000.0)
 
 
 def test_slow_gappy_and_silent_streams_are_warnings():
@@ -124,7 +124,7 @@ def test_every_node_reports_its_health(ros_context, spin, tmp_path):
 
     rate = 200.0
     stage = spin(StageNode(context=ros_context, parameter_overrides=[
-        Parameter("publish_rate_hz", value=rate),
+        Parameter("publish_rate_Hz", value=rate),
         Parameter("initial_position_m", value=[0.0, 0.0, 1e-3])]))
     spin(SensorNode(context=ros_context, model_factory=lambda values: FakeCellModel(),
                     parameter_overrides=[Parameter("sample_rate_Hz", value=rate),
@@ -154,8 +154,8 @@ def test_every_node_reports_its_health(ros_context, spin, tmp_path):
     # what the stage says it published agrees with what a subscriber received: stop the
     # stream, take the stage's next report (its final total) and the drained count
     s, values, _ = got["stage_node: needle_state"]
-    assert float(values["nominal_rate_hz"]) == rate
-    assert 0.0 < float(values["rate_hz"]) <= 1.1 * rate
+    assert float(values["nominal_rate_Hz"]) == rate
+    assert 0.0 < float(values["rate_Hz"]) <= 1.1 * rate
     stage.close()
     with lock:
         seen = reports["stage_node: needle_state"]
@@ -168,7 +168,7 @@ def test_every_node_reports_its_health(ros_context, spin, tmp_path):
     assert 0 <= total - received <= 0.02 * total + 20, (total, received)
     # so do the sensor (one force per needle state) and the supervisor (every input counted)
     _, sensor, _ = got["sensor_node: needle_state in"]
-    assert float(sensor["rate_hz"]) <= 1.1 * rate and sensor["dropped_samples"] == "0"
+    assert float(sensor["rate_Hz"]) <= 1.1 * rate and sensor["dropped_samples"] == "0"
     _, sup, _ = got["supervisor_node: injection_force in"]
     assert int(sup["messages_total"]) > 0
     status, log, _ = got["supervisor_node: log writer"]

@@ -69,7 +69,7 @@ class Spring(Node):
 
 def stage_args(*extra):
     return ["-p", f"initial_position_m:=[0.0, 0.0, {START_Z}]", "-p", f"dish_z_m:={DISH_Z}",
-            "-p", f"lease_s:={LEASE_S}", "-p", "publish_rate_hz:=250.0", *extra]
+            "-p", f"lease_s:={LEASE_S}", "-p", "publish_rate_Hz:=250.0", *extra]
 
 
 def supervisor_args(tmp_path, *extra):

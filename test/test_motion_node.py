@@ -36,7 +36,7 @@ def goal(z, profile=MoveStage.Goal.PROFILE_TRAPEZOID, v=5e-3, a=5e-2, stop=True)
 @pytest.fixture
 def stage(ros_context, spin):
     node = spin(StageNode(context=ros_context, parameter_overrides=[
-        Parameter("publish_rate_hz", value=200.0), Parameter("feedback_rate_hz", value=100.0)]))
+        Parameter("publish_rate_Hz", value=200.0), Parameter("feedback_rate_Hz", value=100.0)]))
     client_node = spin(Node("stage_test_client", context=ros_context))
     start_heartbeat(client_node)
     client = ActionClient(client_node, MoveStage, "move_stage")
@@ -164,7 +164,7 @@ def test_stage_node_runs_as_a_process_and_stops_on_sigint(node_process, ros_cont
         NeedleState, "needle_state", lambda m: (got.append(m), event.set()), 10
     )
     proc = node_process(
-        "stage_node", ros_args=["-p", "publish_rate_hz:=100.0", "-p", f"publish_mode:={mode}"]
+        "stage_node", ros_args=["-p", "publish_rate_Hz:=100.0", "-p", f"publish_mode:={mode}"]
     )
     assert event.wait(20.0), "no needle_state from the stage_node process"
     assert got[0].header.frame_id == "stage" and abs(got[0].position_m.z - Z0) < 1e-9
@@ -185,7 +185,7 @@ def test_sigint_during_a_move_shuts_down_cleanly(node_process, ros_context, spin
         10,
     )
     client = ActionClient(client_node, MoveStage, "move_stage")
-    proc = node_process("stage_node", ros_args=["-p", "publish_rate_hz:=500.0"])
+    proc = node_process("stage_node", ros_args=["-p", "publish_rate_Hz:=500.0"])
     assert client.wait_for_server(timeout_sec=20.0)
     handle = send(
         client, goal(Z0 - 2.9e-3, profile=MoveStage.Goal.PROFILE_CONSTANT_VELOCITY, v=1e-3)
@@ -209,7 +209,7 @@ def test_publisher_thread_publishes_once_per_deadline_and_stops(node_process, ro
     listener = spin(Node("stage_rate_listener", context=ros_context))
     listener.create_subscription(NeedleState, "needle_state",
                                  lambda _m: counts.__setitem__("n", counts["n"] + 1), 1000)
-    proc = node_process("stage_node", ros_args=["-p", f"publish_rate_hz:={rate}",
+    proc = node_process("stage_node", ros_args=["-p", f"publish_rate_Hz:={rate}",
                                                 "-p", "publish_mode:=thread"])
     assert wait_until(lambda: counts["n"] > 0, 20.0), "no needle_state from the publisher thread"
     n0, t0 = counts["n"], time.monotonic()
@@ -228,7 +228,7 @@ def test_timer_mode_publishes_without_a_thread(ros_context, spin):
     listener = spin(Node("stage_timer_listener", context=ros_context))
     listener.create_subscription(NeedleState, "needle_state", got.append, 100)
     node = spin(StageNode("stage_node", context=ros_context, parameter_overrides=[
-        Parameter("publish_rate_hz", value=200.0), Parameter("publish_mode", value="timer")]))
+        Parameter("publish_rate_Hz", value=200.0), Parameter("publish_mode", value="timer")]))
     assert node.publish_stats == {}
     assert wait_until(lambda: len(got) >= 5, 10.0), "no needle_state in timer mode"
     assert abs(got[-1].position_m.z - Z0) < 1e-9
@@ -236,7 +236,7 @@ def test_timer_mode_publishes_without_a_thread(ros_context, spin):
 
 def test_publisher_rate_change_reaches_the_publisher(stage):
     node = stage["node"]
-    assert node.set_parameters([Parameter("publish_rate_hz", value=50.0)])[0].successful
+    assert node.set_parameters([Parameter("publish_rate_Hz", value=50.0)])[0].successful
     if node._publisher is not None:                                      # thread mode
         assert node._publisher.period_s == pytest.approx(1 / 50.0)
     else:                                                                # timer mode
@@ -267,7 +267,7 @@ def test_frames_on_tf_static_and_tf(ros_context, spin):
     from tf2_msgs.msg import TFMessage
 
     node = spin(StageNode(context=ros_context, parameter_overrides=[
-        Parameter("publish_rate_hz", value=200.0),
+        Parameter("publish_rate_Hz", value=200.0),
         Parameter("initial_position_m", value=[1e-3, -2e-3, 3e-3])]))
     late = spin(Node("tf_listener", context=ros_context))
     static, dynamic, states = [], {}, {}
@@ -310,7 +310,7 @@ def test_a_move_without_heartbeats_is_braked_by_the_deadman(ros_context, spin):
     it naming the deadman; the needle travelled at most v lease + v^2 / (2 a_max).
     """
     node = spin(StageNode(context=ros_context, parameter_overrides=[
-        Parameter("publish_rate_hz", value=500.0), Parameter("lease_s", value=0.05)]))
+        Parameter("publish_rate_Hz", value=500.0), Parameter("lease_s", value=0.05)]))
     client_node = spin(Node("silent_client", context=ros_context))
     client = ActionClient(client_node, MoveStage, "move_stage")
     assert client.wait_for_server(timeout_sec=10.0)

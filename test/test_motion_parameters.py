@@ -26,7 +26,7 @@ def test_defaults_build_a_stage_holding_its_initial_position():
 
 
 @pytest.mark.parametrize("name, value, unit", [
-    ("publish_rate_hz", 0.0, "Hz"),
+    ("publish_rate_Hz", 0.0, "Hz"),
     ("max_velocity_m_s", float("nan"), "m/s"),
     ("max_acceleration_m_s2", -1.0, "m/s^2"),
     ("travel_lower_m", [0.0, 0.0], "m"),

@@ -65,7 +65,7 @@ def test_two_rigs_in_one_domain_inject_at_once_without_cross_talk(ros_context, s
         cells[ns] = spin(BreakingCell(f"/{ns}", k, d_break, context=ros_context))
         node_process("stage_node", ros_args=[
             "-r", f"__ns:=/{ns}", "-p", "initial_position_m:=[0.0, 0.0, 0.0003]",
-            "-p", "publish_rate_hz:=250.0"])
+            "-p", "publish_rate_Hz:=250.0"])
         sups[ns] = node_process("-m cell_injection.nodes.supervisor_node", ros_args=[
             "-r", f"__ns:=/{ns}", "-p", "autostart:=true", "-p", f"log_dir:={tmp_path / ns}",
             "-p", "log_name:=run", "-p", "peer_nodes:=stage_node",
@@ -87,4 +87,4 @@ def test_two_rigs_in_one_domain_inject_at_once_without_cross_talk(ros_context, s
         z, t = log.needle.z_m, log.needle.stamp_ns * 1e-9
         assert len(z) > 50 and (t[1:] > t[:-1]).all()
         assert (abs(z[1:] - z[:-1]) <= 5e-3 * (t[1:] - t[:-1]) + 0.5e-6).all(), ns
-        assert float(log.metadata_value("stage", "publish_rate_hz")) == 250.0
+        assert float(log.metadata_value("stage", "publish_rate_Hz")) == 250.0

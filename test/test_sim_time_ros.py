@@ -84,7 +84,7 @@ def test_stage_moves_and_leases_on_the_simulated_clock(ros_context, spin):
     clock = spin(SimClock(context=ros_context))
     clock.running = False
     stage = spin(StageNode(context=ros_context, parameter_overrides=SIM + [
-        Parameter("publish_rate_hz", value=500.0)]))
+        Parameter("publish_rate_Hz", value=500.0)]))
     client = spin(Node("sim_client", context=ros_context, parameter_overrides=SIM))
     states = []
     client.create_subscription(NeedleState, "needle_state", states.append, 1000)
@@ -129,7 +129,7 @@ def test_stage_moves_and_leases_on_the_simulated_clock(ros_context, spin):
 def test_supervisor_timeouts_run_on_the_simulated_clock(ros_context, spin, tmp_path):
     clock = spin(SimClock(context=ros_context))
     spin(StageNode(context=ros_context, parameter_overrides=SIM + [
-        Parameter("publish_rate_hz", value=250.0),
+        Parameter("publish_rate_Hz", value=250.0),
         Parameter("initial_position_m", value=[0.0, 0.0, 0.4e-3])]))
     force = spin(Node("sim_force", context=ros_context, parameter_overrides=SIM))
     pub = force.create_publisher(WrenchStamped, "injection_force", 50)

@@ -131,7 +131,7 @@ def test_campaign_log_has_the_supervisor_log_format(small_campaign, ros_context,
     from supervision_fakes import FakeModel
 
     spin(StageNode(context=ros_context, parameter_overrides=[
-        Parameter("publish_rate_hz", value=200.0)]))
+        Parameter("publish_rate_Hz", value=200.0)]))
     spin(SensorNode(model_factory=lambda values: FakeModel(), context=ros_context,
                     parameter_overrides=[Parameter("sample_rate_Hz", value=200.0)]))
     spin(ModelNode(model_factory=fake_model_factory, context=ros_context))

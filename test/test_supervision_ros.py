@@ -70,7 +70,7 @@ class Watcher(Node):
 
 def stage_node(ctx, **overrides):
     params = [Parameter("initial_position_m", value=[0.0, 0.0, START_Z]),
-              Parameter("publish_rate_hz", value=500.0)]
+              Parameter("publish_rate_Hz", value=500.0)]
     params += [Parameter(k, value=v) for k, v in overrides.items()]
     return StageNode(context=ctx, parameter_overrides=params)
 
@@ -280,7 +280,7 @@ def _four_nodes(ros_context, spin, tmp_path, sensor_overrides=()):
 
     # 200 Hz keeps four Python nodes in one process (on a busy 2-core machine) in real time
     rate = 200.0
-    spin(stage_node(ros_context, publish_rate_hz=rate))
+    spin(stage_node(ros_context, publish_rate_Hz=rate))
     spin(
         SensorNode(
             model_factory=lambda values: FakeModel(),
@@ -303,7 +303,7 @@ def _four_nodes(ros_context, spin, tmp_path, sensor_overrides=()):
             needle_timeout_s=1.0,
             log_tail_s=0.2,
             max_pierce_depth_m=450e-6,
-            tick_rate_hz=50.0,
+            tick_rate_Hz=50.0,
             model_factory=lambda values: FakeModel(),
         )
     )
@@ -418,8 +418,11 @@ def _check_live_estimate(sv, watcher, log):
     during = est.stamp_ns[(est.stamp_ns >= t_c) & (est.stamp_ns <= t_p)]
     span_s = (t_p - t_c) * 1e-9
     assert span_s > 0.1
-    assert during.size >= math.floor(50.0 * span_s) - 1, (during.size, span_s)
     f_stamps = log.force.stamp_ns[(log.force.stamp_ns >= t_c) & (log.force.stamp_ns <= t_p)]
+    # a block closes at the first sample 20 ms or more after it opened: at most one sample
+    # interval longer
+    block_max_s = 0.020 + np.diff(f_stamps).max() * 1e-9
+    assert during.size >= math.floor(span_s / block_max_s) - 1, (during.size, span_s, block_max_s)
     assert np.diff(during).max() <= 20_000_000 + np.diff(f_stamps).max()
     # the last estimate before the membrane broke predicts the puncture the cell then made
     k = int(np.flatnonzero(log.truth.punctured)[0])

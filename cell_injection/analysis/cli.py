@@ -46,7 +46,8 @@ def add_parser(subparsers):
                    help="mechanics formulation of the master curve")
     f = p.add_argument_group("sensor chain (override the log)")
     f.add_argument(
-        "--lowpass-cutoff-hz", type=float, help="low-pass cut-off of the force signal [Hz]"
+        "--lowpass-cutoff-hz", dest="lowpass_cutoff_Hz", type=float,
+        help="low-pass cut-off of the force signal [Hz]"
     )
     f.add_argument("--lowpass-order", type=int, help="Butterworth order of the low-pass")
     f.add_argument("--amplifier-tau-s", type=float,
@@ -98,8 +99,8 @@ def options_from_args(args) -> AnalysisOptions:
     if args.formulation is not None:
         cell["formulation"] = args.formulation
     chain = {}
-    if args.lowpass_cutoff_hz is not None:
-        chain["lowpass_cutoff_Hz"] = positive("lowpass_cutoff_hz", args.lowpass_cutoff_hz, "Hz")
+    if args.lowpass_cutoff_Hz is not None:
+        chain["lowpass_cutoff_Hz"] = positive("lowpass_cutoff_Hz", args.lowpass_cutoff_Hz, "Hz")
     if args.lowpass_order is not None:
         chain["lowpass_order"] = int(in_range("lowpass_order", args.lowpass_order, 1, 8, "1"))
     if args.amplifier_tau_s is not None:

@@ -32,7 +32,7 @@ def add_parser(subparsers):
     p.add_argument("--max-acceleration-mm-s2", type=float, default=None,
                    help="stage acceleration limit (default: the stage's)")
     p.add_argument("--max-jerk-m-s3", type=float, default=None, help="stage jerk limit")
-    p.add_argument("--mode-frequency-hz", type=float, default=None,
+    p.add_argument("--mode-frequency-hz", dest="mode_frequency_Hz", type=float, default=None,
                    help="end-effector mode frequency")
     p.add_argument("--mode-damping", type=float, default=None, help="its damping ratio")
     p.add_argument("--max-vibration-um", type=float, default=None,
@@ -62,7 +62,7 @@ def planner_from_args(args):
         else 1e-3 * args.max_acceleration_mm_s2,
         pl.DEFAULT_MAX_JERK_M_S3 if args.max_jerk_m_s3 is None else args.max_jerk_m_s3)
     mode = pl.VibrationMode(
-        pl.DEFAULT_MODE_FREQUENCY_HZ if args.mode_frequency_hz is None else args.mode_frequency_hz,
+        pl.DEFAULT_MODE_FREQUENCY_HZ if args.mode_frequency_Hz is None else args.mode_frequency_Hz,
         pl.DEFAULT_MODE_DAMPING_RATIO if args.mode_damping is None else args.mode_damping)
     vib = pl.DEFAULT_MAX_VIBRATION_M if args.max_vibration_um is None \
         else 1e-6 * args.max_vibration_um

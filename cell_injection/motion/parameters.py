@@ -18,7 +18,7 @@ DEFAULT_DISH_Z_M = -1e-3
 
 #: Every parameter of the stage node (defaults: the Section 5 set-up, 30 mm travel per axis).
 STAGE_PARAMETERS: tuple = (
-    _P("publish_rate_hz", 1000.0, "Hz", "rate of needle_state messages", 1.0, 10000.0),
+    _P("publish_rate_Hz", 1000.0, "Hz", "rate of needle_state messages", 1.0, 10000.0),
     # 'thread': a dedicated thread publishing to absolute deadlines (886-961 Hz against 706 Hz for
     # the timer in benchmarks/ros_sensor_rate.py, with the stage in its own process); beside a busy
     # executor in the same process the GIL starves it, so 'timer' is the default
@@ -31,7 +31,7 @@ STAGE_PARAMETERS: tuple = (
         choices=("thread", "timer"),
     ),
     _P(
-        "feedback_rate_hz",
+        "feedback_rate_Hz",
         50.0,
         "Hz",
         "rate of MoveStage feedback during a move",

@@ -1,7 +1,7 @@
 """
 The model node's live drawing of the cell: ``cell_markers`` (visualization_msgs/MarkerArray).
 
-At ``topics.CELL_MARKERS.rate_hz`` (15 Hz), and only while something subscribes to
+At ``topics.CELL_MARKERS.rate_Hz`` (15 Hz), and only while something subscribes to
 ``cell_markers``: the predicted membrane at the needle's current depth (``cell_top_z_m`` minus
 the tip z of the latest ``stage -> needle`` transform on ``/tf``), its meridian revolved into a
 triangle mesh coloured by the largest principal membrane stress (blue at 0, red at
@@ -47,7 +47,7 @@ class CellDrawing:
         self._pub = node.create_publisher(MarkerArray, topics.CELL_MARKERS.name,
                                           qos_profile(topics.CELL_MARKERS.qos))
         self._group = MutuallyExclusiveCallbackGroup()
-        node.create_timer(1.0 / topics.CELL_MARKERS.rate_hz, self._tick,
+        node.create_timer(1.0 / topics.CELL_MARKERS.rate_Hz, self._tick,
                           callback_group=self._group)
         self._lock = threading.Lock()
         self._needle_sub = None

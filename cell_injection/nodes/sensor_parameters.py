@@ -101,7 +101,7 @@ PARAMETERS: tuple[ParameterSpec, ...] = _MODEL_ROWS + (
         "sample_rate_Hz",
         1000.0,
         "Hz",
-        "rate of the needle states the chain is stepped with (the stage's publish_rate_hz)",
+        "rate of the needle states the chain is stepped with (the stage's publish_rate_Hz)",
         0.0,
         1.0e6,
         lo_open=True,

@@ -1,12 +1,12 @@
 """
 ROS 2 adapter of the XYZ stage simulator (:mod:`cell_injection.motion`; no kinematics here).
 
-- publishes ``needle_state`` (cell_injection_msgs/NeedleState) at ``publish_rate_hz``: the encoder
+- publishes ``needle_state`` (cell_injection_msgs/NeedleState) at ``publish_rate_Hz``: the encoder
   position, velocity, acceleration, motion code and move id. ``publish_mode`` 'thread' (default)
   publishes from a dedicated thread sleeping to absolute deadlines (an rclpy timer under the
   executor did not hold 1 kHz: benchmarks/ros_sensor_rate.py); 'timer' uses an rclpy timer;
 - serves the ``move_stage`` action (cell_injection_msgs/MoveStage) with feedback at
-  ``feedback_rate_hz``. A goal that breaks a limit is rejected; the reason is logged and published
+  ``feedback_rate_Hz``. A goal that breaks a limit is rejected; the reason is logged and published
   on ``~/move_rejected`` (std_msgs/String). A new goal replaces the running one (which is aborted
   with "superseded"); a cancel brakes the stage to rest at the maximum deceleration;
 - serves ``~/stop`` (std_srvs/Trigger): emergency stop at the maximum deceleration; the running
@@ -107,29 +107,29 @@ class StageNode(Node):
         self._heartbeat_sub = self.create_subscription(Header, "~/heartbeat", lambda _m: None,
                                                        qos_profile(topics.HEARTBEAT),
                                                        callback_group=_NeverExecuted())
-        self._rate = health.RateMonitor(values["publish_rate_hz"])
+        self._rate = health.RateMonitor(values["publish_rate_Hz"])
         # frames: world -> stage once (latched), stage -> needle (the tip) at about 50 Hz
         self._tf_static_pub = self.create_publisher(TFMessage, topics.TF_STATIC.name,
                                                     qos_profile(topics.TF_STATIC.qos))
         self._tf_pub = self.create_publisher(TFMessage, topics.TF.name,
                                              qos_profile(topics.TF.qos))
         self._tf_msg = TFMessage(transforms=[TransformStamped()])
-        self._tf_every = self._tf_decimation(values["publish_rate_hz"])
+        self._tf_every = self._tf_decimation(values["publish_rate_Hz"])
         self._ticks = 0
         self._publish_static_frames()
         self._closing = threading.Event()       # set on shutdown: the goals end, nothing publishes
         self._destroyed = False
         self._timer = self._publisher = None
         if values["publish_mode"] == "timer":
-            self._timer = self.create_timer(1.0 / values["publish_rate_hz"], self._publish_state)
+            self._timer = self.create_timer(1.0 / values["publish_rate_Hz"], self._publish_state)
         else:
-            self._publisher = DeadlineLoop(self._publish_state, 1.0 / values["publish_rate_hz"],
+            self._publisher = DeadlineLoop(self._publish_state, 1.0 / values["publish_rate_Hz"],
                                            name="needle_state_publisher")
         # goal execution never blocks the executor: each goal's execute callback is a coroutine
         # that awaits a future, and this timer watches the running goals, publishes their
         # feedback and completes the future when the move ends (one SingleThreadedExecutor
         # serves everything; see runtime.py for why not a MultiThreadedExecutor)
-        self._feedback_timer = self.create_timer(1.0 / values["feedback_rate_hz"],
+        self._feedback_timer = self.create_timer(1.0 / values["feedback_rate_Hz"],
                                                  self._watch_goals)
         self._action = ActionServer(self, MoveStage, "move_stage", execute_callback=self._execute,
                                     goal_callback=self._on_goal, cancel_callback=self._on_cancel)
@@ -141,7 +141,7 @@ class StageNode(Node):
             f"{limits.max_velocity_m_s:g} m/s, {limits.max_acceleration_m_s2:g} m/s^2; "
             f"floor (dish) z = {limits.dish_z_m:g} m; "
             f"lease {values['lease_s']:g} s; "
-            f"needle_state at {values['publish_rate_hz']:g} Hz ({values['publish_mode']})"
+            f"needle_state at {values['publish_rate_Hz']:g} Hz ({values['publish_mode']})"
         )
         self._diagnostics = DiagnosticsPublisher(self, self._health)
         if self._publisher is not None:          # last: every entity it touches exists
@@ -258,8 +258,8 @@ class StageNode(Node):
             self._tf_pub.publish(self._tf_msg)
 
     @staticmethod
-    def _tf_decimation(rate_hz) -> int:
-        return max(1, int(round(rate_hz / topics.TF.rate_hz)))
+    def _tf_decimation(rate_Hz) -> int:
+        return max(1, int(round(rate_Hz / topics.TF.rate_Hz)))
 
     def _publish_static_frames(self):
         """
@@ -436,15 +436,15 @@ class StageNode(Node):
                 self._sim.set_limits(params.build_limits(values))
         if values["frame_id"] != old["frame_id"]:
             self._publish_static_frames()
-        if values["publish_rate_hz"] != old["publish_rate_hz"]:
-            self._rate = health.RateMonitor(values["publish_rate_hz"])
-            self._tf_every = self._tf_decimation(values["publish_rate_hz"])
+        if values["publish_rate_Hz"] != old["publish_rate_Hz"]:
+            self._rate = health.RateMonitor(values["publish_rate_Hz"])
+            self._tf_every = self._tf_decimation(values["publish_rate_Hz"])
             if self._publisher is not None:
-                self._publisher.period_s = 1.0 / values["publish_rate_hz"]
+                self._publisher.period_s = 1.0 / values["publish_rate_Hz"]
             else:
-                self._timer.timer_period_ns = int(1e9 / values["publish_rate_hz"])
-        if values["feedback_rate_hz"] != old["feedback_rate_hz"]:
-            self._feedback_timer.timer_period_ns = int(1e9 / values["feedback_rate_hz"])
+                self._timer.timer_period_ns = int(1e9 / values["publish_rate_Hz"])
+        if values["feedback_rate_Hz"] != old["feedback_rate_Hz"]:
+            self._feedback_timer.timer_period_ns = int(1e9 / values["feedback_rate_Hz"])
 
     def close(self):
         """Stop publishing and end the running goal loops (before the node is destroyed)."""

@@ -9,15 +9,15 @@ Supervisor node: a thin rclpy adapter over
   by that stamp, so a sample that arrives late still places contact and puncture where they were;
 - records ``simulation_truth`` when a simulated sensor publishes it (never needs it);
 - drives the stage through the ``move_stage`` action and its ``stage_node/stop`` service, and
-  renews the stage's deadman lease on ``stage_node/heartbeat`` at ``heartbeat_rate_hz``; every
+  renews the stage's deadman lease on ``stage_node/heartbeat`` at ``heartbeat_rate_Hz``; every
   name is relative, so ``-r __ns:=/rig1`` moves the whole graph of a rig;
 - refuses to start while more than one stage answers (two stages of one name would both
   execute every move);
-- publishes ``supervisor_status`` on every phase change and at ``status_rate_hz``;
+- publishes ``supervisor_status`` on every phase change and at ``status_rate_Hz``;
 - publishes the live estimate of the coming puncture on ``puncture_estimate`` during a run
   (:mod:`~cell_injection.supervision.live_feed`): the force callback only appends the sample
   with its needle state; a thread of its own (which never takes the node's lock) feeds them to
-  the estimator in blocks of 1 / ``estimate_rate_hz`` of the samples' time and publishes one
+  the estimator in blocks of 1 / ``estimate_rate_Hz`` of the samples' time and publishes one
   estimate per block (the cost of each is in /diagnostics); the executor thread logs them and
   gives the latest to the state machine (its early stop).  The cell model, its simulated cell
   and the sensor chain are those the sensor node's parameters describe (asked for between
@@ -146,7 +146,7 @@ class SupervisorNode(Node):
         self.run_count = 0
         self._log_error = ""             # why the last log write failed
         # arrivals on the node clock, against the streams' nominal rate
-        self._input_rates = {t.name: health.RateMonitor(t.rate_hz)
+        self._input_rates = {t.name: health.RateMonitor(t.rate_Hz)
                              for t in (topics.NEEDLE_STATE, topics.INJECTION_FORCE)}
 
         group = MutuallyExclusiveCallbackGroup()
@@ -181,8 +181,8 @@ class SupervisorNode(Node):
                                    callback_group=group),
                 self.create_client(GetParameters, f"{name}/get_parameters", callback_group=group))
         self._start_heartbeat()
-        self.create_timer(1.0 / self._values["tick_rate_hz"], self._on_tick, callback_group=group)
-        self.create_timer(1.0 / self._values["status_rate_hz"], self._publish_status,
+        self.create_timer(1.0 / self._values["tick_rate_Hz"], self._on_tick, callback_group=group)
+        self.create_timer(1.0 / self._values["status_rate_Hz"], self._publish_status,
                           callback_group=group)
         # the live estimate: its own thread, so that the 1 kHz callbacks only append samples
         self._feed = None                # LiveFeed of the current run
@@ -199,7 +199,7 @@ class SupervisorNode(Node):
         self._estimate_pub = self.create_publisher(PunctureEstimate,
                                                    topics.PUNCTURE_ESTIMATE.name,
                                                    qos_profile(topics.PUNCTURE_ESTIMATE.qos))
-        rate = self._values["estimate_rate_hz"]
+        rate = self._values["estimate_rate_Hz"]
         self._estimate_loop = (DeadlineLoop(self._estimate_tick, 0.5 / rate, name="estimate")
                                if rate > 0 else None)
         self._diagnostics = DiagnosticsPublisher(self, self._health)
@@ -223,7 +223,7 @@ class SupervisorNode(Node):
         self._heartbeat_pub = self.create_publisher(Header, self._values["stage_heartbeat_topic"],
                                                     qos_profile(topics.HEARTBEAT))
         self._heartbeat = Header(frame_id=self.get_fully_qualified_name())
-        self._heartbeat_loop = DeadlineLoop(self._beat, 1.0 / self._values["heartbeat_rate_hz"],
+        self._heartbeat_loop = DeadlineLoop(self._beat, 1.0 / self._values["heartbeat_rate_Hz"],
                                             name="stage_heartbeat",
                                             realtime_priority=REALTIME_PRIORITY)
 
@@ -315,7 +315,7 @@ class SupervisorNode(Node):
             except (ParameterError, OSError) as exc:
                 return False, f"cannot open the log: {exc}"
             self.sm = InjectionSupervisor(self._supervisor_parameters())
-            rate = self._values["estimate_rate_hz"]
+            rate = self._values["estimate_rate_Hz"]
             self._feed = (LiveFeed(1.0 / rate, self._estimator()) if rate > 0
                           and self._estimate_loop is not None else None)
             self._n_transitions = 0
@@ -761,7 +761,7 @@ class SupervisorNode(Node):
         loop = self._heartbeat_loop
         beat = health.Status("heartbeat", message=loop.scheduling or "starting")
         beat.add("topic", self._heartbeat_pub.topic_name)
-        beat.add("rate_hz", self._values["heartbeat_rate_hz"]).add("beats", loop.ticks)
+        beat.add("rate_Hz", self._values["heartbeat_rate_Hz"]).add("beats", loop.ticks)
         beat.add("missed_deadlines", loop.missed)
         beat.add("stages_hearing", self._heartbeat_pub.get_subscription_count())
         if not loop.running and self.context.ok():
@@ -774,7 +774,7 @@ class SupervisorNode(Node):
         count, last, rig_error = self._estimate_count, self._last_estimate, self._rig_error
         loaded = self._rig is not None
         if self._estimate_loop is None:
-            st.message = "off (estimate_rate_hz 0)"
+            st.message = "off (estimate_rate_Hz 0)"
             return st
         st.message = last.status if last is not None else "no run yet"
         st.add("estimates", count).add("model", "loaded" if loaded else "not loaded")

@@ -115,7 +115,7 @@ def sensor_values(model_vals: Mapping, cell, sensor, frame_id: str = "needle") -
     return v
 
 
-def stage_values(limits, start_z_m: float, rate_hz: float, **overrides) -> dict:
+def stage_values(limits, start_z_m: float, rate_Hz: float, **overrides) -> dict:
     """The stage-node table values of a stage with ``limits`` starting at ``start_z_m``."""
     v = stage_table.defaults()
     v.update(travel_lower_m=[float(x) for x in limits.lower_m],
@@ -123,7 +123,7 @@ def stage_values(limits, start_z_m: float, rate_hz: float, **overrides) -> dict:
              max_velocity_m_s=float(limits.max_velocity_m_s),
              max_acceleration_m_s2=float(limits.max_acceleration_m_s2),
              encoder_resolution_m=float(limits.encoder_resolution_m),
-             initial_position_m=[0.0, 0.0, float(start_z_m)], publish_rate_hz=float(rate_hz))
+             initial_position_m=[0.0, 0.0, float(start_z_m)], publish_rate_Hz=float(rate_Hz))
     v.update(overrides)
     return v
 

@@ -310,16 +310,16 @@ NODE_PARAMETERS: tuple = (
         60.0,
     ),
     _P(
-        "status_rate_hz",
+        "status_rate_Hz",
         10.0,
         "Hz",
         "rate of the periodic status (it is also sent on every " "phase change)",
         0.1,
         1000.0,
     ),
-    _P("tick_rate_hz", 200.0, "Hz", "rate of the timeout checks", 1.0, 10000.0),
+    _P("tick_rate_Hz", 200.0, "Hz", "rate of the timeout checks", 1.0, 10000.0),
     _P(
-        "estimate_rate_hz",
+        "estimate_rate_Hz",
         50.0,
         "Hz",
         "rate of the live puncture estimate on puncture_estimate, in the time of the force "
@@ -348,7 +348,7 @@ NODE_PARAMETERS: tuple = (
         "std_msgs/Header topic renewing the stage's deadman lease",
     ),
     _P(
-        "heartbeat_rate_hz",
+        "heartbeat_rate_Hz",
         50.0,
         "Hz",
         "rate of the heartbeat to the stage (its lease is at " "most 0.1 s; 20 Hz at the least)",

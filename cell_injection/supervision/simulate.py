@@ -171,20 +171,20 @@ def puncture_estimate_dict(t_ns: int, estimate) -> dict:
             **estimate_fields(estimate)}
 
 
-#: the supervisor node's default estimate_rate_hz
-_NODE_ESTIMATE_RATE_HZ = NODE_TABLE.defaults()["estimate_rate_hz"]
+#: the supervisor node's default estimate_rate_Hz
+_NODE_ESTIMATE_RATE_HZ = NODE_TABLE.defaults()["estimate_rate_Hz"]
 
 
 def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] = None,
                        acceleration_mm_s2: Optional[float] = None, supervisor=None,
                        sensor=None, stage_limits=None, cell_top_z_m: float = 0.0,
                        start_z_m: float = 2e-3, critical_stress_Pa: Optional[float] = None,
-                       seed: int = 0, rate_hz: float = 1000.0, max_duration_s: float = 30.0,
+                       seed: int = 0, rate_Hz: float = 1000.0, max_duration_s: float = 30.0,
                        status_period_s: float = 0.1, tail_s: float = 0.05,
                        force_dropout_s: Optional[float] = None, log_path=None,
                        extra_metadata: Optional[dict] = None,
                        model_record: Optional[dict] = None,
-                       estimate_rate_hz: Optional[float] = None) -> SimulatedInjection:
+                       estimate_rate_Hz: Optional[float] = None) -> SimulatedInjection:
     """
     Run one injection in simulated time.
 
@@ -204,7 +204,7 @@ def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] 
       ``sensor`` (the simulated cell: the truth) and ``model`` (the model the lab runs; default:
       the simulated cell's own, ``model_record``: other model-node values), plus
       ``extra_metadata`` records (as the node's ``extra_metadata_json``).
-    - ``estimate_rate_hz``: run the live estimate of the puncture as the supervisor node does
+    - ``estimate_rate_Hz``: run the live estimate of the puncture as the supervisor node does
       (:mod:`.live_feed`, one estimate per 1 / rate of the samples' time, logged on
       ``/puncture_estimate``, given to the supervisor for its ``early_stop``); default: the
       supervisor node's rate when a log is written or the early stop is on, none otherwise.
@@ -212,7 +212,7 @@ def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] 
     from ..motion import MoveRejected, StageSimulator
     from ..sensing import SensorChain, SensorParameters
 
-    dt = 1.0 / positive("rate_hz", rate_hz, "Hz")
+    dt = 1.0 / positive("rate_Hz", rate_Hz, "Hz")
     positive("max_duration_s", max_duration_s, "s")
     positive("status_period_s", status_period_s, "s")
     cell_top_z_m = finite("cell_top_z_m", cell_top_z_m, "m")
@@ -269,17 +269,17 @@ def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] 
         chain.step(0.0)
     stage = StageSimulator(stage_limits, position_m=(0.0, 0.0, start_z_m))
     sm = InjectionSupervisor(sup_params)
-    if estimate_rate_hz is None:
+    if estimate_rate_Hz is None:
         wanted = log_path is not None or sup_params.early_stop
-        estimate_rate_hz = _NODE_ESTIMATE_RATE_HZ if wanted else 0.0
+        estimate_rate_Hz = _NODE_ESTIMATE_RATE_HZ if wanted else 0.0
     feed = None
-    if estimate_rate_hz > 0:
+    if estimate_rate_Hz > 0:
         from .live_feed import LiveFeed, rig_estimator
         try:
             estimator = rig_estimator(cell.model, cell, sensor, sup_params)
         except AttributeError:               # a stand-in model without a master curve
             estimator = None
-        feed = LiveFeed(1.0 / positive("estimate_rate_hz", estimate_rate_hz, "Hz"), estimator)
+        feed = LiveFeed(1.0 / positive("estimate_rate_Hz", estimate_rate_Hz, "Hz"), estimator)
     estimates = []
 
     metadata = _metadata(cell, sensor, stage, sup_params, 1.0 / dt, start_z_m, model_record,
@@ -415,16 +415,16 @@ def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] 
                               timed_out=timed_out, estimates=tuple(estimates))
 
 
-def _with_seed(sensor, seed: int, rate_hz: float):
+def _with_seed(sensor, seed: int, rate_Hz: float):
     from dataclasses import replace
 
-    if abs(sensor.sample_rate_Hz - rate_hz) > 1e-9 * rate_hz:
+    if abs(sensor.sample_rate_Hz - rate_Hz) > 1e-9 * rate_Hz:
         raise ParameterError("sensor.sample_rate_Hz", sensor.sample_rate_Hz, "Hz",
-                             f"must equal the simulation rate rate_hz = {rate_hz:g} Hz")
+                             f"must equal the simulation rate rate_Hz = {rate_Hz:g} Hz")
     return replace(sensor, seed=seed)
 
 
-def _metadata(cell, sensor, stage, sup_params, rate_hz, start_z_m, model_record=None,
+def _metadata(cell, sensor, stage, sup_params, rate_Hz, start_z_m, model_record=None,
               log_path=None, extra=None) -> dict:
     """The log's metadata records, as the supervisor node writes them (see log_records)."""
     import json
@@ -442,7 +442,7 @@ def _metadata(cell, sensor, stage, sup_params, rate_hz, start_z_m, model_record=
         node.update(log_dir=str(Path(log_path).parent), log_name=Path(log_path).name)
     return lr.log_records(
         supervisor=lr.supervisor_values(sup_params, **node),
-        stage=lr.stage_values(stage.limits, start_z_m, rate_hz),
+        stage=lr.stage_values(stage.limits, start_z_m, rate_Hz),
         sensor=lr.sensor_values(own, cell, sensor), model=model_vals, extra=extra)
 
 
