@@ -59,11 +59,20 @@ def spin(ros_context):
 
     sys.setswitchinterval(SWITCH_INTERVAL_S)     # as in the node processes (nodes/runtime.py)
     spun = []         # (node, executor, thread)
+    stop = threading.Event()
+
+    def run(ex):
+        # a loop of our own, so that the executor is shut down only once its thread has left
+        # it (rclpy's shutdown() beside a running spin() can pull the executor's guard condition
+        # from under a callback: "'NoneType' object has no attribute 'trigger'")
+        while not stop.is_set() and ros_context.ok():
+            ex.spin_once(timeout_sec=0.05)
 
     def add(node):
         ex = SingleThreadedExecutor(context=ros_context)
         ex.add_node(node)
-        th = threading.Thread(target=ex.spin, daemon=True, name=f"spin {node.get_name()}")
+        th = threading.Thread(target=run, args=(ex,), daemon=True,
+                              name=f"spin {node.get_name()}")
         th.start()
         spun.append((node, ex, th))
         return node
@@ -74,12 +83,13 @@ def spin(ros_context):
         if close is not None:
             close()
     time.sleep(0.05)              # finished goals and answers go out
-    for _, ex, _ in spun:
-        ex.shutdown(timeout_sec=2.0)
+    stop.set()
     for node, _, th in spun:
-        node.destroy_node()
         th.join(timeout=2.0)
         assert not th.is_alive(), f"executor thread of {node.get_name()} did not stop"
+    for node, ex, _ in spun:
+        ex.shutdown(timeout_sec=2.0)
+        node.destroy_node()
 
 
 @pytest.fixture
