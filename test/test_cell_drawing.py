@@ -131,7 +131,7 @@ def test_markers_only_while_someone_subscribes(ros_context, spin):
 
     from cell_injection.nodes.model_node import ModelNode
     from fake_cell_model import fake_model_factory
-    from rosutil import wait_until
+    from rosutil import wait_future, wait_until
 
     node = spin(ModelNode(model_factory=fake_model_factory, context=ros_context))
     peer = spin(Node("viewer", context=ros_context))
@@ -168,7 +168,8 @@ def test_markers_only_while_someone_subscribes(ros_context, spin):
     assert tip.pose.position.z == pytest.approx(-100e-6 + 0.5 * tip.scale.z, abs=1e-12)
     assert min(p.z for p in cell.points) == pytest.approx(-1e-3, abs=1e-9)   # on the substrate
 
-    peer.destroy_subscription(sub)
+    # destroyed in the executor's thread (from another one it can vanish from under the wait)
+    wait_future(peer.executor.create_task(lambda: peer.destroy_subscription(sub)), 5.0)
     assert wait_until(lambda: peer.count_subscribers("/tf") == 0, 5.0)
     n = node.drawing.frames
     time.sleep(0.5)
