@@ -196,6 +196,11 @@ def test_supervisor_refuses_to_start_beside_a_second_stage(ros_context, spin, no
     caller = spin(Node("start_caller", context=ros_context))
     start = caller.create_client(Trigger, "supervisor_node/start")
     assert start.wait_for_service(timeout_sec=30.0)
+    # both stages discovered here first (the supervisor's own discovery runs alongside: a
+    # start it accepted before seeing the second stage would be a test of discovery, not of
+    # the interlock)
+    assert wait_until(lambda: caller.count_publishers("needle_state") == 2, 30.0)
+    time.sleep(1.0)
     deadline, answer = time.monotonic() + 30.0, None
     while time.monotonic() < deadline:          # until the supervisor has seen both stages
         answer = wait_future(start.call_async(Trigger.Request()), 10.0)

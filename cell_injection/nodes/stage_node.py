@@ -347,9 +347,14 @@ class StageNode(Node):
         return await done
 
     def _finish_goal(self, move_id: int, outcome: str, success: bool, message: str):
-        goal_handle, done, t_start, _ = self._goals.pop(move_id)
+        # once per goal, whichever thread comes first (the goal watcher in the executor, or
+        # close() at shutdown from another thread)
         with self._lock:
+            entry = self._goals.pop(move_id, None)
             self._stopped.pop(move_id, None)
+        if entry is None:
+            return
+        goal_handle, done, t_start, _ = entry
         if goal_handle.is_active:
             getattr(goal_handle, outcome)()
         done.set_result(self._result(success, message, t_start))
@@ -357,7 +362,10 @@ class StageNode(Node):
     def _watch_goals(self):
         """Feedback of the running goals; end each one when its move is over (a timer callback)."""
         for move_id in list(self._goals):
-            goal_handle, _, t_start, canceling = entry = self._goals[move_id]
+            entry = self._goals.get(move_id)
+            if entry is None:                  # finished meanwhile (close() at shutdown)
+                continue
+            goal_handle, _, t_start, canceling = entry
             with self._lock:
                 s = self._now()
                 superseded = self._sim.move_id != move_id
