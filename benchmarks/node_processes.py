@@ -39,3 +39,60 @@ def stop(proc, timeout_s: float = 10.0):
             proc.kill()
             proc.wait(timeout=timeout_s)
     return proc.returncode
+
+
+def run_demo(namespace: str, domain_id: int, log_dir: str, *demo_args) -> dict:
+    """One ``cell-injection demo --json`` run in ``namespace``; its summary (or why it failed)."""
+    import json
+
+    cmd = [sys.executable, "-m", "cell_injection.cli", "demo", "--json", "--namespace", namespace,
+           "--domain-id", str(domain_id), "--log-dir", log_dir, "--timeout-s", "120", *demo_args]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    try:
+        return json.loads(proc.stdout)
+    except json.JSONDecodeError:
+        return {"status": "failed", "reason": f"exit {proc.returncode}: {proc.stderr[-300:]}"}
+
+
+class StatusListener:
+    """
+    Keeps the last values of every ``/diagnostics`` status whose name ends with ``suffix``, per
+    node (hardware id), from a node of its own on ``domain_id``.
+    """
+
+    def __init__(self, domain_id: int, suffix: str, node_name: str):
+        import threading
+
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+
+        self.suffix = suffix
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain_id)
+        self.node = Node(node_name, context=self.ctx)
+        self.lock = threading.Lock()
+        self.last = {}
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on, 50)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+
+    def _on(self, msg):
+        for s in msg.status:
+            if s.name.endswith(self.suffix):
+                with self.lock:
+                    self.last[s.hardware_id] = {kv.key: kv.value for kv in s.values}
+
+    def take(self, hardware_id: str):
+        """The last values of ``hardware_id``'s status (None if none came), forgotten here."""
+        with self.lock:
+            return self.last.pop(hardware_id, None)
+
+    def close(self):
+        self.executor.shutdown(timeout_sec=2.0)
+        self.thread.join(timeout=2.0)
+        self.node.destroy_node()
+        self.ctx.try_shutdown()

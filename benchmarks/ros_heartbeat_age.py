@@ -19,63 +19,16 @@ import argparse
 import json
 import os
 import statistics
-import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
+
+from node_processes import StatusListener, run_demo
 
 RESULTS = Path(__file__).resolve().parent / "results"
 KEYS = ("heartbeat_age_p50_ms", "heartbeat_age_p99_ms", "heartbeat_age_p99.9_ms",
         "heartbeat_age_max_ms", "samples_age_over_50ms", "moving_samples", "lease_lapses")
-
-
-class _DeadmanListener:
-    """Keeps the last 'stage_node: deadman' status per stage (hardware id) seen on /diagnostics."""
-
-    def __init__(self, domain_id: int):
-        import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.node import Node
-
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=domain_id)
-        self.node = Node("heartbeat_age_benchmark", context=self.ctx)
-        self.lock = threading.Lock()
-        self.last = {}
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on, 50)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self.thread.start()
-
-    def _on(self, msg):
-        for s in msg.status:
-            if s.name.endswith("stage_node: deadman"):
-                with self.lock:
-                    self.last[s.hardware_id] = {kv.key: kv.value for kv in s.values}
-
-    def take(self, hardware_id: str):
-        with self.lock:
-            return self.last.pop(hardware_id, None)
-
-    def close(self):
-        self.executor.shutdown(timeout_sec=2.0)
-        self.node.destroy_node()
-        self.ctx.try_shutdown()
-
-
-def _run_demo(namespace: str, domain_id: int, log_dir: str) -> dict:
-    cmd = [sys.executable, "-m", "cell_injection.cli", "demo", "--json", "--namespace", namespace,
-           "--domain-id", str(domain_id), "--log-dir", log_dir, "--acceleration-mm-s2", "5.0",
-           "--timeout-s", "120"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    try:
-        return json.loads(proc.stdout)
-    except json.JSONDecodeError:
-        return {"status": "failed", "reason": f"exit {proc.returncode}: {proc.stderr[-300:]}"}
 
 
 def main(argv=None):
@@ -91,7 +44,8 @@ def main(argv=None):
                       ROS_DOMAIN_ID=str(args.domain_id))
     os.environ.pop("ROS_LOCALHOST_ONLY", None)
     os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="heartbeat_age_roslog_"))
-    listener = _DeadmanListener(args.domain_id)
+    listener = StatusListener(args.domain_id, "stage_node: deadman",
+                              "heartbeat_age_benchmark")
     rows, runs = [], []
     try:
         with tempfile.TemporaryDirectory(prefix="heartbeat_age_") as tmp:
@@ -99,7 +53,8 @@ def main(argv=None):
                 for k in range(args.runs):
                     ns = f"/hb_{os.getpid()}_{k}"
                     t0 = time.monotonic()
-                    summary = _run_demo(ns, args.domain_id, f"{tmp}/run_{k}")
+                    summary = run_demo(ns, args.domain_id, f"{tmp}/run_{k}",
+                                       "--acceleration-mm-s2", "5.0")
                     time.sleep(1.5)              # the stage's last diagnostics (1 Hz)
                     deadman = listener.take(f"{ns}/stage_node") or {}
                     run = {"source": source, "status": summary.get("status"),

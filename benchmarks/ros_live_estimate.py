@@ -23,12 +23,12 @@ import json
 import os
 import statistics
 import struct
-import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
+
+from node_processes import StatusListener, run_demo
 
 import numpy as np
 
@@ -37,53 +37,6 @@ sys.path.insert(0, str(ROOT))
 RESULTS = ROOT / "benchmarks" / "results"
 COST_KEYS = ("update_ms_median", "update_ms_max", "update_cpu_ms_median", "update_cpu_ms_max",
              "estimates")
-
-
-class _EstimateListener:
-    """Keeps the last 'live estimate' status per supervisor (hardware id) on /diagnostics."""
-
-    def __init__(self, domain_id: int):
-        import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.node import Node
-
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=domain_id)
-        self.node = Node("live_estimate_benchmark", context=self.ctx)
-        self.lock = threading.Lock()
-        self.last = {}
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on, 50)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self.thread.start()
-
-    def _on(self, msg):
-        for s in msg.status:
-            if s.name.endswith("live estimate"):
-                with self.lock:
-                    self.last[s.hardware_id] = {kv.key: kv.value for kv in s.values}
-
-    def take(self, hardware_id: str):
-        with self.lock:
-            return self.last.pop(hardware_id, None)
-
-    def close(self):
-        self.executor.shutdown(timeout_sec=2.0)
-        self.node.destroy_node()
-        self.ctx.try_shutdown()
-
-
-def _run_demo(namespace, domain_id, log_dir, rate_Hz):
-    cmd = [sys.executable, "-m", "cell_injection.cli", "demo", "--json", "--namespace", namespace,
-           "--domain-id", str(domain_id), "--log-dir", log_dir, "--velocity-mm-s", "1.0",
-           "--timeout-s", "120", "--node-param", f"supervisor_node:estimate_rate_Hz:={rate_Hz}"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    try:
-        return json.loads(proc.stdout)
-    except json.JSONDecodeError:
-        return {"status": "failed", "reason": f"exit {proc.returncode}: {proc.stderr[-300:]}"}
 
 
 def _latencies(bag):
@@ -138,7 +91,8 @@ def main(argv=None):
                       ROS_DOMAIN_ID=str(args.domain_id))
     os.environ.pop("ROS_LOCALHOST_ONLY", None)
     os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="live_estimate_roslog_"))
-    listener = _EstimateListener(args.domain_id)
+    listener = StatusListener(args.domain_id, "live estimate",
+                              "live_estimate_benchmark")
     runs = []
     try:
         with tempfile.TemporaryDirectory(prefix="live_estimate_") as tmp:
@@ -146,7 +100,9 @@ def main(argv=None):
                 for rate in (50.0, 0.0):
                     ns = f"/le_{os.getpid()}_{k}_{int(rate)}"
                     log_dir = f"{tmp}/run_{k}_{int(rate)}"
-                    summary = _run_demo(ns, args.domain_id, log_dir, rate)
+                    summary = run_demo(ns, args.domain_id, log_dir, "--velocity-mm-s", "1.0",
+                                       "--node-param",
+                                       f"supervisor_node:estimate_rate_Hz:={rate}")
                     time.sleep(1.5)              # the supervisor's last diagnostics (1 Hz)
                     cost = listener.take(f"{ns}/supervisor_node") or {}
                     run = {"estimate_rate_Hz": rate, "status": summary.get("status"),
