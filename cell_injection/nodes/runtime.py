@@ -30,9 +30,11 @@ CAP_SYS_NICE): it sleeps between its 50 Hz deadlines and needs next to no CPU. T
 do not: a stage run real-time (80 % of a core) left the sensor and the supervisor so little that
 their samples came late (contact and puncture missed); a heartbeat from a process of its own
 (a separate DDS participant) reached the stage later than one from the supervisor's
-(``benchmarks/ros_heartbeat_age.py``, 10 runs each: 4 deadman aborts against 1). Node processes
-lower their niceness to ``NICENESS``. Where neither is permitted a thread runs as started, and
-says so (the process in its first log line, the heartbeat in the supervisor's diagnostics).
+(10 demo runs each, the heartbeat's age read at the stage as ``benchmarks/ros_heartbeat_age.py``
+does: 4 deadman aborts against 1; that variant was not kept, so the benchmark now measures the
+thread only). Node processes lower their niceness to ``NICENESS``. Where neither is permitted
+a thread runs as started, and says so (the process in its first log line, the heartbeat in the
+supervisor's diagnostics).
 """
 
 from __future__ import annotations
