@@ -335,3 +335,191 @@ def test_samples_are_the_plan_vectors_bit_for_bit():
             r = LIM.encoder_resolution_m
             encoder = np.round(np.asarray(expect[0], dtype=float) / r) * r
             assert np.asarray(smp.position_m).tobytes() == encoder.tobytes()
+
+
+# --- sampled trajectories (Profile.TRAJECTORY) ------------------------------------------------
+def _scurve():
+    from cell_injection.motion.planning import SCurve
+    return SCurve(3e-3, 40e-3, 0.75)                # a plan of the default cell, rounded
+
+
+def _closed_form_scurve(p, t):
+    """The S-curve ramp by hand: jerk +J, acceleration A, jerk -J, then cruise (from rest)."""
+    J, A, vc = p.jerk_m_s3, p.acceleration_m_s2, p.cruise_velocity_m_s
+    t1 = A / J
+    t2 = vc / A - t1
+    s, v = [], []
+    for x in t:
+        if x < t1:
+            s.append(J * x ** 3 / 6), v.append(J * x * x / 2)
+        elif x < t1 + t2:
+            u = x - t1
+            s1, v1 = J * t1 ** 3 / 6, J * t1 ** 2 / 2
+            s.append(s1 + v1 * u + A * u * u / 2), v.append(v1 + A * u)
+        else:
+            u = min(x - t1 - t2, t1)
+            s1, v1 = J * t1 ** 3 / 6, J * t1 ** 2 / 2
+            s2, v2 = s1 + v1 * t2 + A * t2 ** 2 / 2, v1 + A * t2
+            s3 = s2 + v2 * u + A * u * u / 2 - J * u ** 3 / 6
+            v3 = v2 + A * u - J * u * u / 2
+            s.append(s3 + v3 * (x - t1 - t2 - u)), v.append(v3)
+    return np.array(s), np.array(v)
+
+
+def test_sampled_trajectory_at_its_phase_boundaries_is_the_plan_itself():
+    """
+    The stage executes the cubic through the samples: a piecewise-cubic S-curve sampled at its
+    phase boundaries is reproduced to rounding, against the closed form written out here; it
+    ends at rest at the target and never leaves the straight path.
+    """
+    p, L = _scurve(), 900e-6
+    t, s, v = p.sampled(L, 1e-3)
+    st = stage()
+    plan = st.start_move(z_target(-L), Profile.TRAJECTORY, trajectory=(t, s, v))
+    assert plan.duration_s == pytest.approx(t[-1])
+    ramp = np.linspace(0.0, p.ramp_end_s * 1.3, 2001)
+    s_ref, v_ref = _closed_form_scurve(p, ramp)
+    got = [plan.state_tuples(st.time_s + x) for x in ramp]
+    z = np.array([g[0][2] for g in got])
+    vz = np.array([g[1][2] for g in got])
+    assert np.max(np.abs((START[2] - z) - s_ref)) < 1e-15
+    assert np.max(np.abs(-vz - v_ref)) < 1e-12
+    samples = run_to_end(st, dt=1e-3)
+    zs = np.array([x.true_position_m[2] for x in samples])
+    assert zs[-1] == pytest.approx(START[2] - L, abs=1e-15)
+    assert np.all(np.diff(zs) <= 1e-18) and zs.min() >= START[2] - L - 1e-15
+    assert samples[-1].speed_m_s == 0.0 and not samples[-1].moving
+    # the cell sees the acceleration while the ramp speeds up, none in the cruise
+    motions = {x.motion for x in samples if x.moving}
+    assert Motion.CONSTANT_ACCELERATION in motions and Motion.CONSTANT_VELOCITY in motions
+
+
+def _exact_rest_to_rest(p, L, t):
+    """The S-curve, its cruise and its mirror braking to rest at L, by the closed form."""
+    ramp_t = p.ramp_end_s
+    ramp_s = float(_closed_form_scurve(p, [ramp_t])[0][0])
+    brake_t = ramp_t + (L - 2 * ramp_s) / p.cruise_velocity_m_s
+    total = brake_t + ramp_t
+    up_s, up_v = _closed_form_scurve(p, t)
+    dn_s, dn_v = _closed_form_scurve(p, total - np.asarray(t))
+    braking = np.asarray(t) > brake_t
+    return np.where(braking, L - dn_s, up_s), np.where(braking, dn_v, up_v), total
+
+
+def _hermite_jump_constants():
+    """
+    max |f - H f| / h^3 and max |f' - (H f)'| / h^2 over a piece [0, h] for f with one unit jump
+    of its jerk anywhere in it (f = (t - sigma)_+^3 / 6; the cubic part is interpolated exactly),
+    with the textbook Hermite basis (brute force over sigma and t).
+    """
+    sig = np.linspace(0.0, 1.0, 401)[:, None]
+    u = np.linspace(0.0, 1.0, 401)[None, :]
+    g = np.clip(u - sig, 0.0, None) ** 3 / 6
+    gp = np.clip(u - sig, 0.0, None) ** 2 / 2
+    p1, m1 = (1 - sig) ** 3 / 6, (1 - sig) ** 2 / 2        # at t = h (zero at t = 0)
+    H = (-2 * u ** 3 + 3 * u ** 2) * p1 + (u ** 3 - u ** 2) * m1
+    dH = (-6 * u ** 2 + 6 * u) * p1 + (3 * u ** 2 - 2 * u) * m1
+    return np.abs(g - H).max(), np.abs(gp - dH).max()
+
+
+@pytest.mark.parametrize("h", [4e-3, 2e-3, 1e-3])
+def test_uniformly_sampled_trajectory_follows_the_plan_within_the_sampling_error(h):
+    """
+    Samples of the exact profile on a uniform grid only (the phase boundaries fall inside
+    pieces): the executed position and velocity differ from the profile by at most the Hermite
+    error of a piece holding one jump J of the jerk (about J h^3 / 192 and J h^2 / 62), and the
+    interpolant's jerk never exceeds the profile's.
+    """
+    from cell_injection.motion.profiles import SampledPath
+
+    p, L = _scurve(), 900e-6
+    total = _exact_rest_to_rest(p, L, [0.0])[2]
+    t = np.linspace(0.0, total, int(round(total / h)) + 1)
+    s, v, _ = _exact_rest_to_rest(p, L, t)
+    s[-1], v[-1] = L, 0.0
+    path = SampledPath(t, s, v)
+    st = stage()
+    plan = st.start_move(z_target(-L), Profile.TRAJECTORY, trajectory=path)
+    tt = np.linspace(0.0, total, 20001)
+    got = np.array([plan.path_state(st.time_s + x)[:2] for x in tt])
+    ref_s, ref_v, _ = _exact_rest_to_rest(p, L, tt)
+    c_s, c_v = _hermite_jump_constants()
+    J = p.jerk_m_s3
+    err_s, err_v = np.max(np.abs(got[:, 0] - ref_s)), np.max(np.abs(got[:, 1] - ref_v))
+    assert err_s <= c_s * J * h ** 3 * (1 + 1e-3) + 1e-15
+    assert err_v <= c_v * J * h ** 2 * (1 + 1e-3) + 1e-13
+    assert err_s > 0.05 * c_s * J * h ** 3          # the knots really are between samples
+    # the jerk a weighted mean of the profile's (to the rounding of 12 ds / h^3)
+    assert path.extremes()["jerk_m_s3"] <= J + 24 * np.finfo(float).eps * L / h ** 3
+
+
+@pytest.mark.parametrize("limit, scale, name", [
+    ("max_velocity_m_s", 1.5, "trajectory_velocity_m_s"),
+    ("max_acceleration_m_s2", 1.5, "trajectory_acceleration_m_s2"),
+    ("max_jerk_m_s3", 1.5, "trajectory_jerk_m_s3"),
+])
+def test_over_limit_trajectory_is_refused_naming_the_limit(limit, scale, name):
+    """The plan within the limits but one: refused before the stage moves, the limit named."""
+    p, L = _scurve(), 900e-6
+    t, s, v = p.sampled(L, 1e-3)
+    peak = {"max_velocity_m_s": p.cruise_velocity_m_s,
+            "max_acceleration_m_s2": p.peak_acceleration_m_s2,
+            "max_jerk_m_s3": p.jerk_m_s3}[limit]
+    st = stage(**{limit: peak / scale})
+    with pytest.raises(MoveRejected) as exc:
+        st.start_move(z_target(-L), Profile.TRAJECTORY, trajectory=(t, s, v))
+    assert exc.value.name == name and limit in str(exc.value)
+    assert not st.moving and st.sample().true_position_m == START
+    # the same samples within the limits are accepted
+    stage().start_move(z_target(-L), Profile.TRAJECTORY, trajectory=(t, s, v))
+
+
+def test_trajectory_that_leaves_its_path_or_does_not_reach_the_target_is_refused():
+    p, L = _scurve(), 900e-6
+    t, s, v = p.sampled(L, 1e-3)
+    # a sample beyond the target (within limits made loose enough): off the path, refused
+    loose = dict(max_acceleration_m_s2=1e3, max_jerk_m_s3=1e9)
+    s2 = s.copy()
+    s2[-2] = L + 1e-6
+    with pytest.raises(MoveRejected, match="trajectory_path_m.*beyond the end of the path"):
+        stage(**loose).start_move(z_target(-L), Profile.TRAJECTORY, trajectory=(t, s2, v))
+    s2 = s.copy()
+    s2[1] = -1e-7
+    with pytest.raises(MoveRejected, match="trajectory_path_m.*behind the start"):
+        stage(**loose).start_move(z_target(-L), Profile.TRAJECTORY, trajectory=(t, s2, v))
+    with pytest.raises(MoveRejected, match="must end at target_m"):
+        stage().start_move(z_target(-L - 1e-6), Profile.TRAJECTORY, trajectory=(t, s, v))
+    with pytest.raises(MoveRejected, match="from rest to rest"):
+        v2 = v.copy()
+        v2[-1] = 1e-4
+        stage().start_move(z_target(-L), Profile.TRAJECTORY, trajectory=(t, s, v2))
+    with pytest.raises(MoveRejected, match="later than sample"):
+        t2 = t.copy()
+        t2[5] = t2[4]
+        stage().start_move(z_target(-L), Profile.TRAJECTORY, trajectory=(t2, s, v))
+    # the floor: a target below the dish is refused before any sample is looked at
+    st = StageSimulator(StageLimits(dish_z_m=START[2] - L / 2), position_m=START)
+    with pytest.raises(MoveRejected, match="dish"):
+        st.start_move(z_target(-L), Profile.TRAJECTORY, trajectory=(t, s, v))
+    # a moving stage: a trajectory starts from rest
+    st = stage()
+    st.start_move(z_target(-L), Profile.CONSTANT_VELOCITY, 1e-3, 5e-2)
+    st.step(0.05)
+    with pytest.raises(MoveRejected, match="starts from rest"):
+        st.start_move(z_target(-L), Profile.TRAJECTORY, trajectory=(t, s, v))
+
+
+def test_trajectory_keeps_the_stop_and_the_floor():
+    """An emergency stop during a trajectory brakes at the maximum deceleration, to rest."""
+    p, L = _scurve(), 900e-6
+    t, s, v = p.sampled(L, 1e-3)
+    st = stage()
+    st.start_move(z_target(-L), Profile.TRAJECTORY, trajectory=(t, s, v))
+    st.advance_to(st.time_s + p.ramp_end_s + 0.02)
+    speed = st.sample().speed_m_s
+    assert speed == pytest.approx(p.cruise_velocity_m_s)
+    z_stop = st.sample().true_position_m[2]
+    st.stop()
+    samples = run_to_end(st)
+    travel = z_stop - samples[-1].true_position_m[2]
+    assert travel == pytest.approx(speed ** 2 / (2 * LIM.max_acceleration_m_s2), rel=1e-9)

@@ -37,7 +37,8 @@ def vector3(name: str, value, unit: str = "m") -> np.ndarray:
 class StageLimits:
     """
     Limits of the stage. Defaults: 30 mm travel per axis (-15 mm to +15 mm, so the stage origin,
-    where the cell top is expected, lies mid-travel), 5 mm/s, 50 mm/s^2, 0.25 um encoder.
+    where the cell top is expected, lies mid-travel), 5 mm/s, 50 mm/s^2, 2 m/s^3, 0.25 um
+    encoder.
 
     ``lower_m``/``upper_m`` are the travel limits per axis; ``encoder_resolution_m`` is the step of
     the reported position (it models the stage's positioning accuracy). Velocity and acceleration
@@ -47,6 +48,9 @@ class StageLimits:
     ``dish_z_m`` is the hard floor: the plane of the dish the cell lies on. No target may lie below
     it and every brake stops on it at the latest (it acts as the lower z end of travel), so no
     move, stop or interrupted move ever takes the tip below it. ``-inf``: no floor.
+
+    ``max_jerk_m_s3`` bounds the jerk of a sampled trajectory (``Profile.TRAJECTORY``); the
+    stage's own profiles are constant-acceleration segments and a brake is not jerk-limited.
     """
 
     lower_m: tuple = (-0.015, -0.015, -0.015)
@@ -55,6 +59,7 @@ class StageLimits:
     max_acceleration_m_s2: float = 5e-2
     encoder_resolution_m: float = 0.25e-6
     dish_z_m: float = -math.inf
+    max_jerk_m_s3: float = 2.0
 
     def __post_init__(self):
         lo = vector3("lower_m", self.lower_m)
@@ -71,6 +76,8 @@ class StageLimits:
         )
         object.__setattr__(self, "max_acceleration_m_s2",
                            positive("max_acceleration_m_s2", self.max_acceleration_m_s2, "m/s^2"))
+        object.__setattr__(self, "max_jerk_m_s3",
+                           positive("max_jerk_m_s3", self.max_jerk_m_s3, "m/s^3"))
         object.__setattr__(self, "encoder_resolution_m",
                            positive("encoder_resolution_m", self.encoder_resolution_m, "m"))
         dish = float(self.dish_z_m)

@@ -73,6 +73,15 @@ STAGE_PARAMETERS: tuple = (
         100.0,
     ),
     _P(
+        "max_jerk_m_s3",
+        2.0,
+        "m/s^3",
+        "jerk limit of a sampled trajectory (MoveStage PROFILE_TRAJECTORY; the other profiles "
+        "are constant-acceleration segments)",
+        1e-6,
+        1e6,
+    ),
+    _P(
         "encoder_resolution_m",
         0.25e-6,
         "m",
@@ -104,7 +113,7 @@ STAGE_PARAMETERS: tuple = (
 TABLE = ParameterTable("stage node", STAGE_PARAMETERS)
 STAGE_PARAMETER_SPECS = TABLE.specs
 LIMIT_KEYS = ("travel_lower_m", "travel_upper_m", "max_velocity_m_s", "max_acceleration_m_s2",
-              "encoder_resolution_m", "dish_z_m")
+              "max_jerk_m_s3", "encoder_resolution_m", "dish_z_m")
 
 
 def defaults() -> dict:
@@ -122,6 +131,7 @@ def build_limits(values: Mapping) -> StageLimits:
     return StageLimits(lower_m=tuple(v["travel_lower_m"]), upper_m=tuple(v["travel_upper_m"]),
                        max_velocity_m_s=v["max_velocity_m_s"],
                        max_acceleration_m_s2=v["max_acceleration_m_s2"],
+                       max_jerk_m_s3=v["max_jerk_m_s3"],
                        encoder_resolution_m=v["encoder_resolution_m"], dish_z_m=v["dish_z_m"])
 
 

@@ -45,13 +45,14 @@ from scipy import linalg, signal
 
 from ..errors import ParameterError
 from ..validation import in_range, non_negative, positive
+from .limits import StageLimits
 
 #: the default end-effector mode: a needle holder on a micromanipulator (assumed values; the
 #: paper names the vibration, not its parameters)
 DEFAULT_MODE_FREQUENCY_HZ = 40.0
 DEFAULT_MODE_DAMPING_RATIO = 0.05
 DEFAULT_MAX_VIBRATION_M = 0.5e-6
-DEFAULT_MAX_JERK_M_S3 = 2.0
+DEFAULT_MAX_JERK_M_S3 = StageLimits.max_jerk_m_s3
 
 KIND_PLANNED = "planned"
 KIND_CONSTANT_VELOCITY = "constant velocity"
@@ -112,8 +113,8 @@ class VibrationMode:
 @dataclass(frozen=True)
 class PlanLimits:
     """
-    Velocity, acceleration and jerk limits of the stage (velocity and acceleration from a
-    :class:`~cell_injection.motion.StageLimits`; the jerk limit is the planner's own).
+    Velocity, acceleration and jerk limits of the stage (those of a
+    :class:`~cell_injection.motion.StageLimits`, :meth:`of_stage`).
     """
 
     max_velocity_m_s: float = 5e-3
@@ -126,9 +127,10 @@ class PlanLimits:
         positive("max_jerk_m_s3", self.max_jerk_m_s3, "m/s^3")
 
     @classmethod
-    def of_stage(cls, stage_limits, max_jerk_m_s3: float = DEFAULT_MAX_JERK_M_S3):
+    def of_stage(cls, stage_limits, max_jerk_m_s3: Optional[float] = None):
+        """The limits of a StageLimits (its jerk limit unless ``max_jerk_m_s3`` is given)."""
         return cls(stage_limits.max_velocity_m_s, stage_limits.max_acceleration_m_s2,
-                   max_jerk_m_s3)
+                   stage_limits.max_jerk_m_s3 if max_jerk_m_s3 is None else max_jerk_m_s3)
 
 
 @dataclass(frozen=True)
@@ -176,6 +178,50 @@ class SCurve:
         v_x = np.interp(x, s, v, left=0.0, right=self.cruise_velocity_m_s)
         a_x = np.interp(x, s, a, left=0.0, right=0.0) if acceleration_counts else np.zeros_like(x)
         return v_x, np.clip(a_x, 0.0, None)
+
+
+    @property
+    def ramp_length_m(self) -> float:
+        """Path covered by the ramp from rest to the cruise speed."""
+        return float(self.state(self.ramp_end_s)[0])
+
+    def knots_s(self) -> tuple:
+        """The ramp's phase boundaries (where its jerk changes)."""
+        t1, t2 = self.phases_s
+        return tuple(sorted({0.0, t1, t1 + t2, 2.0 * t1 + t2}))
+
+    def sampled(self, length_m: float, sample_period_s: float = 1e-3):
+        """
+        The profile as a sampled trajectory from rest to rest over ``length_m``: the ramp, the
+        cruise, and the ramp mirrored in time to brake to rest at the end (the same acceleration
+        and jerk).  Samples every ``sample_period_s`` and at every phase boundary, so the stage's
+        piecewise cubic through them (:class:`~cell_injection.motion.profiles.SampledPath`) is
+        the profile itself.  Returns (times [s], path positions [m], path speeds [m/s]).
+        """
+        L = positive("length_m", length_m, "m")
+        dt = positive("sample_period_s", sample_period_s, "s")
+        ramp_s, ramp_t = self.ramp_length_m, self.ramp_end_s
+        if 2.0 * ramp_s > L:
+            raise ParameterError("length_m", L, "m", f"too short for the ramp to "
+                                 f"{self.cruise_velocity_m_s:g} m/s and back: {2 * ramp_s:g} m "
+                                 f"are needed")
+        brake_t = ramp_t + (L - 2.0 * ramp_s) / self.cruise_velocity_m_s
+        total = brake_t + ramp_t
+        n = int(math.ceil(total / dt))
+        knots = self.knots_s()
+        t = np.unique(np.concatenate([np.linspace(0.0, total, n + 1), knots,
+                                      [brake_t + (ramp_t - k) for k in knots]]))
+        t = t[(t >= 0.0) & (t <= total)]
+        # merge samples closer than a thousandth of the period (a knot beside a grid point)
+        t = t[np.concatenate([[True], np.diff(t) > 1e-3 * dt])]
+        t[-1] = total
+        s_up, v_up = self.state(t)[:2]
+        s_dn, v_dn = self.state(total - t)[:2]
+        braking = t > brake_t
+        s = np.where(braking, L - s_dn, s_up)
+        v = np.where(braking, v_dn, v_up)
+        s[0], v[0], s[-1], v[-1] = 0.0, 0.0, L, 0.0
+        return t, s, v
 
 
 def scurve_state(time_s, cruise_velocity_m_s, acceleration_m_s2, jerk_m_s3):

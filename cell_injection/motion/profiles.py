@@ -16,10 +16,17 @@ Profiles (the numbering of ``MoveStage.action``):
 - ``CONSTANT_ACCELERATION`` (the paper's accelerated injection): from the current speed,
   accelerate at ``a`` until the target or until the speed cap ``v``, then cruise at ``v``; brake or
   stop abruptly at the target as above.
+- ``TRAJECTORY`` (a planned injection, :mod:`.planning`): samples (time, path position, path
+  speed) from rest at the start to rest at the end, executed as the piecewise cubic through them
+  (:class:`SampledPath`: Hermite, the position and speed of every sample matched exactly, so a
+  piecewise-cubic plan sampled at its own phase boundaries is executed as it is). Before the
+  stage moves, every piece is checked against the velocity, acceleration and jerk limits and
+  against leaving the straight segment from the start to the end.
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 from enum import IntEnum
@@ -45,6 +52,7 @@ class Profile(IntEnum):
     TRAPEZOID = 0
     CONSTANT_VELOCITY = 1
     CONSTANT_ACCELERATION = 2
+    TRAJECTORY = 3
 
 
 class Motion(IntEnum):
@@ -186,6 +194,163 @@ def plan_brake(v0_m_s: float, a_m_s2: float, room_m: float = math.inf) -> tuple:
     return tuple(segs)
 
 
+#: most samples a sampled trajectory may have (a bound on the checks and on the goal's size)
+MAX_TRAJECTORY_SAMPLES = 100_000
+# relative slack of the limit checks of a sampled trajectory (rounding of samples at a limit)
+_LIMIT_TOL = 1e-9
+# path slack of a sampled trajectory beyond its ends [m] (far below any encoder step)
+_PATH_TOL_M = 1e-9
+
+
+class SampledPath:
+    """
+    A sampled trajectory along a path: the cubic Hermite interpolant through samples
+    ``(time_s[k], path_m[k], velocity_m_s[k])``, from rest at ``(0, 0)`` to rest at its last
+    sample.  On each piece ``s(tau) = c0 + c1 tau + c2 tau^2 + c3 tau^3``: the acceleration is
+    linear (its extremes at the samples), the jerk constant (a weighted mean of the sampled
+    motion's jerk over the piece, with weights ``6 u (1 - u)``, so never above its largest).
+
+    :meth:`check` raises MoveRejected naming the limit a piece breaks; :meth:`state` evaluates
+    the interpolant (a binary search over the samples).
+    """
+
+    def __init__(self, time_s, path_m, velocity_m_s):
+        t, s, v = (np.asarray(x, dtype=float).ravel() for x in (time_s, path_m, velocity_m_s))
+        if not (t.size == s.size == v.size):
+            raise MoveRejected("trajectory_time_s", t.size, "samples",
+                               f"trajectory_path_m has {s.size} and trajectory_velocity_m_s "
+                               f"{v.size}: one of each per sample")
+        if not 2 <= t.size <= MAX_TRAJECTORY_SAMPLES:
+            raise MoveRejected("trajectory_time_s", t.size, "samples",
+                               f"must hold 2 to {MAX_TRAJECTORY_SAMPLES} samples")
+        for name, x, unit in (("trajectory_time_s", t, "s"), ("trajectory_path_m", s, "m"),
+                              ("trajectory_velocity_m_s", v, "m/s")):
+            bad = np.flatnonzero(~np.isfinite(x))
+            if bad.size:
+                raise MoveRejected(f"{name}[{bad[0]}]", float(x[bad[0]]), unit, "must be finite")
+        if t[0] != 0.0:
+            raise MoveRejected("trajectory_time_s[0]", float(t[0]), "s",
+                               "must be 0 (the samples are timed from the start of the move)")
+        h = np.diff(t)
+        if not np.all(h > 0):
+            k = int(np.flatnonzero(h <= 0)[0]) + 1
+            raise MoveRejected(f"trajectory_time_s[{k}]", float(t[k]), "s",
+                               f"must be later than sample {k - 1} ({t[k - 1]:.9g} s)")
+        if s[0] != 0.0:
+            raise MoveRejected("trajectory_path_m[0]", float(s[0]), "m",
+                               "must be 0 (the path starts where the stage is)")
+        for k in (0, t.size - 1):
+            if v[k] != 0.0:
+                raise MoveRejected(f"trajectory_velocity_m_s[{k}]", float(v[k]), "m/s",
+                                   "must be 0: a sampled trajectory runs from rest to rest")
+        dp = np.diff(s)
+        self.c0, self.c1 = s[:-1], v[:-1]
+        self.c2 = (3.0 * dp / h - 2.0 * v[:-1] - v[1:]) / h
+        self.c3 = (v[:-1] + v[1:] - 2.0 * dp / h) / h ** 2
+        self.time_s, self.path_m, self.velocity_m_s = t, s, v
+        self._t = t.tolist()
+        self._coef = list(zip(t[:-1].tolist(), self.c0.tolist(), self.c1.tolist(),
+                              self.c2.tolist(), self.c3.tolist()))
+        self._motion = []
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.time_s[-1])
+
+    @property
+    def length_m(self) -> float:
+        return float(self.path_m[-1])
+
+    def extremes(self) -> dict:
+        """Largest |velocity|, |acceleration|, |jerk| and the path's range over all pieces."""
+        h = np.diff(self.time_s)
+        c1, c2, c3 = self.c1, self.c2, self.c3
+        a0, a1 = 2.0 * c2, 2.0 * c2 + 6.0 * c3 * h
+        # |v| at the samples and at each piece's vertex of v (tau = -c2 / (3 c3)) inside it
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tv = np.where(c3 != 0.0, -c2 / (3.0 * c3), -1.0)
+        inside = (tv > 0.0) & (tv < h)
+        tv = np.where(inside, tv, 0.0)
+        v_vertex = np.where(inside, c1 + 2.0 * c2 * tv + 3.0 * c3 * tv ** 2, 0.0)
+        # the path's extremes: at the samples and where v = 0 inside a piece
+        qa, qb, qc = 3.0 * c3, 2.0 * c2, c1
+        roots = []
+        with np.errstate(divide="ignore", invalid="ignore"):
+            disc = qb * qb - 4.0 * qa * qc
+            sq = np.sqrt(np.where(disc >= 0.0, disc, np.nan))
+            for r in ((-qb + sq) / (2.0 * qa), (-qb - sq) / (2.0 * qa),
+                      np.where(qb != 0.0, -qc / qb, np.nan)):
+                roots.append(np.where(np.isfinite(r) & (r > 0.0) & (r < h), r, 0.0))
+        s_at = [self.c0 + c1 * r + c2 * r ** 2 + c3 * r ** 3 for r in roots]
+        return {"velocity_m_s": float(max(np.abs(self.velocity_m_s).max(),
+                                          np.abs(v_vertex).max())),
+                "acceleration_m_s2": float(np.maximum(np.abs(a0), np.abs(a1)).max()),
+                "jerk_m_s3": float(np.abs(6.0 * c3).max()),
+                "path_min_m": float(min(self.path_m.min(), *(x.min() for x in s_at))),
+                "path_max_m": float(max(self.path_m.max(), *(x.max() for x in s_at)))}
+
+    def check(self, limits, length_m: float):
+        """
+        MoveRejected unless every piece keeps within ``limits`` (velocity, acceleration, jerk)
+        and on the path from 0 to ``length_m`` (the stage's segment: travel and floor).
+        """
+        x = self.extremes()
+        h = np.diff(self.time_s)
+        # the rounding of the samples, amplified by the cubic's coefficients (6 ds / h^2,
+        # 12 ds / h^3): a profile sampled at a limit is not refused for its last bits
+        ulp = 64.0 * np.finfo(float).eps * max(float(np.abs(self.path_m).max()), 1e-300)
+        slack = {"velocity_m_s": ulp / h.min(), "acceleration_m_s2": ulp / h.min() ** 2,
+                 "jerk_m_s3": ulp / h.min() ** 3}
+        for key, limit, unit in (("velocity_m_s", limits.max_velocity_m_s, "m/s"),
+                                 ("acceleration_m_s2", limits.max_acceleration_m_s2, "m/s^2"),
+                                 ("jerk_m_s3", limits.max_jerk_m_s3, "m/s^3")):
+            if x[key] > limit * (1.0 + _LIMIT_TOL) + slack[key]:
+                k = self._worst_piece(key, h)
+                raise MoveRejected(
+                    f"trajectory_{key}", x[key], unit,
+                    f"exceeds the stage limit max_{key} = {limit:g} {unit} (between samples "
+                    f"{k} and {k + 1}, t = {self.time_s[k]:.6g} s)")
+        if x["path_min_m"] < -_PATH_TOL_M:
+            raise MoveRejected("trajectory_path_m", x["path_min_m"], "m",
+                               "goes behind the start of the move (off the straight path)")
+        if x["path_max_m"] > length_m + _PATH_TOL_M:
+            raise MoveRejected("trajectory_path_m", x["path_max_m"], "m",
+                               f"goes beyond the end of the path ({length_m:.9g} m: the target, "
+                               f"within the travel and above the floor)")
+
+    def _worst_piece(self, key, h) -> int:
+        c1, c2, c3 = self.c1, self.c2, self.c3
+        if key == "jerk_m_s3":
+            m = np.abs(6.0 * c3)
+        elif key == "acceleration_m_s2":
+            m = np.maximum(np.abs(2.0 * c2), np.abs(2.0 * c2 + 6.0 * c3 * h))
+        else:
+            tt = np.linspace(0.0, 1.0, 9)[:, None] * h
+            m = np.abs(c1 + 2.0 * c2 * tt + 3.0 * c3 * tt ** 2).max(axis=0)
+        return int(np.argmax(m))
+
+    def label(self, acceleration_tol_m_s2: float):
+        """
+        The motion code of each piece (at its middle): accelerating ``CONSTANT_ACCELERATION``
+        (the acceleration enters Eq. (27), as the planner reads it), braking ``STOPPING``,
+        otherwise ``CONSTANT_VELOCITY``.
+        """
+        h = np.diff(self.time_s)
+        a_mid = 2.0 * self.c2 + 3.0 * self.c3 * h
+        self._motion = [Motion.CONSTANT_ACCELERATION if a > acceleration_tol_m_s2 else
+                        Motion.STOPPING if a < -acceleration_tol_m_s2 else
+                        Motion.CONSTANT_VELOCITY for a in a_mid.tolist()]
+
+    def state(self, tau_s: float):
+        """(s [m], ds/dt [m/s], d2s/dt2 [m/s^2], Motion) at ``tau_s`` from the start."""
+        k = min(max(bisect.bisect_right(self._t, tau_s) - 1, 0), len(self._coef) - 1)
+        t0, c0, c1, c2, c3 = self._coef[k]
+        u = tau_s - t0
+        motion = self._motion[k] if self._motion else Motion.CONSTANT_VELOCITY
+        return (c0 + u * (c1 + u * (c2 + u * c3)), c1 + u * (2.0 * c2 + 3.0 * c3 * u),
+                2.0 * c2 + 6.0 * c3 * u, motion)
+
+
 _ZERO3 = (0.0, 0.0, 0.0)
 
 
@@ -202,9 +367,12 @@ class MovePlan:
     t_start_s: float
     target_m: np.ndarray
     hard_stop: bool                  # the velocity drops to zero at the end (no braking segment)
+    sampled: SampledPath | None = None   # a sampled trajectory instead of the segments
 
     @property
     def duration_s(self) -> float:
+        if self.sampled is not None:
+            return self.sampled.duration_s
         return self.segments[-1].t1_s if self.segments else 0.0
 
     @property
@@ -214,6 +382,8 @@ class MovePlan:
     def path_state(self, t_s: float):
         """(s [m], ds/dt [m/s], d2s/dt2 [m/s^2], Motion) at absolute time ``t_s``."""
         tau = t_s - self.t_start_s
+        if self.sampled is not None and tau < self.duration_s:
+            return self.sampled.state(max(tau, 0.0))
         if not self.segments or tau >= self.duration_s:
             return self.length_m, 0.0, 0.0, Motion.IDLE
         tau = max(tau, 0.0)

@@ -9,7 +9,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..validation import positive
 from .limits import MoveRejected, StageLimits, vector3
-from .profiles import _ZERO3, Motion, MovePlan, Profile, plan_brake, plan_path
+from .profiles import _ZERO3, Motion, MovePlan, Profile, SampledPath, plan_brake, plan_path
 
 # A current velocity counts as "along the new path" if its sideways part is below this fraction.
 _PARALLEL_TOL = 1e-9
@@ -139,6 +139,7 @@ class StageSimulator:
         velocity_m_s: float | None = None,
         acceleration_m_s2: float | None = None,
         stop_at_target: bool = True,
+        trajectory=None,
     ) -> MovePlan:
         """
         Plan a straight move from the current state to ``target_m`` and start it now.
@@ -148,9 +149,15 @@ class StageSimulator:
         the new path). If the stage moves along another direction it first brakes to rest at the
         maximum deceleration and the new move starts from there. Raises MoveRejected (a
         ParameterError) when a limit would be broken; the current motion is then left unchanged.
+
+        ``Profile.TRAJECTORY``: ``trajectory`` = (times [s], path positions [m], path speeds
+        [m/s]) or a :class:`~.profiles.SampledPath`, from rest where the stage is (it must be at
+        rest) along the straight line towards ``target_m``, to rest within one encoder step of
+        it; velocity, acceleration and ``stop_at_target`` are not used.  Refused, naming the
+        limit, when a piece breaks the velocity, acceleration or jerk limit or leaves the path.
         """
         brake_first, plan = self._plan_move(target_m, profile, velocity_m_s, acceleration_m_s2,
-                                            stop_at_target)
+                                            stop_at_target, trajectory)
         self._next_id += 1
         self._last_id = plan.move_id
         cur_p = self._state()[0]
@@ -169,7 +176,7 @@ class StageSimulator:
         return self._plan_move(*args, **kwargs)[1]
 
     def _plan_move(self, target_m, profile=Profile.TRAPEZOID, velocity_m_s=None,
-                   acceleration_m_s2=None, stop_at_target=True):
+                   acceleration_m_s2=None, stop_at_target=True, trajectory=None):
         lim = self.limits
         try:
             profile = Profile(int(profile))
@@ -178,8 +185,11 @@ class StageSimulator:
                 "profile",
                 profile,
                 "",
-                "must be 0 (trapezoid), 1 (constant velocity) or 2 (constant acceleration)",
+                "must be 0 (trapezoid), 1 (constant velocity), 2 (constant acceleration) or 3 "
+                "(sampled trajectory)",
             ) from None
+        if profile == Profile.TRAJECTORY:
+            return None, self._plan_trajectory(target_m, trajectory)
         v = lim.max_velocity_m_s if velocity_m_s is None else velocity_m_s
         a = lim.max_acceleration_m_s2 if acceleration_m_s2 is None else acceleration_m_s2
         v = positive("velocity_m_s", v, "m/s")
@@ -208,6 +218,35 @@ class StageSimulator:
         brakes = bool(stop_at_target) or profile == Profile.TRAPEZOID
         return brake_first, MovePlan(move_id, profile, p0, direction, length, segs, t0, target,
                                      hard_stop=not brakes)
+
+    def _plan_trajectory(self, target_m, trajectory) -> MovePlan:
+        lim = self.limits
+        target = lim.check_position("target_m", vector3("target_m", target_m))
+        if trajectory is None:
+            raise MoveRejected("trajectory_time_s", None, "s",
+                               "a sampled trajectory (profile 3) needs its samples")
+        path = trajectory if isinstance(trajectory, SampledPath) else SampledPath(*trajectory)
+        p0, vel0, _, _ = self._state()
+        speed = float(np.linalg.norm(vel0))
+        if speed > 0.0:
+            raise MoveRejected("profile", int(Profile.TRAJECTORY), "",
+                               f"a sampled trajectory starts from rest; the stage moves at "
+                               f"{speed:g} m/s")
+        delta = target - p0
+        distance = float(np.linalg.norm(delta))
+        if distance <= lim.encoder_resolution_m:
+            raise MoveRejected("target_m", tuple(target.tolist()), "m",
+                               "is where the stage is: a sampled trajectory needs a path")
+        if abs(path.length_m - distance) > lim.encoder_resolution_m:
+            raise MoveRejected("trajectory_path_m[-1]", path.length_m, "m",
+                               f"must end at target_m: {distance:.9g} m from the stage (within "
+                               f"encoder_resolution_m = {lim.encoder_resolution_m:g} m)")
+        direction = delta / distance
+        end = lim.check_position("target_m", p0 + path.length_m * direction)
+        path.check(lim, path.length_m)
+        path.label(1e-6 * lim.max_acceleration_m_s2)
+        return MovePlan(self._next_id, Profile.TRAJECTORY, p0, direction, path.length_m, (),
+                        self._t, end, hard_stop=False, sampled=path)
 
     def set_limits(self, limits: StageLimits):
         """Replace the limits (only at rest, and the current position must lie inside them)."""

@@ -122,6 +122,7 @@ def stage_values(limits, start_z_m: float, rate_Hz: float, **overrides) -> dict:
              travel_upper_m=[float(x) for x in limits.upper_m],
              max_velocity_m_s=float(limits.max_velocity_m_s),
              max_acceleration_m_s2=float(limits.max_acceleration_m_s2),
+             max_jerk_m_s3=float(limits.max_jerk_m_s3),
              encoder_resolution_m=float(limits.encoder_resolution_m),
              initial_position_m=[0.0, 0.0, float(start_z_m)], publish_rate_Hz=float(rate_Hz))
     v.update(overrides)
