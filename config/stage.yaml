@@ -19,6 +19,8 @@
     max_velocity_m_s: 0.005
     # acceleration limit; also the deceleration of an emergency stop [m/s^2]; in [1e-09, 100] m/s^2
     max_acceleration_m_s2: 0.05
+    # jerk limit of a sampled trajectory (MoveStage PROFILE_TRAJECTORY; the other profiles are constant-acceleration segments) [m/s^3]; in [1e-06, 1e+06] m/s^3
+    max_jerk_m_s3: 2.0
     # step of the reported position (the stage's positioning accuracy) [m]; in [1e-12, 0.001] m
     encoder_resolution_m: 2.5e-07
     # hard floor: z of the dish plane the cell lies on (cell top minus the cell diameter); no move, stop or lease brake takes the tip below it [m]; in [-1, 1] m

@@ -5,6 +5,7 @@ The stage node over ROS: moves through the MoveStage action, rejections, stop, c
 import threading
 import time
 
+import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
@@ -92,6 +93,57 @@ def test_rejected_move_answers_with_a_reason_and_the_node_keeps_serving(stage):
     assert ok.accepted
     res = wait_future(ok.get_result_async(), 10.0)
     assert res.result.success
+
+
+def trajectory_goal(z, samples):
+    g = goal(z, profile=MoveStage.Goal.PROFILE_TRAJECTORY, v=0.0, a=0.0)
+    t, s, v = samples
+    g.trajectory_time_s, g.trajectory_path_m = [float(x) for x in t], [float(x) for x in s]
+    g.trajectory_velocity_m_s = [float(x) for x in v]
+    return g
+
+
+def test_sampled_trajectory_executes_through_the_action_and_over_limit_is_refused(stage):
+    """
+    A planned S-curve as a sampled trajectory: refused with the jerk limit named while the
+    stage's limit is below the plan's jerk (the stage does not move), then executed once the
+    limit allows it: every published needle state on the plan within the encoder step.
+    """
+    from cell_injection.motion.planning import SCurve
+
+    plan, L = SCurve(3e-3, 40e-3, 0.75), 600e-6
+    samples = plan.sampled(L, 1e-3)
+    node = stage["node"]
+    assert node.set_parameters([Parameter("max_jerk_m_s3", value=0.5)])[0].successful
+    refused = send(stage["client"], trajectory_goal(Z0 - L, samples))
+    assert not refused.accepted
+    assert wait_until(lambda: stage["rejections"], 5.0)
+    assert "trajectory_jerk_m_s3" in stage["rejections"][0]
+    assert "max_jerk_m_s3 = 0.5 m/s^3" in stage["rejections"][0]
+    assert node.set_parameters([Parameter("max_jerk_m_s3", value=2.0)])[0].successful
+    handle = send(stage["client"], trajectory_goal(Z0 - L, samples))
+    assert handle.accepted
+    res = wait_future(handle.get_result_async(), 10.0)
+    assert res.status == GoalStatus.STATUS_SUCCEEDED and res.result.success, res.result.message
+    assert abs(res.result.final_position_m.z - (Z0 - L)) <= RES / 2 + 1e-12
+    moving = [m for m in list(stage["states"]) if m.move_id == 1 and m.motion != 0]
+    assert len(moving) > 20, "too few needle states during the trajectory"
+    # the needle states against the plan: the path position where the plan has their speed
+    # (on the ramp the speed rises monotonically, so it names the time)
+    t, s, v = (np.asarray(x) for x in samples)
+    ramp = [m for m in moving if -m.velocity_m_s.z < 0.99 * plan.cruise_velocity_m_s
+            and m.acceleration_m_s2.z < 0]
+    assert ramp, "no needle state on the ramp"
+    k_up = int(np.argmax(v >= plan.cruise_velocity_m_s * (1 - 1e-12)))
+    for m in ramp:
+        path = Z0 - m.position_m.z
+        expected = np.interp(-m.velocity_m_s.z, v[:k_up + 1], s[:k_up + 1])
+        assert abs(path - expected) <= RES + 1e-9
+    cruise = [m for m in moving if m.motion == NeedleState.MOTION_CONSTANT_VELOCITY]
+    assert cruise and all(abs(-m.velocity_m_s.z - plan.cruise_velocity_m_s) < 1e-9
+                          for m in cruise)
+    assert {m.motion for m in moving} >= {NeedleState.MOTION_CONSTANT_ACCELERATION,
+                                         NeedleState.MOTION_STOPPING}
 
 
 def test_emergency_stop_aborts_the_running_move_and_brakes(stage):

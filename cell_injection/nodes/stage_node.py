@@ -6,7 +6,10 @@ ROS 2 adapter of the XYZ stage simulator (:mod:`cell_injection.motion`; no kinem
   publishes from a dedicated thread sleeping to absolute deadlines (an rclpy timer under the
   executor did not hold 1 kHz: benchmarks/ros_sensor_rate.py); 'timer' uses an rclpy timer;
 - serves the ``move_stage`` action (cell_injection_msgs/MoveStage) with feedback at
-  ``feedback_rate_Hz``. A goal that breaks a limit is rejected; the reason is logged and published
+  ``feedback_rate_Hz``: the trapezoid, constant-velocity and constant-acceleration profiles, and
+  a sampled trajectory (``PROFILE_TRAJECTORY``: times, path positions and speeds, checked against
+  the velocity, acceleration and jerk limits before it moves; :mod:`cell_injection.motion`
+  executes it). A goal that breaks a limit is rejected; the reason is logged and published
   on ``~/move_rejected`` (std_msgs/String). A new goal replaces the running one (which is aborted
   with "superseded"); a cancel brakes the stage to rest at the maximum deceleration;
 - serves ``~/stop`` (std_srvs/Trigger): emergency stop at the maximum deceleration; the running
@@ -302,8 +305,13 @@ class StageNode(Node):
     @staticmethod
     def _goal_args(goal):
         t = goal.target_m
-        return dict(target_m=(t.x, t.y, t.z), profile=goal.profile, velocity_m_s=goal.velocity_m_s,
-                    acceleration_m_s2=goal.acceleration_m_s2, stop_at_target=goal.stop_at_target)
+        args = dict(target_m=(t.x, t.y, t.z), profile=goal.profile,
+                    velocity_m_s=goal.velocity_m_s, acceleration_m_s2=goal.acceleration_m_s2,
+                    stop_at_target=goal.stop_at_target)
+        if goal.profile == MoveStage.Goal.PROFILE_TRAJECTORY:
+            args["trajectory"] = (goal.trajectory_time_s, goal.trajectory_path_m,
+                                  goal.trajectory_velocity_m_s)
+        return args
 
     def _on_goal(self, goal) -> GoalResponse:
         if self._closing.is_set():
