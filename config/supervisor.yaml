@@ -27,7 +27,7 @@
     contact_force_floor_N: 1.0e-06
     # consecutive samples above the contact threshold needed to declare contact; in [1, 10000]
     contact_samples: 5
-    # the paper's two injection modes: constant velocity or constant acceleration; one of: velocity, acceleration
+    # the paper's two injection modes, constant velocity or constant acceleration, or a planned injection (the S-curve of planned_velocity_m_s, planned_acceleration_m_s2 and planned_jerk_m_s3 from rest at the standoff, sent to the stage as a sampled trajectory; cell-injection plan computes it); one of: velocity, acceleration, planned
     pierce_mode: "velocity"
     # commanded pierce velocity (velocity mode) [m/s]; in [1e-06, 0.05] m/s
     pierce_velocity_m_s: 0.001
@@ -37,6 +37,14 @@
     pierce_acceleration_m_s2: 0.002
     # acceleration from rest at the standoff to the pierce velocity (velocity mode); the ramp must end above the contact window [m/s^2]; in [1e-06, 100] m/s^2
     pierce_ramp_acceleration_m_s2: 0.05
+    # planned mode: the cruise speed the S-curve ramps to from rest at the standoff (held through the puncture) [m/s]; in [1e-06, 0.05] m/s
+    planned_velocity_m_s: 0.003
+    # planned mode: the S-curve's acceleration (its peak) [m/s^2]; in [1e-06, 10] m/s^2
+    planned_acceleration_m_s2: 0.04
+    # planned mode: the S-curve's jerk (also of the mirrored ramp braking to rest at the end of the pierce move) [m/s^3]; in [1e-06, 10000] m/s^3
+    planned_jerk_m_s3: 0.75
+    # planned mode: spacing of the trajectory's samples (the S-curve's phase boundaries are samples too, so the stage executes the S-curve itself) [s]; in [1e-05, 0.1] s
+    trajectory_sample_period_s: 0.001
     # safety (pierce overrun): depth below the online contact at which the run aborts without a puncture; the pierce move ends search_depth_m + max_pierce_depth_m below the expected cell top (never below dish_z_m); must be smaller than the cell's height (expected_cell_top_z_m - dish_z_m) [m]; in [1e-06, 0.01] m
     max_pierce_depth_m: 0.00035
     # relative tolerance of the run's label over the contact interval: the logged velocity (velocity mode) or acceleration (acceleration mode) against the commanded one; in [1e-06, 0.5]

@@ -264,3 +264,88 @@ def test_campaign_writes_one_log_per_run(tmp_path):
     assert [r.metadata["sensor"]["seed"] for r in runs] == [10, 11, 12]
     # the slower injection breaks deeper (Eq. (27): C1 grows with v)
     assert runs[0].true_puncture_deformation_m > runs[1].true_puncture_deformation_m
+
+
+# --- planned injections (pierce_mode "planned") ------------------------------------------------
+def _planned(profile):
+    return {"pierce_mode": "planned", "planned_velocity_m_s": profile.cruise_velocity_m_s,
+            "planned_acceleration_m_s2": profile.acceleration_m_s2,
+            "planned_jerk_m_s3": profile.jerk_m_s3}
+
+
+@pytest.mark.parametrize("vc, acc, jerk", [(3.0868e-3, 40.467e-3, 0.75427),   # cruise at breakage
+                                           (3e-3, 20e-3, 0.3)])                # still speeding up
+def test_planned_pierce_breaks_the_cell_where_the_plan_predicts(vc, acc, jerk):
+    """
+    The supervisor sends the S-curve as a sampled trajectory, the stage simulator executes it:
+    over the contact interval the needle moves at the plan's speed for its travel, and the cell
+    breaks at the planner's deformation, less at most one sample's travel (the 1 kHz loop sees
+    the breakage at the first sample past it); the force at puncture as the planner's within
+    the same travel's worth of the force curve.
+    """
+    from cell_injection.analysis.live import PunctureCriterion
+    from cell_injection.motion.planning import InjectionPlanner, SCurve
+
+    cell = make_cell()
+    profile = SCurve(vc, acc, jerk)
+    planner = InjectionPlanner(cell.model, PunctureCriterion.of_cell(cell),
+                               standoff_m=DEFAULTS.standoff_m)
+    pred = planner.evaluate(profile)
+    assert pred.puncture_deformation_m > 0
+    r = simulate_injection(cell=cell, supervisor=_planned(profile), seed=2)
+    assert r.final_phase is Phase.DONE, r.status.reason
+    w = _contact_interval(r)
+    travel = DEFAULTS.standoff_m - r.true_tip_z_m[w]
+    t, s, v = profile.sampled(DEFAULTS.standoff_m + DEFAULTS.search_depth_m
+                              + DEFAULTS.max_pierce_depth_m, 1e-5)
+    np.testing.assert_allclose(-r.velocity_m_s[w], np.interp(travel, s, v), rtol=1e-6)
+    accelerating = -r.acceleration_m_s2[w] > 1e-7      # (rounding of the cubic in the cruise)
+    assert np.all(r.motion[w][accelerating] == 2) and np.all(r.motion[w][~accelerating] == 1)
+    if acc == 20e-3:
+        assert pred.puncture_acceleration_m_s2 > 0 and accelerating[-1]
+    d_sim, d_pred = r.true_puncture_deformation_m, pred.puncture_deformation_m
+    step = pred.puncture_velocity_m_s * 1e-3
+    assert d_pred * (1 - 2e-3) - step <= d_sim <= d_pred * (1 + 2e-3)
+    assert abs(d_sim / d_pred - 1) < 0.05
+    f_slope = (cell.model.force_N(d_pred, pred.puncture_velocity_m_s)
+               - cell.model.force_N(d_pred - step, pred.puncture_velocity_m_s))
+    assert pred.puncture_force_N * (1 - 5e-3) - 2 * f_slope <= r.true_puncture_force_N \
+        <= pred.puncture_force_N * (1 + 5e-3)
+
+
+def test_planned_pierce_too_long_for_the_pierce_move_aborts_naming_it():
+    """A ramp (and its mirror braking to rest) longer than the pierce move: no move, a reason."""
+    from cell_injection.motion.planning import SCurve
+
+    r = simulate_injection(cell=make_cell(), seed=1, supervisor=_planned(SCurve(5e-3, 1e-3, 0.01)))
+    assert r.final_phase is Phase.ABORTED
+    assert "planned pierce does not fit" in r.status.reason and "length_m" in r.status.reason
+    assert r.true_contact_index is None
+
+
+def test_status_carries_the_live_estimate_summary():
+    """
+    Before any estimate with numbers the summary is NaN; once the puncture is predicted the
+    status carries it, and the probability of having passed it follows the tip: about 0 while
+    the tip is far above the predicted puncture, about 1 well below it.
+    """
+    r = simulate_injection(cell=make_cell(), velocity_mm_s=1.0, seed=1, estimate_rate_Hz=50)
+    assert r.final_phase is Phase.DONE
+    ok = [e for _, e in r.estimates if e.ok]
+    assert ok
+    st = r.status
+    assert st.predicted_puncture_position_m == ok[-1].puncture_position_m
+    assert 0.0 <= st.puncture_probability <= 1.0
+    from cell_injection.supervision.state_machine import InjectionSupervisor
+    sm = InjectionSupervisor(expected_cell_top_z_m=0.0)
+    assert np.isnan(sm.status().predicted_puncture_position_m)
+    assert np.isnan(sm.status().puncture_probability)
+    sm.on_needle_state(0.0, 1e-4)
+    sm.on_force(0.0, 0.0, z_m=1e-4)
+    sm.on_estimate(0.0, -1e-4, -1.1e-4, -0.9e-4)
+    assert sm.status().predicted_puncture_position_m == -1e-4
+    assert sm.status().puncture_probability < 1e-6
+    sm.on_force(0.001, 0.0, z_m=-1.2e-4)       # 20 um below, the lower half-interval 10 um
+    from scipy.stats import norm
+    assert sm.status().puncture_probability == pytest.approx(norm.cdf(20 / (10 / 1.96)),
+                                                              rel=1e-6)

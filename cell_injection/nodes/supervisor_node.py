@@ -13,7 +13,11 @@ Supervisor node: a thin rclpy adapter over
   name is relative, so ``-r __ns:=/rig1`` moves the whole graph of a rig;
 - refuses to start while more than one stage answers (two stages of one name would both
   execute every move);
-- publishes ``supervisor_status`` on every phase change and at ``status_rate_Hz``;
+- publishes ``supervisor_status`` on every phase change and at ``status_rate_Hz`` (with a
+  summary of the live estimate: the predicted puncture position and the probability that the
+  needle has passed it);
+- a planned injection (``pierce_mode`` "planned") sends its pierce as a sampled trajectory
+  (``MoveStage`` ``PROFILE_TRAJECTORY``);
 - publishes the live estimate of the coming puncture on ``puncture_estimate`` during a run
   (:mod:`~cell_injection.supervision.live_feed`): the force callback only appends the sample
   with its needle state; a thread of its own (which never takes the node's lock) feeds them to
@@ -101,6 +105,8 @@ def status_message(status, stamp) -> SupervisorStatus:
     msg.puncture_position_m = float(status.puncture_position_m)
     msg.puncture_force_n = float(status.puncture_force_N)
     msg.peak_force_n = float(status.peak_force_N)
+    msg.predicted_puncture_position_m = float(status.predicted_puncture_position_m)
+    msg.puncture_probability = float(status.puncture_probability)
     return msg
 
 
@@ -501,6 +507,9 @@ class SupervisorNode(Node):
         goal.velocity_m_s = cmd.velocity_m_s
         goal.acceleration_m_s2 = cmd.acceleration_m_s2
         goal.stop_at_target = cmd.stop_at_target
+        if cmd.trajectory is not None:        # a planned pierce: its samples
+            (goal.trajectory_time_s, goal.trajectory_path_m,
+             goal.trajectory_velocity_m_s) = (list(x) for x in cmd.trajectory)
         fut = self._move.send_goal_async(goal)
         fut.add_done_callback(lambda f, mid=cmd.move_id: self._on_goal_response(mid, f))
 

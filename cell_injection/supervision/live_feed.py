@@ -4,7 +4,8 @@ The live estimate of a run (:mod:`cell_injection.analysis.live`) as the supervis
 - :func:`rig_estimator`: the :class:`~cell_injection.analysis.live.LiveEstimator` of a run,
   from the model and simulated cell the sensor's parameters describe, the sensor chain and the
   supervisor's parameters (the contact searched from the standoff down to the search depth
-  below the expected cell top, the microscope's spread as the contact prior);
+  below the expected cell top, the microscope's spread as the contact prior; a planned
+  injection's S-curve as the forecast of the motion);
 - :class:`LiveFeed`: force samples taken one at a time with the needle state of their stamp
   (an append, cheap enough for a 1 kHz callback), fed to the estimator in blocks that end every
   ``period_s`` of the samples' own time, one estimate per block.  A caller that is late (a
@@ -60,11 +61,22 @@ def rig_estimator(model, cell, sensor, supervisor) -> LiveEstimator:
                                    amplifier_time_constant_s=sensor.amplifier_time_constant_s))
     top = supervisor.expected_cell_top_z_m
     prior = (top, supervisor.cell_top_std_m) if supervisor.cell_top_std_m > 0 else None
+    z_start = top + supervisor.standoff_m
+    planned_rate = None
+    if supervisor.pierce_mode == "planned":
+        # the rest of the planned S-curve from rest at the standoff; the stage labels its
+        # accelerating pieces constant acceleration, so the cell sees that acceleration
+        from ..motion.planning import SCurve
+        profile = SCurve(supervisor.planned_velocity_m_s, supervisor.planned_acceleration_m_s2,
+                         supervisor.planned_jerk_m_s3)
+
+        def planned_rate(tip_z_m, _p=profile, _z0=z_start):
+            return _p.rate_along_path(_z0 - np.asarray(tip_z_m, float), True)
     return LiveEstimator(cell_curve(model), chain, PunctureCriterion.of_cell(cell),
-                         z_top_m=top + supervisor.standoff_m,
-                         z_bottom_m=top - supervisor.search_depth_m,
+                         z_top_m=z_start, z_bottom_m=top - supervisor.search_depth_m,
                          c1_shape=rate_law_shape(model.rate_law), contact_prior=prior,
-                         max_velocity_m_s=supervisor.pierce_max_velocity_m_s)
+                         max_velocity_m_s=supervisor.pierce_max_velocity_m_s,
+                         planned_rate=planned_rate)
 
 
 class LiveFeed:

@@ -121,8 +121,11 @@ SUPERVISOR_PARAMETERS: tuple = (
         "pierce_mode",
         "velocity",
         "",
-        "the paper's two injection modes: constant velocity or constant acceleration",
-        choices=("velocity", "acceleration"),
+        "the paper's two injection modes, constant velocity or constant acceleration, or a "
+        "planned injection (the S-curve of planned_velocity_m_s, planned_acceleration_m_s2 and "
+        "planned_jerk_m_s3 from rest at the standoff, sent to the stage as a sampled trajectory; "
+        "cell-injection plan computes it)",
+        choices=("velocity", "acceleration", "planned"),
     ),
     _P(
         "pierce_velocity_m_s", 1e-3, "m/s", "commanded pierce velocity (velocity mode)", 1e-6, 0.05
@@ -151,6 +154,41 @@ SUPERVISOR_PARAMETERS: tuple = (
         "must end above the contact window",
         1e-6,
         100.0,
+    ),
+    _P(
+        "planned_velocity_m_s",
+        3e-3,
+        "m/s",
+        "planned mode: the cruise speed the S-curve ramps to from rest at the standoff (held "
+        "through the puncture)",
+        1e-6,
+        0.05,
+    ),
+    _P(
+        "planned_acceleration_m_s2",
+        40e-3,
+        "m/s^2",
+        "planned mode: the S-curve's acceleration (its peak)",
+        1e-6,
+        10.0,
+    ),
+    _P(
+        "planned_jerk_m_s3",
+        0.75,
+        "m/s^3",
+        "planned mode: the S-curve's jerk (also of the mirrored ramp braking to rest at the end "
+        "of the pierce move)",
+        1e-6,
+        1e4,
+    ),
+    _P(
+        "trajectory_sample_period_s",
+        1e-3,
+        "s",
+        "planned mode: spacing of the trajectory's samples (the S-curve's phase boundaries are "
+        "samples too, so the stage executes the S-curve itself)",
+        1e-5,
+        0.1,
     ),
     _P(
         "max_pierce_depth_m",

@@ -161,7 +161,9 @@ def supervisor_status_dict(t_ns: int, status, transition=None) -> dict:
             "contact_position_m": float(status.contact_position_m),
             "puncture_position_m": float(status.puncture_position_m),
             "puncture_force_n": float(status.puncture_force_N),
-            "peak_force_n": float(status.peak_force_N)}
+            "peak_force_n": float(status.peak_force_N),
+            "predicted_puncture_position_m": float(status.predicted_puncture_position_m),
+            "puncture_probability": float(status.puncture_probability)}
 
 
 def puncture_estimate_dict(t_ns: int, estimate) -> dict:
@@ -320,7 +322,8 @@ def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] 
             elif isinstance(cmd, MoveCommand):
                 try:
                     plan = stage.start_move(cmd.target_m, int(cmd.profile), cmd.velocity_m_s,
-                                            cmd.acceleration_m_s2, cmd.stop_at_target)
+                                            cmd.acceleration_m_s2, cmd.stop_at_target,
+                                            trajectory=cmd.trajectory)
                 except MoveRejected as exc:
                     cmds = sm.on_move_rejected(t, cmd.move_id, str(exc)) + cmds
                     continue

@@ -9,7 +9,12 @@ supervisor node.
 Sequence (stage frame: the needle pierces towards -z): the paper's protocol (Section 5.1, Fig. 9),
 one constant motion through approach and pierce; contact B and puncture C are found from the
 force record afterwards (the analysis), the online detections here are status events and safety
-checks that never change the motion.
+checks that never change the motion.  A planned injection (``pierce_mode`` "planned") replaces
+the constant motion by the S-curve of ``planned_velocity_m_s``, ``planned_acceleration_m_s2`` and
+``planned_jerk_m_s3`` from rest at the standoff (:mod:`cell_injection.motion.planning`), sent
+to the stage as a sampled trajectory that brakes to rest at the end of the pierce move; its
+label is the plan (the speed over the contact interval within ``label_tolerance`` of the
+planned speed at the same travel).
 
 - ``approach``: a fast trapezoidal move to ``standoff_m`` above the expected cell top (ending at
   rest), then the one pierce move from there: constant velocity (a short ramp at
@@ -47,8 +52,10 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import List, Optional, Tuple, Union
+
+import numpy as np
 
 from ..analysis.live import passed_probability
 from ..errors import ParameterError
@@ -91,6 +98,8 @@ class MoveCommand:
     velocity_m_s: float
     acceleration_m_s2: float
     stop_at_target: bool = True
+    #: a sampled trajectory (Profile.TRAJECTORY): (times [s], path positions [m], speeds [m/s])
+    trajectory: Optional[tuple] = None
 
 
 @dataclass(frozen=True)
@@ -133,6 +142,10 @@ class SupervisorStatus:
     peak_force_N: float
     baseline_force_N: float
     noise_force_N: float
+    #: the live estimate's latest predicted puncture (needle z) and the probability that the
+    #: tip has passed it (NaN until there is an estimate with numbers)
+    predicted_puncture_position_m: float = math.nan
+    puncture_probability: float = math.nan
 
     @property
     def phase_name(self) -> str:
@@ -193,6 +206,7 @@ class InjectionSupervisor:
         self.peak_force_N = 0.0
         self.safe_retract_complete = False
         self._pierce_started = False
+        self._planned = None                 # planned mode: (start z, path samples, speeds)
         self._label_fault: Optional[Tuple[float, str]] = None   # (z, what) of the first mismatch
 
     # ------------------------------------------------------------------ state queries
@@ -223,7 +237,14 @@ class InjectionSupervisor:
         return self.phase in TERMINAL
 
     def status(self) -> SupervisorStatus:
+        predicted = probability = math.nan
+        if self._predicted is not None:
+            predicted = self._predicted[0]
+            if math.isfinite(self._force_z):
+                probability = passed_probability(self._force_z, *self._predicted)
         return SupervisorStatus(time_s=self._time, phase=self.phase, reason=self.reason,
+                                predicted_puncture_position_m=predicted,
+                                puncture_probability=probability,
                                 contact_position_m=self.contact_position_m,
                                 puncture_position_m=self.puncture_position_m,
                                 puncture_force_N=self.puncture_force_N,
@@ -336,7 +357,7 @@ class InjectionSupervisor:
         purpose = self._active.purpose
         if purpose == "pierce":
             self._pierce_started = True
-            self._event(t, f"stage accepted the constant-{self.p.pierce_mode} pierce move")
+            self._event(t, f"stage accepted the {self._mode_text} pierce move")
         elif purpose == "retract" and self.phase is Phase.PUNCTURED:
             self._enter(t, Phase.RETRACT, "stage accepted the retract move")
         return self._check_timeouts(t)
@@ -426,6 +447,17 @@ class InjectionSupervisor:
         self._active_sent_s = t
         return self._active
 
+    @property
+    def _mode_text(self) -> str:
+        return "planned" if self.p.pierce_mode == "planned" else f"constant-{self.p.pierce_mode}"
+
+    def planned_profile(self):
+        """The planned mode's S-curve (:class:`~cell_injection.motion.planning.SCurve`)."""
+        from ..motion.planning import SCurve
+
+        return SCurve(self.p.planned_velocity_m_s, self.p.planned_acceleration_m_s2,
+                      self.p.planned_jerk_m_s3)
+
     def _piercing(self) -> bool:
         """The pierce move has been accepted and the run is still in it."""
         return self._pierce_started and self.phase in (Phase.APPROACH, Phase.CONTACT,
@@ -445,11 +477,31 @@ class InjectionSupervisor:
                                       f"where the cell may be touched: raise standoff_m or "
                                       f"pierce_ramp_acceleration_m_s2")
             return [self._move(t, "pierce", Profile.CONSTANT_VELOCITY, target, v, a)]
+        if self.p.pierce_mode == "planned":
+            return self._planned_move(t, target)
         # from rest, no braking towards the target: the stage would brake at the commanded
         # acceleration over the second half of the path, and the pierce would not be accelerated
         return [self._move(t, "pierce", Profile.CONSTANT_ACCELERATION, target,
                            self.p.pierce_max_velocity_m_s, self.p.pierce_acceleration_m_s2,
                            stop_at_target=False)]
+
+    def _planned_move(self, t, target) -> List[Command]:
+        """
+        The planned S-curve from rest here, cruising through the contact and the puncture, and
+        braking to rest (the mirrored ramp) at the end of the pierce move: a sampled trajectory.
+        """
+        z0 = self._needle[2]
+        try:
+            times, path, speed = self.planned_profile().sampled(
+                z0 - target, self.p.trajectory_sample_period_s)
+        except ParameterError as exc:
+            return self._abort(t, f"the planned pierce does not fit the pierce move: {exc}")
+        self._planned = (z0, path, speed)
+        cmd = self._move(t, "pierce", Profile.TRAJECTORY, target, self.p.planned_velocity_m_s,
+                         self.p.planned_acceleration_m_s2)
+        self._active = replace(cmd, trajectory=(tuple(times.tolist()), tuple(path.tolist()),
+                                                tuple(speed.tolist())))
+        return [self._active]
 
     def _window_top_z(self) -> float:
         """Highest needle z at which the cell may be touched: the contact interval starts here."""
@@ -463,7 +515,13 @@ class InjectionSupervisor:
         if self._label_fault is not None or z > self._window_top_z():
             return
         tol = self.p.label_tolerance
-        if self.p.pierce_mode == "velocity":
+        if self.p.pierce_mode == "planned":
+            z0, path, planned = self._planned
+            v = float(np.interp(z0 - z, path, planned))
+            ok = (abs(speed - v) <= tol * v and motion in (None, Motion.CONSTANT_VELOCITY,
+                                                           Motion.CONSTANT_ACCELERATION))
+            what = f"velocity {speed * 1e3:.4g} mm/s (planned {v * 1e3:.4g} mm/s)"
+        elif self.p.pierce_mode == "velocity":
             v = self.p.pierce_velocity_m_s
             ok = abs(speed - v) <= tol * v and motion in (None, Motion.CONSTANT_VELOCITY)
             what = f"velocity {speed * 1e3:.4g} mm/s (commanded {v * 1e3:.4g} mm/s)"
@@ -537,8 +595,8 @@ class InjectionSupervisor:
                     f"force {f:.4g} N above baseline {self._baseline.mean:.4g} N + threshold "
                     f"{threshold - self._baseline.mean:.3g} N for {self._streak} samples")
         if self._pierce_started:
-            self._enter(t, Phase.PIERCE, f"the constant-{self.p.pierce_mode} pierce move goes on "
-                                         f"through the contact")
+            self._enter(t, Phase.PIERCE, f"the {self._mode_text} pierce move goes on through "
+                                         f"the contact")
             return []
         # contact while the fast approach still runs (the cell is far above its expected top):
         # the protocol cannot be run as labelled
@@ -586,7 +644,8 @@ class InjectionSupervisor:
         early = "" if self.phase is not Phase.APPROACH else " (before the online contact fired)"
         if self._label_fault is not None and self._label_fault[0] >= self.puncture_position_m:
             return self._abort(t, f"motion over the contact interval not as labelled "
-                                  f"(constant {self.p.pierce_mode}): {self._label_fault[1]}, "
+                                  f"({self._mode_text.replace('-', ' ')}): "
+                                  f"{self._label_fault[1]}, "
                                   f"above the puncture at z = "
                                   f"{self.puncture_position_m * 1e6:.1f} um")
         self._enter(t, Phase.PUNCTURED,

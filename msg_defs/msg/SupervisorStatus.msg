@@ -17,3 +17,5 @@ float64 contact_position_m    # needle z at detected contact [m] (NaN until dete
 float64 puncture_position_m   # needle z at detected puncture [m] (NaN until detected)
 float64 puncture_force_n      # force at detected puncture [N] (NaN until detected)
 float64 peak_force_n          # largest force seen so far in this run [N]
+float64 predicted_puncture_position_m # the live estimate's predicted needle z at puncture [m] (NaN: none yet)
+float64 puncture_probability          # probability that the needle has passed it (NaN: none yet)
