@@ -62,6 +62,11 @@ def add_parser(subparsers):
                       help="pierce at constant velocity V [mm/s] (the default mode, 1 mm/s)")
     mode.add_argument("--acceleration-mm-s2", type=float, metavar="A",
                       help="pierce at constant acceleration A [mm/s^2]")
+    mode.add_argument("--plan", action="store_true",
+                      help="a planned injection: the plan of least deformation at puncture for the "
+                           "demo's cell within the stage's limits (as cell-injection plan), run "
+                           "as a sampled trajectory; prints the plan's prediction against the "
+                           "simulated cell")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--namespace", metavar="NS",
                    help="ROS namespace of the nodes (default: demo_<process id>, so two demos on "
@@ -97,7 +102,14 @@ def _scenario(args) -> dict:
            # machine can pause for tens of ms); a rig keeps the supervisor's 0.1 s default
            "force_timeout_s": repr(DEMO_FORCE_TIMEOUT_S),
            "needle_timeout_s": repr(DEMO_FORCE_TIMEOUT_S)}
-    if args.acceleration_mm_s2 is not None:
+    plan = None
+    if getattr(args, "plan", False):
+        plan = _plan()
+        p = plan.profile
+        sup.update(pierce_mode="planned", planned_velocity_m_s=repr(p.cruise_velocity_m_s),
+                   planned_acceleration_m_s2=repr(p.acceleration_m_s2),
+                   planned_jerk_m_s3=repr(p.jerk_m_s3))
+    elif args.acceleration_mm_s2 is not None:
         a = positive("acceleration_mm_s2", args.acceleration_mm_s2, "mm/s^2")
         in_range("acceleration_mm_s2", a, 1e-3, 1e4, "mm/s^2")
         sup.update(pierce_mode="acceleration", pierce_acceleration_m_s2=repr(a * 1e-3))
@@ -121,7 +133,38 @@ def _scenario(args) -> dict:
         "params": out,
         "timeout_s": timeout,
         "log_path": str(Path(sup["log_dir"]) / sup["log_name"]),
+        "plan": plan,
     }
+
+
+def _plan():
+    """
+    The plan of least deformation for the demo's cell (the sensor node's default: its model and
+    puncture criterion) within the stage node's default limits, from rest at the supervisor's
+    standoff, the earliest contact 3 cell-top deviations above the expected top.
+    """
+    from .analysis.live import PunctureCriterion
+    from .motion import parameters as stage_parameters
+    from .motion.planning import InjectionPlanner, PlanLimits
+    from .nodes import sensor_parameters
+    from .supervision.parameters import SupervisorParameters
+
+    t0 = time.perf_counter()
+    setup = sensor_parameters.build({"cell_top_z_m": CELL_TOP_Z_M})
+    sup = SupervisorParameters()
+    planner = InjectionPlanner(
+        setup.model, PunctureCriterion.of_cell(setup.cell),
+        limits=PlanLimits.of_stage(stage_parameters.build_limits({})),
+        standoff_m=sup.standoff_m, contact_margin_m=3.0 * sup.cell_top_std_m)
+    plan = planner.plan()
+    if not plan.feasible:
+        raise ParameterError("plan", plan.reason, "", "no feasible planned injection")
+    p = plan.profile
+    _progress(f"plan ({time.perf_counter() - t0:.1f} s): S-curve to "
+              f"{1e3 * p.cruise_velocity_m_s:.4g} mm/s, {1e3 * p.peak_acceleration_m_s2:.4g} "
+              f"mm/s^2, jerk {p.jerk_m_s3:.4g} m/s^3; predicted puncture at "
+              f"{1e6 * plan.puncture_deformation_m:.2f} um, {1e6 * plan.puncture_force_N:.2f} uN")
+    return plan
 
 
 def _domain_id(args) -> int:
@@ -133,8 +176,10 @@ def _domain_id(args) -> int:
         value = int(value)
     except ValueError:
         raise ParameterError("domain_id", value, "", "must be an integer") from None
-    if not 0 <= value <= 101:
-        raise ParameterError("domain_id", value, "", "must lie in [0, 101]")
+    # ROS 2's range; above 101 the DDS ports of a domain lie in Linux's ephemeral port range
+    # (32768-60999), where another program may hold one now and then
+    if not 0 <= value <= 232:
+        raise ParameterError("domain_id", value, "", "must lie in [0, 232]")
     return value
 
 
@@ -311,6 +356,8 @@ def run(args) -> int:
             summary.update(_from_log(log_path))
         if summary.get("puncture_deformation_m") is not None:
             _add_model_answer(observer, summary)
+        if scenario["plan"] is not None:
+            summary["plan"] = _plan_against_run(scenario["plan"], summary)
     except KeyboardInterrupt:
         summary.update(status="interrupted", reason="interrupted by the user")
     finally:
@@ -443,6 +490,7 @@ def _from_log(path: Path) -> dict:
     if intact.size == 0:
         return out
     i = int(intact[-1])
+    out.update(_live_prediction(log, int(broken[0])))
     out.update(puncture_force_N=float(f.true_force_N[i]),
                puncture_deformation_m=float(f.deformation_m[i]), c1_Pa=float(f.c1_Pa[i]),
                max_stress_at_puncture_Pa=float(f.max_stress_Pa[i]))
@@ -454,6 +502,39 @@ def _from_log(path: Path) -> dict:
         acc = rate_law_acceleration(-float(n.acceleration_z_m_s2[k]), int(n.motion[k]))
         speed, acc = injection_rate(-float(n.velocity_z_m_s[k]), acc)
         out.update(velocity_mm_s=speed * 1e3, acceleration_mm_s2=acc * 1e3)
+    return out
+
+
+def _plan_against_run(plan, summary: dict) -> dict:
+    """The plan's prediction at puncture beside the simulated cell's (relative differences)."""
+    out = {"profile": plan.as_dict(), "predicted_deformation_m": plan.puncture_deformation_m,
+           "predicted_force_N": plan.puncture_force_N, "deformation_rel": None,
+           "force_rel": None}
+    d, f = summary.get("puncture_deformation_m"), summary.get("puncture_force_N")
+    if d is not None:
+        out["deformation_rel"] = d / plan.puncture_deformation_m - 1.0
+    if f is not None:
+        out["force_rel"] = f / plan.puncture_force_N - 1.0
+    return out
+
+
+def _live_prediction(log, i_break: int) -> dict:
+    """The last live estimate with numbers before the membrane broke (the truth's sample)."""
+    est = log.estimate
+    out = {"live_estimates": 0 if est is None else len(est), "live_ok_estimates": 0,
+           "live_deformation_m": None, "live_deformation_ci95_m": None,
+           "live_lead_s": None}
+    if est is None:
+        return out
+    t_break = int(log.truth.stamp_ns[i_break])
+    ok = [k for k in range(len(est)) if est.status[k] == "ok" and est.stamp_ns[k] < t_break]
+    out["live_ok_estimates"] = len(ok)
+    if ok:
+        k = ok[-1]
+        out.update(live_deformation_m=float(est.puncture_deformation_m[k]),
+                   live_deformation_ci95_m=[float(est.puncture_deformation_low_m[k]),
+                                            float(est.puncture_deformation_high_m[k])],
+                   live_lead_s=(t_break - int(est.stamp_ns[k])) * 1e-9)
     return out
 
 
@@ -514,6 +595,19 @@ def _print_summary(summary: dict, as_json: bool):
         f"  {'velocity at puncture':24s} {fmt(summary.get('velocity_mm_s'), 1.0, 'mm/s'):>16s}",
         f"  {'acceleration at puncture':24s} "
         f"{fmt(summary.get('acceleration_mm_s2'), 1.0, 'mm/s^2'):>16s}",
-        f"  log {summary['log_path'] or 'none'}",
     ]
+    if summary.get("live_deformation_m") is not None:
+        lo, hi = summary["live_deformation_ci95_m"]
+        lines.append(f"  {'live prediction':24s} {fmt(summary['live_deformation_m'], 1e6, 'um'):>16s}"
+                     f"   (95 % {1e6 * lo:.1f}-{1e6 * hi:.1f} um, "
+                     f"{1e3 * summary['live_lead_s']:.0f} ms before the puncture)")
+    plan = summary.get("plan")
+    if plan is not None:
+        def rel(x):
+            return "n/a" if x is None else f"{100 * x:+.2f} %"
+        lines += [
+            f"  planned injection: predicted {fmt(plan['predicted_deformation_m'], 1e6, 'um')}, "
+            f"{fmt(plan['predicted_force_N'], 1e6, 'uN')} at puncture; simulated cell "
+            f"{rel(plan['deformation_rel'])} (deformation), {rel(plan['force_rel'])} (force)"]
+    lines.append(f"  log {summary['log_path'] or 'none'}")
     print("\n".join(lines))

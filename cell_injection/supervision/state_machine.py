@@ -395,7 +395,9 @@ class InjectionSupervisor:
             return self._abort(t, f"stage failed the {move.purpose} move: {message}".rstrip(": "))
         if move.purpose == "approach_fast":
             self._event(t, "standoff reached: the pierce move starts")
-            return self._pierce_move(t)
+            # from the end of the approach, where the stage is at rest (the latest needle state
+            # may still be one from before it got there)
+            return self._pierce_move(t, start_z=move.target_m[2])
         if move.purpose == "pierce":
             # the needle is at rest at the end of the move (search_depth_m + max_pierce_depth_m
             # below the expected top); the force samples still to come (a loaded machine delivers
@@ -463,7 +465,7 @@ class InjectionSupervisor:
         return self._pierce_started and self.phase in (Phase.APPROACH, Phase.CONTACT,
                                                        Phase.PIERCE)
 
-    def _pierce_move(self, t) -> List[Command]:
+    def _pierce_move(self, t, start_z: Optional[float] = None) -> List[Command]:
         """The one constant-velocity or constant-acceleration move through contact and puncture."""
         # never aimed below the dish
         target = max(self.p.expected_cell_top_z_m - self.p.search_depth_m
@@ -478,19 +480,19 @@ class InjectionSupervisor:
                                       f"pierce_ramp_acceleration_m_s2")
             return [self._move(t, "pierce", Profile.CONSTANT_VELOCITY, target, v, a)]
         if self.p.pierce_mode == "planned":
-            return self._planned_move(t, target)
+            return self._planned_move(t, target, self._needle[2] if start_z is None else start_z)
         # from rest, no braking towards the target: the stage would brake at the commanded
         # acceleration over the second half of the path, and the pierce would not be accelerated
         return [self._move(t, "pierce", Profile.CONSTANT_ACCELERATION, target,
                            self.p.pierce_max_velocity_m_s, self.p.pierce_acceleration_m_s2,
                            stop_at_target=False)]
 
-    def _planned_move(self, t, target) -> List[Command]:
+    def _planned_move(self, t, target, z0) -> List[Command]:
         """
-        The planned S-curve from rest here, cruising through the contact and the puncture, and
-        braking to rest (the mirrored ramp) at the end of the pierce move: a sampled trajectory.
+        The planned S-curve from rest at ``z0``, cruising through the contact and the puncture,
+        and braking to rest (the mirrored ramp) at the end of the pierce move: a sampled
+        trajectory.
         """
-        z0 = self._needle[2]
         try:
             times, path, speed = self.planned_profile().sampled(
                 z0 - target, self.p.trajectory_sample_period_s)
