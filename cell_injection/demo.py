@@ -491,6 +491,10 @@ def _from_log(path: Path) -> dict:
         return out
     i = int(intact[-1])
     out.update(_live_prediction(log, int(broken[0])))
+    # the breakage lies between this sample and the first broken one (the sensor's samples are
+    # 1 ms apart on an idle machine, further apart when its timer is late)
+    out.update(puncture_bracket_m=[float(f.deformation_m[i]), float(f.deformation_m[broken[0]])],
+               puncture_sample_gap_s=(int(f.stamp_ns[broken[0]]) - int(f.stamp_ns[i])) * 1e-9)
     out.update(puncture_force_N=float(f.true_force_N[i]),
                puncture_deformation_m=float(f.deformation_m[i]), c1_Pa=float(f.c1_Pa[i]),
                max_stress_at_puncture_Pa=float(f.max_stress_Pa[i]))
@@ -513,6 +517,8 @@ def _plan_against_run(plan, summary: dict) -> dict:
     d, f = summary.get("puncture_deformation_m"), summary.get("puncture_force_N")
     if d is not None:
         out["deformation_rel"] = d / plan.puncture_deformation_m - 1.0
+        lo, hi = summary["puncture_bracket_m"]
+        out["predicted_in_bracket"] = bool(lo <= plan.puncture_deformation_m <= hi)
     if f is not None:
         out["force_rel"] = f / plan.puncture_force_N - 1.0
     return out
@@ -609,5 +615,10 @@ def _print_summary(summary: dict, as_json: bool):
             f"  planned injection: predicted {fmt(plan['predicted_deformation_m'], 1e6, 'um')}, "
             f"{fmt(plan['predicted_force_N'], 1e6, 'uN')} at puncture; simulated cell "
             f"{rel(plan['deformation_rel'])} (deformation), {rel(plan['force_rel'])} (force)"]
+        if summary.get("puncture_bracket_m") is not None:
+            lo, hi = summary["puncture_bracket_m"]
+            lines.append(f"  the membrane broke between {1e6 * lo:.2f} and {1e6 * hi:.2f} um "
+                         f"(sensor samples {1e3 * summary['puncture_sample_gap_s']:.1f} ms "
+                         f"apart)")
     lines.append(f"  log {summary['log_path'] or 'none'}")
     print("\n".join(lines))

@@ -35,7 +35,8 @@ def run_demo(tmp_path, domain, *extra, timeout_s=240):
     return proc
 
 
-MODES = {"velocity": ("--velocity-mm-s", "1.0"), "acceleration": ("--acceleration-mm-s2", "5.0")}
+MODES = {"velocity": ("--velocity-mm-s", "1.0"), "acceleration": ("--acceleration-mm-s2", "5.0"),
+         "planned": ("--plan",)}
 
 
 #: how many demo runs a fixture tries before failing (aborts under load come in bursts)
@@ -85,6 +86,10 @@ def test_puncture_follows_the_rate_law_and_the_model(demo_run):
     assert s["c1_Pa"] == pytest.approx(c1, rel=1e-9)
     if mode == "velocity":      # one constant velocity through contact and puncture
         assert v == pytest.approx(1.0, rel=1e-6) and a == 0.0
+    elif mode == "planned":     # at the end of the S-curve's ramp: at most its cruise speed
+        cruise = s["plan"]["profile"]["cruise_velocity_mm_s"]
+        assert 0.8 * cruise <= v <= cruise * (1 + 1e-9)
+        assert 0.0 <= a <= s["plan"]["profile"]["acceleration_mm_s2"] * (1 + 1e-9)
     else:                       # the commanded constant acceleration; eps(a) < 1 lowers C1
         assert a == pytest.approx(5.0) and v > 0
         assert s["c1_Pa"] < 1e6 * (ZEBRAFISH.k2 * v * v + ZEBRAFISH.k1 * v + ZEBRAFISH.k0) * (
@@ -92,6 +97,24 @@ def test_puncture_follows_the_rate_law_and_the_model(demo_run):
     # the model node and the sensor node describe the same cell: same C1, same force
     assert s["model_c1_Pa"] == pytest.approx(s["c1_Pa"], rel=1e-12)
     assert s["model_force_at_puncture_N"] == pytest.approx(s["puncture_force_N"], rel=1e-9)
+
+
+def test_planned_injection_breaks_the_cell_where_the_plan_predicts(demo_run):
+    """
+    The plan's deformation at puncture against the simulated cell's: the membrane broke between
+    two sensor samples, and the prediction lies between their deformations (5 % either side: the
+    target of the planner's comparison); on a machine whose sensor kept 1 kHz there, the last
+    intact sample is within 5 % of the prediction.
+    """
+    s, _, mode = demo_run
+    if mode != "planned":
+        return
+    lo, hi = s["puncture_bracket_m"]
+    d_pred = s["plan"]["predicted_deformation_m"]
+    assert s["puncture_deformation_m"] == lo < hi
+    assert 0.95 * lo <= d_pred <= 1.05 * hi, (lo, d_pred, hi)
+    if s["puncture_sample_gap_s"] <= 1.5e-3:
+        assert abs(s["plan"]["deformation_rel"]) <= 0.05
 
 
 def test_supervisor_detection_is_consistent_with_the_truth(demo_run):
