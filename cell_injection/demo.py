@@ -63,9 +63,9 @@ def add_parser(subparsers):
     mode.add_argument("--acceleration-mm-s2", type=float, metavar="A",
                       help="pierce at constant acceleration A [mm/s^2]")
     mode.add_argument("--plan", action="store_true",
-                      help="a planned injection: the plan of least deformation at puncture for the "
-                           "demo's cell within the stage's limits (as cell-injection plan), run "
-                           "as a sampled trajectory; prints the plan's prediction against the "
+                      help="a planned injection: the plan of least deformation at puncture for "
+                           "the demo's cell within the stage's limits (as cell-injection plan), "
+                           "run as a sampled trajectory; prints the plan's prediction against the "
                            "simulated cell")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--namespace", metavar="NS",
@@ -604,8 +604,9 @@ def _print_summary(summary: dict, as_json: bool):
     ]
     if summary.get("live_deformation_m") is not None:
         lo, hi = summary["live_deformation_ci95_m"]
-        lines.append(f"  {'live prediction':24s} {fmt(summary['live_deformation_m'], 1e6, 'um'):>16s}"
-                     f"   (95 % {1e6 * lo:.1f}-{1e6 * hi:.1f} um, "
+        live = fmt(summary["live_deformation_m"], 1e6, "um")
+        lines.append(f"  {'live prediction':24s} {live:>16s}   (95 % {1e6 * lo:.1f}-"
+                     f"{1e6 * hi:.1f} um, "
                      f"{1e3 * summary['live_lead_s']:.0f} ms before the puncture)")
     plan = summary.get("plan")
     if plan is not None:

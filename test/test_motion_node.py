@@ -143,7 +143,7 @@ def test_sampled_trajectory_executes_through_the_action_and_over_limit_is_refuse
     assert cruise and all(abs(-m.velocity_m_s.z - plan.cruise_velocity_m_s) < 1e-9
                           for m in cruise)
     assert {m.motion for m in moving} >= {NeedleState.MOTION_CONSTANT_ACCELERATION,
-                                         NeedleState.MOTION_STOPPING}
+                                          NeedleState.MOTION_STOPPING}
 
 
 def test_emergency_stop_aborts_the_running_move_and_brakes(stage):

@@ -347,5 +347,5 @@ def test_status_carries_the_live_estimate_summary():
     assert sm.status().puncture_probability < 1e-6
     sm.on_force(0.001, 0.0, z_m=-1.2e-4)       # 20 um below, the lower half-interval 10 um
     from scipy.stats import norm
-    assert sm.status().puncture_probability == pytest.approx(norm.cdf(20 / (10 / 1.96)),
-                                                              rel=1e-6)
+    expected = norm.cdf(20 / (10 / 1.96))
+    assert sm.status().puncture_probability == pytest.approx(expected, rel=1e-6)

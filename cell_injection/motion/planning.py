@@ -179,7 +179,6 @@ class SCurve:
         a_x = np.interp(x, s, a, left=0.0, right=0.0) if acceleration_counts else np.zeros_like(x)
         return v_x, np.clip(a_x, 0.0, None)
 
-
     @property
     def ramp_length_m(self) -> float:
         """Path covered by the ramp from rest to the cruise speed."""

@@ -62,7 +62,7 @@ def rig_estimator(model, cell, sensor, supervisor) -> LiveEstimator:
     top = supervisor.expected_cell_top_z_m
     prior = (top, supervisor.cell_top_std_m) if supervisor.cell_top_std_m > 0 else None
     z_start = top + supervisor.standoff_m
-    planned_rate = None
+    forecast = None
     if supervisor.pierce_mode == "planned":
         # the rest of the planned S-curve from rest at the standoff; the stage labels its
         # accelerating pieces constant acceleration, so the cell sees that acceleration
@@ -70,13 +70,13 @@ def rig_estimator(model, cell, sensor, supervisor) -> LiveEstimator:
         profile = SCurve(supervisor.planned_velocity_m_s, supervisor.planned_acceleration_m_s2,
                          supervisor.planned_jerk_m_s3)
 
-        def planned_rate(tip_z_m, _p=profile, _z0=z_start):
+        def forecast(tip_z_m, _p=profile, _z0=z_start):
             return _p.rate_along_path(_z0 - np.asarray(tip_z_m, float), True)
     return LiveEstimator(cell_curve(model), chain, PunctureCriterion.of_cell(cell),
                          z_top_m=z_start, z_bottom_m=top - supervisor.search_depth_m,
                          c1_shape=rate_law_shape(model.rate_law), contact_prior=prior,
                          max_velocity_m_s=supervisor.pierce_max_velocity_m_s,
-                         planned_rate=planned_rate)
+                         planned_rate=forecast)
 
 
 class LiveFeed:
