@@ -64,19 +64,25 @@ def rig_estimator(model, cell, sensor, supervisor) -> LiveEstimator:
     z_start = top + supervisor.standoff_m
     forecast = None
     if supervisor.pierce_mode == "planned":
-        # the rest of the planned S-curve from rest at the standoff; the stage labels its
-        # accelerating pieces constant acceleration, so the cell sees that acceleration
         from ..motion.planning import SCurve
-        profile = SCurve(supervisor.planned_velocity_m_s, supervisor.planned_acceleration_m_s2,
-                         supervisor.planned_jerk_m_s3)
-
-        def forecast(tip_z_m, _p=profile, _z0=z_start):
-            return _p.rate_along_path(_z0 - np.asarray(tip_z_m, float), True)
+        forecast = _planned_forecast(SCurve(supervisor.planned_velocity_m_s,
+                                            supervisor.planned_acceleration_m_s2,
+                                            supervisor.planned_jerk_m_s3), z_start)
     return LiveEstimator(cell_curve(model), chain, PunctureCriterion.of_cell(cell),
                          z_top_m=z_start, z_bottom_m=top - supervisor.search_depth_m,
                          c1_shape=rate_law_shape(model.rate_law), contact_prior=prior,
                          max_velocity_m_s=supervisor.pierce_max_velocity_m_s,
                          planned_rate=forecast)
+
+
+def _planned_forecast(profile, z_start_m: float):
+    """
+    The rest of a planned S-curve from rest at ``z_start_m``: (speed, acceleration) at tip z.
+    The stage labels its accelerating pieces constant acceleration, so the cell sees it.
+    """
+    def forecast(tip_z_m):
+        return profile.rate_along_path(z_start_m - np.asarray(tip_z_m, float), True)
+    return forecast
 
 
 class LiveFeed:
