@@ -6,10 +6,13 @@ Runs the full demo (the four nodes as processes, 1 kHz, a 1 mm/s injection of th
 preset) ``--runs`` times with the estimate on (``estimate_rate_Hz`` 50) and as many times off
 (0), alternating.  From each run's log: the latency of every ``injection_force`` and
 ``needle_state`` sample at the supervisor (the log time, taken in the subscription callback,
-less the header stamp, the stage's): p50, p99, max; and, with the estimate on, the estimates
+less the header stamp, the stage's): p50, p99, max; the rate the supervisor received each at;
+and, with the estimate on, the estimates
 logged, their spacing in sample time, the statuses, and the prediction at the last update before
 the membrane broke against the truth.  From the supervisor's ``/diagnostics`` ("live estimate"):
-the cost of an update, wall and CPU.
+the cost of an update, wall and CPU.  On against off: each mode's median and range over its
+runs, and the paired difference of the interleaved runs (run k on less run k off), so a
+difference is read against the run-to-run spread.
 
     .venv/bin/python benchmarks/ros_live_estimate.py [--runs 5] [--domain-id 93]
 
@@ -40,7 +43,7 @@ COST_KEYS = ("update_ms_median", "update_ms_max", "update_cpu_ms_median", "updat
 
 
 def _latencies(bag):
-    """Per topic: log time less header stamp [ms] of every message."""
+    """Per topic: log time less header stamp [ms] of every message (in log order)."""
     from mcap.reader import make_reader
 
     from cell_injection.recording.bag import bag_paths
@@ -53,6 +56,23 @@ def _latencies(bag):
             out.setdefault(channel.topic, []).append(
                 (message.log_time - (sec * 1_000_000_000 + nsec)) * 1e-6)
     return {t: np.asarray(v) for t, v in out.items()}
+
+
+def _rates(bag):
+    """
+    Per topic: the rate the supervisor received it at [Hz], messages over the span of their
+    log times (the run, from the start to the log's close).
+    """
+    from mcap.reader import make_reader
+
+    from cell_injection.recording.bag import bag_paths
+
+    times = {}
+    with open(bag_paths(bag)[0], "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(
+                topics=["/injection_force", "/needle_state"]):
+            times.setdefault(channel.topic, []).append(message.log_time)
+    return {t: (len(v) - 1) / ((max(v) - min(v)) * 1e-9) for t, v in times.items() if len(v) > 1}
 
 
 def _estimates(bag):
@@ -77,6 +97,51 @@ def _estimates(bag):
                        interval_um=[1e6 * float(est.puncture_deformation_low_m[i]),
                                     1e6 * float(est.puncture_deformation_high_m[i])])
     return rec
+
+
+AB_KEYS = (("needle_state_rate_Hz", "needle_state received [Hz]"),
+           ("injection_force_rate_Hz", "injection_force received [Hz]"),
+           ("injection_force_latency_ms_p50", "force latency p50 [ms]"),
+           ("injection_force_latency_ms_p99", "force latency p99 [ms]"),
+           ("needle_state_latency_ms_p50", "needle-state latency p50 [ms]"))
+
+
+def _ab(runs) -> dict:
+    """
+    Estimate on against off, per metric: each mode's runs (median, min, max) and the paired
+    differences of the interleaved runs (on k less off k: median, min, max).
+    """
+    on = [r for r in runs if r["estimate_rate_Hz"] > 0]
+    off = [r for r in runs if r["estimate_rate_Hz"] == 0]
+    out = {}
+    for key, _ in AB_KEYS:
+        a = [r[key] for r in on if key in r]
+        b = [r[key] for r in off if key in r]
+        pairs = [x[key] - y[key] for x, y in zip(on, off) if key in x and key in y]
+        if not (a and b and pairs):
+            continue
+        out[key] = {"on": [statistics.median(a), min(a), max(a)],
+                    "off": [statistics.median(b), min(b), max(b)],
+                    "paired_difference": [statistics.median(pairs), min(pairs), max(pairs)],
+                    "pairs": len(pairs)}
+    return out
+
+
+def _ab_table(runs) -> list:
+    ab = _ab(runs)
+    lines = ["| metric | estimate 50 Hz: median (min-max) | off: median (min-max) | on less off, "
+             "paired runs: median (min-max) |", "|---|---|---|---|"]
+    for key, label in AB_KEYS:
+        if key not in ab:
+            continue
+        r = ab[key]
+
+        def fmt(x):
+            return f"{x[0]:.1f} ({x[1]:.1f}-{x[2]:.1f})"
+        lines.append(f"| {label} | {fmt(r['on'])} | {fmt(r['off'])} | "
+                     f"{r['paired_difference'][0]:+.1f} ({r['paired_difference'][1]:+.1f} to "
+                     f"{r['paired_difference'][2]:+.1f}), {r['pairs']} pairs |")
+    return lines
 
 
 def main(argv=None):
@@ -111,6 +176,8 @@ def main(argv=None):
                     run.update({key: float(cost[key]) for key in COST_KEYS if key in cost})
                     bags = sorted(Path(log_dir).glob("*")) if Path(log_dir).exists() else []
                     if bags:
+                        for topic, hz in _rates(bags[-1]).items():
+                            run[f"{topic.strip('/')}_rate_Hz"] = hz
                         for topic, lat in _latencies(bags[-1]).items():
                             name = topic.strip("/")
                             run[f"{name}_latency_ms_p50"] = float(np.percentile(lat, 50))
@@ -171,17 +238,20 @@ def main(argv=None):
                          f"{e['spacing_ms_max']:.1f} | "
                          + ", ".join(f"{k} {v}" for k, v in e["statuses"].items())
                          + f" | {pred} | {e.get('true_deformation_um', float('nan')):.1f} |")
-    text = "\n".join(lines) + "\n\n" + "\n".join(est_lines)
+    ab_lines = _ab_table(runs)
+    text = "\n".join(lines) + "\n\n" + "\n".join(ab_lines) + "\n\n" + "\n".join(est_lines)
     print(text)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.with_suffix(".json").write_text(json.dumps({"rows": rows, "runs": runs}, indent=1) + "\n")
+    out.with_suffix(".json").write_text(json.dumps({"rows": rows, "runs": runs,
+                                                    "ab": _ab(runs)}, indent=1) + "\n")
     out.with_suffix(".md").write_text(
         "# The live estimate on the graph\n\n"
         f"`{' '.join(['python', 'benchmarks/ros_live_estimate.py'] + (argv or sys.argv[1:]))}`"
         f": {args.runs} demo runs (1 kHz, 1 mm/s) with the estimate on and off, alternating; "
         "latencies are medians over the runs of each run's quantile, max the largest of all "
-        "(log time in the supervisor's callback less the stage's header stamp).\n\n"
+        "(log time in the supervisor's callback less the stage's header stamp); the rates are "
+        "the messages the supervisor logged over their span (the nominal rate is 1000 Hz).\n\n"
         + text + "\n")
     return 0
 

@@ -179,3 +179,35 @@ def test_plan_command(capsys):
     d = [p["puncture_deformation_um"] for p in doc["plans"]]
     assert d[0] <= min(d[1:])
     assert all(p["max_vibration_um"] <= 0.4 for p in doc["plans"])
+
+
+def test_of_equal_deformations_the_plan_ends_its_ramp_longest_before_the_puncture(planned):
+    """
+    Many ramps reach the same cruise before the puncture (a tie in the deformation): the plan
+    is the one whose acceleration has died out longest before it; a smaller deformation still
+    wins whatever its margin.
+    """
+    from cell_injection.motion.planning import _better
+
+    p, plan, _, _ = planned
+    prof = plan.profile
+    assert plan.puncture_time_s > prof.ramp_end_s and plan.puncture_acceleration_m_s2 == 0.0
+
+    def rec(d, t_p, ramp_end_s):
+        return {"puncture_deformation_m": d, "puncture_time_s": t_p,
+                "profile": SCurve(3e-3, 3e-3 * 2 / ramp_end_s, 1e6)}   # ramp ~ ramp_end_s
+
+    early, late = rec(1e-4, 0.2, 0.05), rec(1e-4, 0.2, 0.15)
+    assert _better(early, late, "planned") and not _better(late, early, "planned")
+    assert _better(rec(0.99e-4, 0.2, 0.15), early, "planned")
+    assert not _better(early, late, KIND_CONSTANT_ACCELERATION)
+    # the grid's tied profiles at the plan's cruise speed: none ends its ramp earlier
+    lim = p.limits
+    vc = prof.cruise_velocity_m_s
+    for a in np.geomspace(lim.max_acceleration_m_s2 / 50, lim.max_acceleration_m_s2, 4):
+        for j in np.geomspace(lim.max_jerk_m_s3 / 20, lim.max_jerk_m_s3, 3):
+            o = p.evaluate(SCurve(vc, a, j))
+            if o.feasible and abs(o.puncture_deformation_m / plan.puncture_deformation_m - 1) \
+                    <= 1e-6:
+                assert o.puncture_time_s - o.profile.ramp_end_s <= \
+                    plan.puncture_time_s - prof.ramp_end_s + 1e-9

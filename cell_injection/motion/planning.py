@@ -457,12 +457,11 @@ class InjectionPlanner:
         for i0 in range(0, vc.size, batch):
             sl = np.arange(i0, min(i0 + batch, vc.size))
             if bound is not None and best is not None:
-                sl = sl[bound[sl] < best["puncture_deformation_m"]]
+                sl = sl[bound[sl] <= best["puncture_deformation_m"] * (1.0 + TIE_REL)]
                 if not sl.size:
                     continue
             for r in self._batch(vc[sl], acc[sl], jerk[sl], kind):
-                if r["feasible"] and (best is None or r["puncture_deformation_m"]
-                                      < best["puncture_deformation_m"] - 1e-12):
+                if r["feasible"] and (best is None or _better(r, best, kind)):
                     best = r
         if best is None:
             return PlannedInjection(kind, None, False, "no feasible profile on the grid")
@@ -494,7 +493,8 @@ class InjectionPlanner:
         """
         The S-curve of least deformation at puncture on a (v_c, A, J) grid, refined once
         around the best point; the best constant velocity is a member of the family, so the
-        plan is never worse than it.
+        plan is never worse than it.  Of profiles that tie (within ``TIE_REL``), the one whose
+        ramp ends longest before the puncture.
         """
         lim = self.limits
         vs = self.velocities(n_velocity)
@@ -506,8 +506,8 @@ class InjectionPlanner:
         cv = self.best_constant_velocity()
         if cv.feasible:
             again = self.evaluate(cv.profile, KIND_PLANNED)
-            if again.feasible and (not best.feasible or again.puncture_deformation_m
-                                   < best.puncture_deformation_m):
+            if again.feasible and (not best.feasible
+                                   or _better(vars(again), vars(best), KIND_PLANNED)):
                 best = again
         if not best.feasible:
             return best
@@ -517,9 +517,33 @@ class InjectionPlanner:
         refined = self.best(np.minimum(p.cruise_velocity_m_s * fv, lim.max_velocity_m_s),
                             np.minimum(p.acceleration_m_s2 * fa, lim.max_acceleration_m_s2),
                             np.minimum(p.jerk_m_s3 * fj, lim.max_jerk_m_s3), KIND_PLANNED)
-        if refined.feasible and refined.puncture_deformation_m < best.puncture_deformation_m:
+        if refined.feasible and _better(vars(refined), vars(best), KIND_PLANNED):
             best = refined
         return best
+
+
+#: deformations at puncture within this share of each other are a tie
+TIE_REL = 1e-6
+
+
+def _margin_s(r) -> float:
+    """How long before the puncture the profile's ramp is over (its acceleration died out)."""
+    return r["puncture_time_s"] - r["profile"].ramp_end_s
+
+
+def _better(r, best, kind) -> bool:
+    """
+    ``r`` deforms the cell less than ``best``; at a tie (many ramps reach the same cruise
+    before the puncture) the one whose ramp ends longest before it, so a contact a little
+    earlier than expected, or a sample a little late, does not meet the ramp's tail, where the
+    acceleration lowers C1 steeply (Eq. (27): by 28 % at 2 mm/s^2 for the zebrafish preset).
+    """
+    d, d_best = r["puncture_deformation_m"], best["puncture_deformation_m"]
+    if d < d_best * (1.0 - TIE_REL):
+        return True
+    if kind == KIND_CONSTANT_ACCELERATION or d > d_best * (1.0 + TIE_REL):
+        return False
+    return _margin_s(r) > _margin_s(best) + 1e-12
 
 
 def write_csv(plan: PlannedInjection, path) -> None:
