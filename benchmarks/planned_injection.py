@@ -12,8 +12,12 @@ acceleration counted as the planner counts it) and the PVDF chain (default noise
 measured force.  Per run: the simulated deformation and force at puncture against the plan's
 prediction, and the live estimate (:class:`~cell_injection.analysis.live.LiveEstimator`, the plan
 as its forecast of the motion, updates every 20 samples) at the first update at or after 90 %
-of the true deformation.  The stage simulator and the supervisor do not execute sampled
-trajectories yet: this loop stands in for them.
+of the true deformation.  This loop adds the end-effector's deflection, which the stage does
+not model; the same plan is also run by the supervisor and the stage simulator
+(:func:`~cell_injection.supervision.simulate.simulate_injection`, ``pierce_mode`` "planned": the
+plan sent as a sampled trajectory, the cell top where the supervisor expects it, the live
+estimate at 50 Hz), same seeds, compared with the plan the same way; on the graph:
+``benchmarks/ros_planned_injection.py``.
 
 Writes benchmarks/results/planned_injection.{json,md} and planned_injection.png.
 """
@@ -106,6 +110,25 @@ def simulate(plan, planner, model, criterion, curve, chain_spec, seed, block=BLO
     return rec
 
 
+def supervised(plan, model, seed):
+    """The plan run by the supervisor and the stage simulator (simulated time, 1 kHz)."""
+    from cell_injection.sensing.cell_contact import SimulatedCell
+    from cell_injection.supervision.simulate import simulate_injection
+
+    p = plan.profile
+    r = simulate_injection(cell=SimulatedCell(model, cell_top_z_m=0.0), seed=seed,
+                           supervisor={"pierce_mode": "planned",
+                                       "planned_velocity_m_s": p.cruise_velocity_m_s,
+                                       "planned_acceleration_m_s2": p.acceleration_m_s2,
+                                       "planned_jerk_m_s3": p.jerk_m_s3})
+    d = r.true_puncture_deformation_m
+    if not d == d:                       # no puncture (NaN)
+        return None
+    return {"seed": seed, "phase": r.final_phase.label,
+            "d_rel_plan": d / plan.puncture_deformation_m - 1.0,
+            "f_rel_plan": r.true_puncture_force_N / plan.puncture_force_N - 1.0}
+
+
 def figure(plan, rec, path):
     import matplotlib
     matplotlib.use("Agg")
@@ -155,6 +178,10 @@ def main(argv=None):
     recs = [r for r in (simulate(plan, planner, model, criterion, curve, chain, 2000 + i,
                                  args.block)
                         for i in range(args.runs)) if r is not None]
+    sup = [r for r in (supervised(plan, model, 2000 + i) for i in range(args.runs))
+           if r is not None]
+    d_sup = np.array([r["d_rel_plan"] for r in sup])
+    f_sup = np.array([r["f_rel_plan"] for r in sup])
     d_plan = np.array([r["d_rel_plan"] for r in recs])
     f_plan = np.array([r["f_rel_plan"] for r in recs])
     live = [r for r in recs if r["live_ok"]]
@@ -164,6 +191,12 @@ def main(argv=None):
                                  "max_abs_d_rel": float(np.max(np.abs(d_plan))),
                                  "median_f_rel": float(np.median(f_plan)),
                                  "max_abs_f_rel": float(np.max(np.abs(f_plan)))},
+           "supervised_vs_plan": {"punctured": len(sup),
+                                  "done": sum(r["phase"] == "done" for r in sup),
+                                  "median_d_rel": float(np.median(d_sup)),
+                                  "max_abs_d_rel": float(np.max(np.abs(d_sup))),
+                                  "median_f_rel": float(np.median(f_sup)),
+                                  "max_abs_f_rel": float(np.max(np.abs(f_sup)))},
            "live_at_90": {"with_estimate": len(live) / max(len(recs), 1)},
            "wall_s": None}
     if live:
@@ -183,6 +216,13 @@ def main(argv=None):
              f"{100 * sv['median_d_rel']:+.2f} %, worst {100 * sv['max_abs_d_rel']:.2f} %; "
              f"force: median {100 * sv['median_f_rel']:+.2f} %, worst "
              f"{100 * sv['max_abs_f_rel']:.2f} %",
+             f"- run by the supervisor and the stage simulator (a sampled trajectory, "
+             f"{doc['supervised_vs_plan']['punctured']} of {args.runs} punctured, "
+             f"{doc['supervised_vs_plan']['done']} done): deformation at puncture against the "
+             f"plan: median {100 * doc['supervised_vs_plan']['median_d_rel']:+.2f} %, worst "
+             f"{100 * doc['supervised_vs_plan']['max_abs_d_rel']:.2f} %; force: median "
+             f"{100 * doc['supervised_vs_plan']['median_f_rel']:+.2f} %, worst "
+             f"{100 * doc['supervised_vs_plan']['max_abs_f_rel']:.2f} %",
              f"- live estimate (an update every {args.block} samples) at 90 % of the way: in "
              f"{100 * lv['with_estimate']:.0f} % of runs"]
     if live:
