@@ -9,7 +9,7 @@ import pytest
 from cell_injection.mechanics import CellModel, MooneyRivlin, chebyshev  # noqa: F401
 from cell_injection.mechanics import tension_field_collocation as tc
 from cell_injection.mechanics import variational
-from cell_injection.mechanics.formulations import COLLOCATION_MIN_DEFORMATION, backend
+from cell_injection.mechanics.formulations import backend
 from cell_injection.mechanics.geometry import CellGeometry
 
 LAW = MooneyRivlin(0.2)
@@ -158,9 +158,11 @@ def test_default_backend_uses_collocation_and_says_when_not():
     be = backend("tension-field", 0.1, LAW)
     sol = be.solve(0.3, fields=False)
     assert sol.converged and sol.diagnostics["method"] == "collocation"
-    low = be.solve(0.5 * COLLOCATION_MIN_DEFORMATION, fields=False)
-    assert low.converged and low.diagnostics["method"] == "elements"
-    assert "element solver" in low.message
+    low = be.solve(0.04, fields=False)
+    assert low.converged and low.diagnostics["method"] == "collocation"
+    by_psi_b = be.solve(psi_b=sol.psi_b, fields=False)
+    assert by_psi_b.converged and by_psi_b.diagnostics["method"] == "elements"
+    assert "element solver (collocation: psi_B prescribed)" in by_psi_b.message
     forced = backend("tension-field", 0.1, LAW, method="elements").solve(0.3, fields=False)
     assert forced.diagnostics["method"] == "elements"
     assert abs(forced.force / sol.force - 1) < 1e-3

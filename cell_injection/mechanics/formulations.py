@@ -6,9 +6,10 @@ Registry of the solution methods, by the formulation they solve.
 - ``energy``: the energy minimum of the plain membrane (:mod:`variational`).
 - ``tension-field``: the energy minimum with the wrinkling relaxation, by Chebyshev collocation
   of its multipoint problem (:mod:`tension_field_collocation`, region boundaries as unknowns,
-  high order) where it reaches, by the element solver (:mod:`variational`) elsewhere; every
-  result says which (``diagnostics["method"]``).  ``method="elements"`` forces the element
-  solver (the independent check).
+  high order; the needle contact on the edge or, for a wide tip at small deformation, on a
+  disc of the face), by the element solver (:mod:`variational`) where collocation fails;
+  every result says which (``diagnostics["method"]``).  ``method="elements"`` forces the
+  element solver (the independent check).
 
 Each backend offers ``solve(deformation=... | psi_b=..., fields, samples)`` and
 ``curve(deformations) -> list[DimensionlessSolution]``.
@@ -63,9 +64,10 @@ class EnergyBackend:
                                    tension_field=self.tension_field, fields=True, **self.options)
 
 
-#: below this d/r0 the tension-field default uses the element solver: the collocation solver
-#: reaches 0.012 but costs seconds a state there (the boundary layer at B thins as T_m(B) -> 0)
-COLLOCATION_MIN_DEFORMATION = 0.05
+#: knots of a master curve added above a switch of the needle contact, at these fractions of
+#: its d/r0: just above it the kink at E opens over about 1e-3 r0 (F is C1 there, F'' is not
+#: small), which the default table does not resolve
+SWITCH_KNOTS = (3e-4, 1e-3, 3e-3, 1e-2, 3e-2)
 
 
 class TensionFieldBackend:
@@ -81,7 +83,7 @@ class TensionFieldBackend:
         self.collocation = CollocationSolver(tip_ratio, law)
 
     def _use_collocation(self, deformation):
-        return self.method == "collocation" and deformation >= COLLOCATION_MIN_DEFORMATION
+        return self.method == "collocation"
 
     @staticmethod
     def _fallback(sol, why):
@@ -99,9 +101,7 @@ class TensionFieldBackend:
                 return sol
             why = sol.message
         else:
-            why = ("" if self.method == "elements" else
-                   "psi_B prescribed" if psi_b is not None else
-                   f"d/r0 below {COLLOCATION_MIN_DEFORMATION:g}")
+            why = "" if self.method == "elements" else "psi_B prescribed"
         el = self.elements.solve(deformation, psi_b=psi_b, fields=fields, samples=samples)
         return self._fallback(el, why)
 
@@ -119,11 +119,46 @@ class TensionFieldBackend:
                 out[x] = sol
         rest = sorted(set(d) - set(out))
         if rest:
-            why = ("" if self.method == "elements" else
-                   f"d/r0 below {COLLOCATION_MIN_DEFORMATION:g} or no collocation state")
+            why = "" if self.method == "elements" else "no collocation state"
             for x, sol in zip(rest, self.elements.curve(rest)):
                 out[x] = self._fallback(sol, why)
         return [out[x] for x in d]
+
+
+    def master_states(self, deformations):
+        """
+        The states of a master curve: those of :meth:`curve`, and where the needle contact
+        switches between a disc of the face and the edge inside the range, the switch state
+        (its ``diagnostics["face_contact_limit"]`` is True: the curve is split there) and
+        knots just above it (:data:`SWITCH_KNOTS`).
+        """
+        sols = self.curve(deformations)
+        ok = sorted((s for s in sols if s.converged and s.diagnostics.get("method")
+                     == "collocation"), key=lambda s: s.deformation)
+        below = [s for s in ok if s.diagnostics.get("needle_contact") == "partial"]
+        above = [s for s in ok if s.diagnostics.get("needle_contact") == "edge"]
+        if not below or not above:
+            return sols
+        from .tension_field_collocation import to_solution
+
+        solver = self.collocation
+        lim = solver.face_contact_limit(below[-1].diagnostics["warm_start"]["collocation"])
+        if lim is None or not below[-1].deformation < lim.deformation < above[0].deformation:
+            return sols
+        switch = to_solution(solver.problem(lim.layout), lim)
+        switch.diagnostics["face_contact_limit"] = True
+        extra = [switch]
+        start = above[0]
+        for f in sorted(SWITCH_KNOTS, reverse=True):
+            x = lim.deformation * (1.0 + f)
+            if x >= above[0].deformation:
+                continue
+            sol = solver.solve(x, initial=start)
+            if not sol.converged or sol.diagnostics.get("needle_contact") != "edge":
+                break
+            extra.append(sol)
+            start = sol
+        return sols + extra
 
 
 def backend(formulation: str, tip_ratio: float, law, **options):

@@ -9,7 +9,9 @@ The table is interpolated by a cubic spline in (log delta, log value), which is 
 power law and keeps the relative error uniform from small to large deformation.  Below the
 smallest tabulated deformation the curve continues as the power law of its first two points
 (the small-deformation limit F -> 0 as delta -> 0); above the largest one the model has no
-state, and a query there is an error.
+state, and a query there is an error.  A curve may be split at breaks (tabulated deformations
+where the solution changes its kind, e.g. the needle contact from a disc of the face to the
+edge: F is continuous there, its second derivative is not): one spline per piece.
 """
 
 from __future__ import annotations
@@ -66,12 +68,41 @@ class _LogSpline:
         return out
 
 
+class _PiecewiseLogSpline:
+    """One :class:`_LogSpline` per piece between breaks (each break a knot of both pieces)."""
+
+    def __init__(self, delta, values, breaks=()):
+        delta = np.asarray(delta, float)
+        values = np.asarray(values, float)
+        self.breaks = np.array(sorted(b for b in breaks if delta[0] < b < delta[-1]), float)
+        edges = np.concatenate([[delta[0]], self.breaks, [delta[-1]]])
+        self.pieces = []
+        for lo, hi in zip(edges[:-1], edges[1:]):
+            inside = (delta >= lo) & (delta <= hi)
+            self.pieces.append(_LogSpline.fit(delta[inside], values[inside]))
+
+    def scalar(self, delta: float) -> float:
+        return self.pieces[bisect.bisect_right(self.breaks, delta)].scalar(delta)
+
+    def vector(self, delta: np.ndarray) -> np.ndarray:
+        delta = np.asarray(delta, float)
+        if not self.breaks.size:
+            return self.pieces[0].vector(delta)
+        which = np.searchsorted(self.breaks, delta, side="right")
+        out = np.zeros_like(delta)
+        for i, piece in enumerate(self.pieces):
+            sel = which == i
+            if sel.any():
+                out[sel] = piece.vector(delta[sel])
+        return out
+
+
 class MasterCurve:
     """Interpolated dimensionless force, pressure and peak stress of one cell geometry."""
 
     def __init__(self, delta, force, pressure, max_stress, *, formulation: str, tip_ratio: float,
                  law: str, psi_b=None, build_time_s: float = float("nan"),
-                 solver_error: float = float("nan")):
+                 solver_error: float = float("nan"), breaks=()):
         delta = np.asarray(delta, float)
         order = np.argsort(delta)
         self.delta = delta[order]
@@ -90,9 +121,10 @@ class MasterCurve:
         self.law = law
         self.build_time_s = build_time_s
         self.solver_error = solver_error
-        self._f = _LogSpline.fit(self.delta, self.force_table)
-        self._p = _LogSpline.fit(self.delta, self.pressure_table)
-        self._s = _LogSpline.fit(self.delta, self.max_stress_table)
+        self.breaks = tuple(float(b) for b in sorted(breaks))
+        self._f = _PiecewiseLogSpline(self.delta, self.force_table, self.breaks)
+        self._p = _PiecewiseLogSpline(self.delta, self.pressure_table, self.breaks)
+        self._s = _PiecewiseLogSpline(self.delta, self.max_stress_table, self.breaks)
         self.interpolation_error = self._estimate_interpolation_error()
 
     @property
@@ -123,9 +155,18 @@ class MasterCurve:
         """
         if self.delta.size < 9:
             return float("nan")
-        coarse = _LogSpline.fit(self.delta[::2], self.force_table[::2])
-        mid = self.delta[1:-1:2]
-        err = np.abs(coarse.vector(mid) / self.force_table[1:-1:2] - 1.0)
+        # every other knot of each piece (the piece ends kept)
+        keep = np.zeros(self.delta.size, dtype=bool)
+        edges = [0] + [int(np.searchsorted(self.delta, b)) for b in self.breaks]
+        edges.append(self.delta.size - 1)
+        for lo, hi in zip(edges[:-1], edges[1:]):
+            keep[lo: hi + 1: 2] = True
+            keep[hi] = True
+        coarse = _PiecewiseLogSpline(self.delta[keep], self.force_table[keep], self.breaks)
+        mid = ~keep
+        if not mid.any():
+            return float("nan")
+        err = np.abs(coarse.vector(self.delta[mid]) / self.force_table[mid] - 1.0)
         return float(err.max())
 
     #: a table that starts below this d/r0 continues to F = 0 as a power law; one that starts
@@ -199,6 +240,8 @@ class MasterCurve:
                                  f"too few converged states to build a master curve ({reasons})")
         peak = [max(float(np.max(s.fields.stress_m)), float(np.max(s.fields.stress_c)))
                 if s.fields is not None else float("nan") for s in ok]
+        # a state where the solution changes its kind splits the curve
+        breaks = [s.deformation for s in ok if s.diagnostics.get("face_contact_limit")]
         return cls([s.deformation for s in ok], [s.force for s in ok], [s.pressure for s in ok],
                    peak, psi_b=[s.psi_b for s in ok], formulation=ok[0].formulation,
-                   tip_ratio=ok[0].tip_ratio, law=ok[0].law, **kw)
+                   tip_ratio=ok[0].tip_ratio, law=ok[0].law, breaks=breaks, **kw)

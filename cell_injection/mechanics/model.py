@@ -92,7 +92,7 @@ class CellModel:
         spec = {"tip_ratio": self.geometry.tip_ratio, "law": repr(self.law),
                 "formulation": self.formulation, "table": [float(x) for x in self.table],
                 "options": sorted((k, repr(v)) for k, v in self.solver_options.items()),
-                "version": 2}   # 2: tension-field curves from the collocation solver
+                "version": 3}   # 3: face contact, curves split at the contact switch
         return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:20]
 
     @property
@@ -130,7 +130,8 @@ class CellModel:
     def build_master_curve(self) -> MasterCurve:
         """Solve the table of deformations now (no cache), by continuation."""
         t0 = time.perf_counter()
-        sols = self.backend.curve(self.table)
+        states = getattr(self.backend, "master_states", self.backend.curve)
+        sols = states(self.table)
         return MasterCurve.from_solutions(sols, build_time_s=time.perf_counter() - t0)
 
     def _load_or_build(self, key) -> MasterCurve:
@@ -141,7 +142,7 @@ class CellModel:
                 z = np.load(path, allow_pickle=False)
                 meta = json.loads(str(z["meta"]))
                 curve = MasterCurve(z["delta"], z["force"], z["pressure"], z["max_stress"],
-                                    psi_b=z["psi_b"], **meta)
+                                    psi_b=z["psi_b"], breaks=z["breaks"], **meta)
                 _ORIGINS[key] = "loaded from the disk cache"
                 return curve
             except (OSError, ValueError, KeyError):
@@ -156,7 +157,8 @@ class CellModel:
                 tmp = path.with_suffix(".tmp.npz")
                 np.savez(tmp, delta=curve.delta, force=curve.force_table,
                          pressure=curve.pressure_table, max_stress=curve.max_stress_table,
-                         psi_b=curve.psi_b_table, meta=json.dumps(meta))
+                         psi_b=curve.psi_b_table, breaks=np.array(curve.breaks, float),
+                         meta=json.dumps(meta))
                 os.replace(tmp, path)
             except OSError:
                 pass                        # a read-only home only costs a rebuild next time

@@ -63,10 +63,14 @@ class Topology:
     substrate_core: bool
     free: tuple                 # kinds of the free regions from B to E
     needle_core: bool
+    #: partial contact on the needle face: E is a free boundary on the face (the membrane
+    #: leaves it tangentially, like B on the substrate) instead of the needle edge
+    face_contact: bool = False
 
     def describe(self):
         parts = (["slack core"] if self.substrate_core else []) + ["substrate"]
-        parts += list(self.free) + ["needle"] + (["slack core"] if self.needle_core else [])
+        parts += list(self.free) + ["needle face" if self.face_contact else "needle"]
+        parts += ["slack core"] if self.needle_core else []
         return " | ".join(parts)
 
 
@@ -78,6 +82,9 @@ B_LAYER_NODES = 14
 B_LAYER_RATIO = 4.0
 #: ... and towards its far end (the crest bends over towards the needle; sharply at small delta)
 END_CUTS = (0.75, 0.9, 0.97, 0.99)
+#: ... unless the layer at E (width T_m(E) / (P lm)) is thinner than this fraction: then it is
+#: cut like the one at B
+E_LAYER_WIDTH = 0.02
 
 
 def b_layer_cuts(width_fraction):
@@ -92,13 +99,20 @@ def b_layer_cuts(width_fraction):
     return tuple(cuts) + (B_LAYER_CUTS[-1],)
 
 
+def _mirrored(cuts):
+    """Cuts at the far end of a region: 1 - c, increasing."""
+    return tuple(1.0 - c for c in reversed(cuts))
+
+
 @dataclass
 class Layout:
     """
     Index bookkeeping of one topology at one resolution.
 
     The regions are collocated in pieces: the free region next to B is cut into a few pieces
-    (plain continuity joins, no physics) to resolve its boundary layer.
+    (plain continuity joins, no physics) to resolve its boundary layer; with partial contact
+    on the needle face the free region next to E is cut the same way from its end (the layer
+    at E mirrors the one at B).
     """
 
     topology: Topology
@@ -111,14 +125,30 @@ class Layout:
     n_states: int
     param_names: tuple
     resolution: float = 1.0
+    #: (cuts at B, cuts at E) as fractions of the free region from its own edge (E: None
+    #: for fixed cuts towards the needle edge, END_CUTS)
+    cuts: tuple = (B_LAYER_CUTS, None)
 
     @classmethod
-    def build(cls, topology, resolution=1.0, sizes=None, b_cuts=B_LAYER_CUTS):
+    def build(cls, topology, resolution=1.0, sizes=None, b_cuts=B_LAYER_CUTS, e_cuts=None):
+        b_cuts = tuple(float(c) for c in b_cuts)
+        if topology.face_contact and e_cuts is None:
+            e_cuts = B_LAYER_CUTS
+        e_cuts = None if e_cuts is None else tuple(float(c) for c in e_cuts)
         phys = ("substrate",) + tuple(topology.free) + ("needle",)
+        nfree = len(topology.free)
         kinds, region, fractions, base = [], [], [], []
         for i, k in enumerate(phys):
-            if i == 1:
-                cuts = (0.0,) + tuple(b_cuts) + END_CUTS + (1.0,)
+            if i == 1 or (e_cuts is not None and i == nfree):
+                if i == 1 and (e_cuts is None or nfree > 1):
+                    inner = tuple(b_cuts) + END_CUTS
+                elif i == 1:
+                    # both layers in one region: B's cuts up to the middle, E's from there
+                    inner = tuple(c for c in b_cuts if c < 0.5) + (0.5,) + tuple(
+                        c for c in _mirrored(e_cuts) if c > 0.5)
+                else:
+                    inner = _mirrored(e_cuts)
+                cuts = (0.0,) + inner + (1.0,)
                 nodes = [B_LAYER_NODES] * (len(cuts) - 1)
             else:
                 cuts, nodes = (0.0, 1.0), [BASE_NODES[k]]
@@ -140,7 +170,7 @@ class Layout:
         if topology.needle_core:
             names.append("chi_s")
         return cls(topology, tuple(sizes), comps, tuple(kinds), tuple(region), tuple(fractions),
-                   tuple(offsets), n, tuple(names), float(resolution))
+                   tuple(offsets), n, tuple(names), float(resolution), (b_cuts, e_cuts))
 
     @property
     def size(self):
@@ -148,8 +178,11 @@ class Layout:
 
     @property
     def b_cuts(self):
-        ends = tuple(f1 for (f0, f1), r in zip(self.fractions, self.region) if r == 1)
-        return ends[:-1 - len(END_CUTS)]
+        return self.cuts[0]
+
+    @property
+    def e_cuts(self):
+        return self.cuts[1]
 
     def split(self, z):
         ys = [z[o: o + m * n].reshape(m, n)
@@ -270,7 +303,12 @@ class CollocationProblem:
         last_b = ends[last - 1][1]
         (un, ln), (ue, le) = ends[last]
         chi_e = iv[-1][1]
-        res += [last_b[0] - self.tip_ratio, ue * np.sin(chi_e) - self.tip_ratio, le - last_b[2]]
+        if lay.topology.face_contact:
+            # E on the face: rho continuous, the free membrane leaves it tangentially
+            res += [ue * np.sin(chi_e) - last_b[0], last_b[1] - np.pi, le - last_b[2]]
+        else:
+            res += [last_b[0] - self.tip_ratio, ue * np.sin(chi_e) - self.tip_ratio,
+                    le - last_b[2]]
         if lay.topology.needle_core:
             res += [un - 1.0, ln - 1.0]
         else:
@@ -580,16 +618,17 @@ def topology_from_elements(law, sol):
             if kinds:
                 bounds.append(float(psi[i]))
             kinds.append(kind)
-    return Topology(core_s, tuple(kinds), core_n), bounds, psi_s, chi_s
+    face = sol.diagnostics.get("needle_contact") == "partial"
+    return Topology(core_s, tuple(kinds), core_n, face), bounds, psi_s, chi_s
 
 
-def guess(topology, params, fields, deformation, resolution=1.0):
+def guess(topology, params, fields, deformation, resolution=1.0, cuts=(B_LAYER_CUTS, None)):
     """
     A collocation state of the given topology and parameters interpolated from dense fields
     (psi, rho, phi, lm, lc along the whole meridian, psi increasing).
     """
     psi, rho, phi, lm, lc = fields
-    lay = Layout.build(topology, resolution)
+    lay = Layout.build(topology, resolution, None, *cuts)
     p = {k: float(params[k]) for k in lay.param_names}
     z = np.zeros(lay.size)
     ys, _ = lay.split(z)
@@ -645,7 +684,7 @@ def collocation_fields(problem, raw):
 
 def resample(raw: RawState, resolution: float = 1.0, sizes=None) -> RawState:
     """The same state on another number of Chebyshev points (spectral interpolation)."""
-    lay = Layout.build(raw.layout.topology, resolution, sizes, raw.layout.b_cuts)
+    lay = Layout.build(raw.layout.topology, resolution, sizes, *raw.layout.cuts)
     ys, p = raw.layout.split(raw.z)
     z = np.zeros(lay.size)
     for r, y in enumerate(ys):
@@ -655,13 +694,14 @@ def resample(raw: RawState, resolution: float = 1.0, sizes=None) -> RawState:
     return RawState(lay, z, raw.deformation)
 
 
-def relayout(raw: RawState, b_cuts) -> RawState:
+def relayout(raw: RawState, b_cuts, e_cuts=None) -> RawState:
     """
     The same state on pieces cut elsewhere: each new node's value from the interpolant of
     the old piece that holds it (spectrally accurate).
     """
     old = raw.layout
-    lay = Layout.build(old.topology, old.resolution, None, b_cuts)
+    lay = Layout.build(old.topology, old.resolution, None, b_cuts,
+                       old.e_cuts if e_cuts is None else e_cuts)
     ys, p = old.split(raw.z)
     iv_old, iv_new = old.intervals(p), lay.intervals(p)
     z = np.zeros(lay.size)
@@ -686,18 +726,31 @@ def _on_layout(raw: RawState, layout: Layout):
         return raw
     if raw.layout.topology != layout.topology:
         return None
-    moved = relayout(resample(raw, layout.resolution), layout.b_cuts)
+    moved = relayout(resample(raw, layout.resolution), *layout.cuts)
     return moved if moved.layout == layout else None
 
 
 def wanted_cuts(law, raw):
-    """B-layer cuts for the state's own layer width T_m(B) / (P lm(B))."""
-    ys, p = raw.layout.split(raw.z)
-    iv = raw.layout.region_intervals(p)
-    rho, lm = ys[1][0, 0], ys[1][2, 0]
-    tm = float(meridional_tension(law, raw.layout.kinds[1], p["psi_B"], rho, lm))
-    width = abs(tm) / max(abs(float(p["P"])) * lm, 1e-300)
-    return b_layer_cuts(width / (iv[1][1] - iv[1][0]))
+    """
+    (B cuts, E cuts) for the state's own layer widths T_m / (P lm) at B and, with partial
+    contact on the needle face, at E (None otherwise).
+    """
+    lay = raw.layout
+    ys, p = lay.split(raw.z)
+    iv = lay.region_intervals(p)
+    pressure = max(abs(float(p["P"])), 1e-300)
+
+    def width(piece, node, psi, region):
+        rho, lm = ys[piece][0, node], ys[piece][2, node]
+        tm = float(meridional_tension(law, lay.kinds[piece], psi, rho, lm))
+        return abs(tm) / (pressure * lm) / (iv[region][1] - iv[region][0])
+
+    e_width = width(len(ys) - 2, -1, p["psi_E"], len(iv) - 2)
+    # at the needle edge the fixed END_CUTS serve unless the layer is thinner (near the
+    # switch to face contact, where the kink at E closes)
+    e_cuts = (b_layer_cuts(e_width) if lay.topology.face_contact or e_width < E_LAYER_WIDTH
+              else None)
+    return b_layer_cuts(width(1, 0, p["psi_B"], 1)), e_cuts
 
 
 # --- checks and results --------------------------------------------------------------------------
@@ -749,7 +802,11 @@ def _admissible(problem, raw):
         if np.any((yf[0] < problem.tip_ratio - 1e-9) & (eta_f > eta_n + 1e-9)):
             return False, "the free membrane penetrates the needle"
     phi_e = ys[-2][1, -1]
-    if not (np.pi - 1e-9 <= phi_e <= 1.5 * np.pi):
+    if lay.topology.face_contact:
+        rho_e = ys[-2][0, -1]
+        if rho_e > problem.tip_ratio:
+            return False, f"the face contact passes the needle edge (rho_E = {rho_e:.6g})"
+    elif not (np.pi - 1e-9 <= phi_e <= 1.5 * np.pi):
         return False, f"the needle edge would pull the membrane (phi_E = {phi_e:.4g} rad)"
     return True, ""
 
@@ -847,8 +904,8 @@ def to_solution(problem, raw, *, fields=True, samples=201):
     kind_e = lay.kinds[-2]
     tm_e = float(meridional_tension(law, kind_e, psi_e, last[0, -1], last[2, -1]))
     phi_e = float(last[1, -1])
-    rho0 = problem.tip_ratio
-    force_needle = pressure * np.pi * rho0**2 - 2.0 * np.pi * rho0 * tm_e * np.sin(phi_e)
+    rho_e = float(last[0, -1])                 # rho0, or the face contact's radius
+    force_needle = pressure * np.pi * rho_e**2 - 2.0 * np.pi * rho_e * tm_e * np.sin(phi_e)
     tm_b = float(meridional_tension(law, lay.kinds[1], psi_b, ys[1][0, 0], ys[1][2, 0]))
     n_regions = len(lay.region_intervals(p))
     n_per = max(samples // n_regions, 8)
@@ -903,6 +960,8 @@ def to_solution(problem, raw, *, fields=True, samples=201):
         "region_nodes": list(lay.sizes), "unknowns": lay.size,
         "parameters": {k: float(v) for k, v in p.items()},
         "force_needle": float(force_needle), "tension_m_at_b": tm_b,
+        "needle_contact": "partial" if lay.topology.face_contact else "edge",
+        "needle_contact_radius": rho_e,
         "tension_m_at_e": tm_e, "kink_angle_e_rad": float(phi_e - np.pi),
         "crest_height": float(eta[j] - (2.0 - raw.deformation)),
         "peak_stress": peak, "newton_iterations": raw.iterations,
@@ -924,7 +983,8 @@ def to_solution(problem, raw, *, fields=True, samples=201):
 # --- the solver ----------------------------------------------------------------------------------
 #: admissibility failures that mean the state has left its topology (a region appears or
 #: vanishes): continuation switches topology instead of shortening its step
-TOPOLOGY_EVENTS = ("not taut", "shrunk", "wrinkle is missing", "should be taut")
+TOPOLOGY_EVENTS = ("not taut", "shrunk", "wrinkle is missing", "should be taut",
+                   "needle edge would pull", "passes the needle edge")
 MAX_SWITCHES = 4
 #: below this delta the B layer is thin: more nodes everywhere
 SMALL_DEFORMATION = 0.15
@@ -961,12 +1021,15 @@ class CollocationSolver:
             guess = resample(guess, res)
         for _ in range(4):
             cuts = wanted_cuts(self.law, guess)
-            first = guess.layout.b_cuts[0]
+            have = guess.layout.cuts
             # a guess is re-cut before its first solve only when far off (its own layer width
             # is an extrapolation: T_m(B) is small); a solution whenever its pieces are not
             # its own
-            if cuts != guess.layout.b_cuts and (its or not 0.5 * first <= cuts[0] <= 2 * first):
-                guess = relayout(guess, cuts)
+            far = any((w is None) != (h is None)
+                      or (w is not None and not 0.5 * h[0] <= w[0] <= 2 * h[0])
+                      for w, h in zip(cuts, have))
+            if cuts != have and (its or far):
+                guess = relayout(guess, *cuts)
             elif its:
                 break
             prob = self.problem(guess.layout)
@@ -1025,10 +1088,20 @@ class CollocationSolver:
         if self.stored_seeds:
             from .tension_field_seeds import nearest
 
+            pulled = []
             for name, g in nearest(self.law, self.tip_ratio, deformation):
-                raw, _ = self.newton(g, deformation)
+                raw, why = self.newton(g, deformation)
+                if raw is None and "needle edge would pull" in why:
+                    pulled.append((name, g))
                 if raw is not None:
                     raw.extra["seed"] = name
+                    self.states.append(raw)
+                    return raw, "converged"
+            # the membrane does not reach the edge: the same seeds with face contact
+            for name, g in pulled:
+                raw, _ = self._contact_switch(g, deformation, "needle edge would pull")
+                if raw is not None:
+                    raw.extra["seed"] = f"{name}, with face contact"
                     self.states.append(raw)
                     return raw, "converged"
         raw, why = self.seed(deformation)
@@ -1064,6 +1137,64 @@ class CollocationSolver:
             if raw is not None:
                 return raw, "converged"
         return None, why2
+
+    def _contact_switch(self, cur, deformation, why):
+        """
+        The needle contact changes between the edge and a disc of the face: where the
+        wrapping state's kink at E closes (phi_E -> pi; below, the edge would have to pull)
+        the membrane leaves E tangentially on the face, and where the face contact's edge
+        reaches rho0 it wraps the edge.  Both are the same state at the switch, so the new
+        topology starts from the current fields and boundaries.
+        """
+        topo = cur.layout.topology
+        if "needle edge would pull" in why and not topo.face_contact:
+            new = replace(topo, face_contact=True)
+        elif "passes the needle edge" in why and topo.face_contact:
+            new = replace(topo, face_contact=False)
+        else:
+            return None, ""
+        _, p = cur.layout.split(cur.z)
+        q = {k: float(v) for k, v in p.items()}
+        fields = collocation_fields(self.problem(cur.layout), cur)
+        b_cuts = cur.layout.b_cuts
+        g = guess(new, q, fields, deformation, cur.layout.resolution, (b_cuts, b_cuts))
+        if new.face_contact:
+            g = relayout(g, *wanted_cuts(self.law, g))
+        return self.newton(g, deformation)
+
+    def face_contact_limit(self, raw: RawState, tol=1e-12, max_iter=12):
+        """
+        The state where the face contact's edge reaches the needle edge (rho_E = rho0), from
+        a face-contact state ``raw``: the secant method in delta on rho_E(delta) - rho0, each
+        state by Newton on ``raw``'s layout (the face-contact equations hold on both sides of
+        the switch).  Returns the state, or None if it did not converge.
+        """
+        if not raw.layout.topology.face_contact:
+            raise ValueError("face_contact_limit needs a face-contact state")
+        prob = self.problem(raw.layout)
+        rho0 = self.tip_ratio
+
+        def rho_e(z):
+            return float(raw.layout.split(z)[0][-2][0, -1])
+
+        pts = [(raw.deformation, rho_e(raw.z) - rho0, raw.z)]
+        # first step: the contact radius grows about as sqrt(delta)
+        d = raw.deformation * (rho0 / (rho0 + pts[0][1])) ** 2
+        for _ in range(max_iter):
+            zg = pts[-1][2]
+            if len(pts) > 1:
+                (d0, _, z0), (d1, _, z1) = pts[-2], pts[-1]
+                zg = z1 + (d - d1) / (d1 - d0) * (z1 - z0)
+            z, why, it, _, _ = prob.newton(zg, d)
+            if z is None:
+                return None
+            g = rho_e(z) - rho0
+            pts.append((d, g, z))
+            if abs(g) < tol:
+                return RawState(raw.layout, z, d, it, extra={"seed": "face contact limit"})
+            (d0, g0, _), (d1, g1, _) = pts[-2], pts[-1]
+            d = d1 - g1 * (d1 - d0) / (g1 - g0)
+        return None
 
     @staticmethod
     def _predict(path, deformation):
@@ -1124,6 +1255,8 @@ class CollocationSolver:
             if switches > MAX_SWITCHES:
                 break
             raw, why2 = self._core_switch(cur, d, why)
+            if raw is None:
+                raw, why2 = self._contact_switch(cur, d, why)
             if raw is None:
                 raw, why2 = self.seed(d, near=cur)
             if raw is None:

@@ -53,8 +53,10 @@ def table():
         z = data["z"].astype(float)
     entries = []
     for m in meta:
-        topo = Topology(bool(m["substrate_core"]), tuple(m["free"]), bool(m["needle_core"]))
-        lay = Layout.build(topo, STORED_RESOLUTION, tuple(m["sizes"]), tuple(m["b_cuts"]))
+        topo = Topology(bool(m["substrate_core"]), tuple(m["free"]), bool(m["needle_core"]),
+                        bool(m.get("face_contact", False)))
+        lay = Layout.build(topo, STORED_RESOLUTION, tuple(m["sizes"]), tuple(m["b_cuts"]),
+                           m.get("e_cuts"))
         zi = z[m["start"]: m["start"] + lay.size]
         entries.append((m["alpha"], m["tip_ratio"], m["deformation"], lay, zi))
     coords = np.array([_scaled(a, t, d) for a, t, d, _, _ in entries]).reshape(-1, 3)
@@ -100,7 +102,11 @@ def build(path=PATH, alphas=ALPHAS, tip_ratios=TIP_RATIOS, deformations=DEFORMAT
                 meta.append({"alpha": alpha, "tip_ratio": tip, "deformation": d,
                              "substrate_core": topo.substrate_core, "free": list(topo.free),
                              "needle_core": topo.needle_core, "sizes": list(raw.layout.sizes),
-                             "b_cuts": [float(c) for c in raw.layout.b_cuts], "start": start})
+                             "face_contact": topo.face_contact,
+                             "b_cuts": [float(c) for c in raw.layout.b_cuts],
+                             "e_cuts": (None if raw.layout.e_cuts is None else
+                                        [float(c) for c in raw.layout.e_cuts]),
+                             "start": start})
                 zs.append(raw.z)
                 start += raw.z.size
     path.parent.mkdir(parents=True, exist_ok=True)
