@@ -1,8 +1,9 @@
 """
 Where the build of a tension-field master curve spends its time: the default table
-(CellModel's, 49 states from d/r0 0.012 to 0.8) of a new cell, split into the collocation
-states (d/r0 >= 0.05, continuation from a stored seed) and the element-solver states below
-(continuation from the element solver's own prestressed cold start).  CPU time, one run.
+(CellModel's, 49 states from d/r0 0.012 to 0.8) of a new cell, plus the states a switch of the
+needle contact inside the range adds (the switch state and knots just above it), split into
+collocation states (continuation from a stored seed, face contact below the switch) and
+element-solver states (where collocation failed).  CPU time, one run.
 
     python benchmarks/master_curve_build.py [--tips 0.08,0.1,0.2] [--alpha 0.2]
 Writes benchmarks/results/master_curve_build.json and .md.
@@ -51,21 +52,25 @@ def main(argv=None):
     for tip in (float(t) for t in args.tips.split(",")):
         spent["elements"] = 0.0
         c0, t0 = time.process_time(), time.perf_counter()
-        sols = TensionFieldBackend(tip, law).curve(DEFAULT_TABLE)
+        be = TensionFieldBackend(tip, law)
+        sols = getattr(be, "master_states", be.curve)(DEFAULT_TABLE)
         cpu, wall = time.process_time() - c0, time.perf_counter() - t0
         methods = [s.diagnostics.get("method") for s in sols if s.converged]
         rows.append({"tip_ratio": tip, "cpu_s": cpu, "wall_s": wall,
                      "elements_cpu_s": spent["elements"],
                      "collocation_cpu_s": cpu - spent["elements"],
                      "collocation_states": methods.count("collocation"),
+                     "face_contact_states": sum(s.diagnostics.get("needle_contact") == "partial"
+                                                for s in sols if s.converged),
                      "element_states": methods.count("elements"),
                      "failed": sum(not s.converged for s in sols)})
     variational.energy_curve = inner
-    lines = ["| rho0/r0 | build CPU (wall) | collocation states: CPU | element states: CPU | "
-             "failed |", "|---|---|---|---|---|"]
+    lines = ["| rho0/r0 | build CPU (wall) | collocation states (face contact): CPU | "
+             "element states: CPU | failed |", "|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['tip_ratio']:g} | {r['cpu_s']:.2f} s ({r['wall_s']:.2f} s) | "
-                     f"{r['collocation_states']}: {r['collocation_cpu_s']:.2f} s | "
+                     f"{r['collocation_states']} ({r['face_contact_states']}): "
+                     f"{r['collocation_cpu_s']:.2f} s | "
                      f"{r['element_states']}: {r['elements_cpu_s']:.2f} s | {r['failed']} |")
     table = "\n".join(lines)
     print(table)
