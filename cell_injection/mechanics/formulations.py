@@ -65,9 +65,9 @@ class EnergyBackend:
 
 
 #: knots of a master curve added above a switch of the needle contact, at these fractions of
-#: its d/r0: just above it the kink at E opens over about 1e-3 r0 (F is C1 there, F'' is not
-#: small), which the default table does not resolve
-SWITCH_KNOTS = (3e-4, 1e-3, 3e-3, 1e-2, 3e-2)
+#: its d/r0 (where no table state is near): just above it the kink at E opens over about
+#: 1e-3 r0 (F is C1 there, F'' is not small), which the default table does not resolve
+SWITCH_KNOTS = tuple(3e-4 * 2.0 ** k for k in range(11))
 
 
 class TensionFieldBackend:
@@ -124,7 +124,6 @@ class TensionFieldBackend:
                 out[x] = self._fallback(sol, why)
         return [out[x] for x in d]
 
-
     def master_states(self, deformations):
         """
         The states of a master curve: those of :meth:`curve`, and where the needle contact
@@ -148,16 +147,15 @@ class TensionFieldBackend:
         switch = to_solution(solver.problem(lim.layout), lim)
         switch.diagnostics["face_contact_limit"] = True
         extra = [switch]
-        start = above[0]
+        table = np.array([s.deformation for s in above])
         for f in sorted(SWITCH_KNOTS, reverse=True):
             x = lim.deformation * (1.0 + f)
-            if x >= above[0].deformation:
+            if np.min(np.abs(table - x)) < 0.3 * f * lim.deformation:
                 continue
+            start = min(above + extra[1:], key=lambda s: abs(s.deformation - x))
             sol = solver.solve(x, initial=start)
-            if not sol.converged or sol.diagnostics.get("needle_contact") != "edge":
-                break
-            extra.append(sol)
-            start = sol
+            if sol.converged and sol.diagnostics.get("needle_contact") == "edge":
+                extra.append(sol)
         return sols + extra
 
 
