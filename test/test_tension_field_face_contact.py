@@ -28,7 +28,8 @@ def state(solver):
     sol = solver.solve(DELTA)
     assert sol.converged, sol.message
     assert sol.diagnostics["needle_contact"] == "partial"
-    assert sol.diagnostics["topology"] == "slack core | substrate | taut | needle face | slack core"
+    expected = "slack core | substrate | taut | needle face | slack core"
+    assert sol.diagnostics["topology"] == expected
     return sol
 
 
