@@ -45,6 +45,8 @@
     puncture_drop_fraction: 0.5
     # smallest force peak above the baseline that a drop can count as a puncture from [N]; in [0, 1] N
     puncture_min_peak_N: 5.0e-06
+    # the peak a drop counts from must also rise this many baseline noise deviations above the baseline (a noise excursion that crossed the contact threshold is not a loaded membrane); in [0, 1000]
+    puncture_min_peak_k_sigma: 10.0
     # the drop from the running peak must also exceed this many baseline noise deviations (a small early peak is not mistaken for a breakage by a noise dip); in [0, 1000]
     puncture_drop_k_sigma: 6.0
     # consecutive samples below the drop threshold needed to declare a puncture; in [1, 10000]
@@ -65,6 +67,8 @@
     force_timeout_s: 0.1
     # abort ("needle state lost") when no needle state arrived for this long during a run [s]; in [0.001, 60] s
     needle_timeout_s: 0.1
+    # abort ("inputs late") when a needle state or force sample judged during a run was taken longer ago than this (its header stamp against the node clock: a supervisor that falls behind its 1 kHz streams would judge the past); the heartbeat pauses too, so the stage brakes on its deadman [s]; in [0.001, 60] s
+    max_input_age_s: 1.0
     # abort when the stage has not accepted a move within this time [s]; in [0.001, 60] s
     move_response_timeout_s: 2.0
     # start a run as soon as the needle state, the force and the stage action server are all there
@@ -79,6 +83,8 @@
     status_rate_Hz: 10.0
     # rate of the timeout checks [Hz]; in [1, 10000] Hz
     tick_rate_Hz: 200.0
+    # rate at which the node takes every needle state and force sample that arrived (in order; one executor wake per batch instead of one per sample of the 1 kHz streams) [Hz]; in [10, 10000] Hz
+    input_rate_Hz: 500.0
     # rate of the live puncture estimate on puncture_estimate, in the time of the force samples (0: no estimate) [Hz]; in [0, 1000] Hz
     estimate_rate_Hz: 50.0
     # name of the stage's MoveStage action

@@ -136,10 +136,10 @@ class NodeProcess:
 
 
 #: what a run may abort for when the machine is loaded (a node stalled longer than the stage's
-#: deadman lease or an input timeout; contact detected late: overrun, or none in the search): the
-#: safe outcomes, each named in the supervisor's reason
-LOAD_ABORT_REASONS = ("deadman", "needle state lost", "force signal lost", "pierce overrun",
-                      "no online contact")
+#: deadman lease or an input timeout; the supervisor behind its streams; contact detected late:
+#: overrun, or none in the search): the safe outcomes, each named in the supervisor's reason
+LOAD_ABORT_REASONS = ("deadman", "needle state lost", "force signal lost", "inputs late",
+                      "pierce overrun", "no online contact")
 
 
 def named_load_abort(summary: dict) -> bool:

@@ -69,7 +69,8 @@ def test_two_rigs_in_one_domain_inject_at_once_without_cross_talk(ros_context, s
         sups[ns] = node_process("-m cell_injection.nodes.supervisor_node", ros_args=[
             "-r", f"__ns:=/{ns}", "-p", "autostart:=true", "-p", f"log_dir:={tmp_path / ns}",
             "-p", "log_name:=run", "-p", "peer_nodes:=stage_node",
-            "-p", "force_timeout_s:=1.0", "-p", "needle_timeout_s:=1.0"])
+            "-p", "force_timeout_s:=1.0", "-p", "needle_timeout_s:=1.0",
+            "-p", "max_input_age_s:=1.0"])
     assert wait_until(lambda: all(c.final() is not None for c in cells.values()), 90.0), \
         {ns: [s.phase_name for s in c.status[-2:]] for ns, c in cells.items()}
     for ns, cell in cells.items():
@@ -85,6 +86,7 @@ def test_two_rigs_in_one_domain_inject_at_once_without_cross_talk(ros_context, s
         assert sups[ns].stop() == 0
         log = read_log(tmp_path / ns / "run")
         z, t = log.needle.z_m, log.needle.stamp_ns * 1e-9
-        assert len(z) > 50 and (t[1:] > t[:-1]).all()
+        # (a run aborted early under load has a short log; cross-talk shows in any two samples)
+        assert len(z) > (50 if final.phase_name == "done" else 1) and (t[1:] > t[:-1]).all()
         assert (abs(z[1:] - z[:-1]) <= 5e-3 * (t[1:] - t[:-1]) + 0.5e-6).all(), ns
         assert float(log.metadata_value("stage", "publish_rate_Hz")) == 250.0

@@ -18,6 +18,7 @@ from cell_injection.sensing import SensorParameters
 rclpy = pytest.importorskip("rclpy")
 pytest.importorskip("cell_injection_msgs")
 
+from rclpy.duration import Duration  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
@@ -41,6 +42,7 @@ class ScriptedForce(Node):
     def __init__(self, **kwargs):
         super().__init__("scripted_force", **kwargs)
         self.force_N = 0.0
+        self.lag_s = 0.0          # stamps this much in the past: samples judged late
         self._pub = self.create_publisher(WrenchStamped, "injection_force", 50)
         self.create_timer(0.002, self._tick)
 
@@ -50,7 +52,7 @@ class ScriptedForce(Node):
             return
         msg = WrenchStamped()
         msg.wrench.force.z = float(f)
-        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.stamp = (self.get_clock().now() - Duration(seconds=self.lag_s)).to_msg()
         self._pub.publish(msg)
 
 
@@ -140,6 +142,27 @@ def test_abort_when_the_force_signal_stops(graph):
     # the needle was stopped on its way down, never reached the cell
     assert min(watcher.z) > 0.0
     assert log.metadata_value("supervisor", "force_timeout_s") is not None
+
+
+def test_a_supervisor_judging_old_samples_aborts(graph):
+    # samples taken long before they are judged (a supervisor behind its streams): abort
+    st, force, sv, watcher = graph(force_timeout_s=2.0)
+    start_run(watcher)
+    assert sv.sm.phase is Phase.APPROACH
+    force.lag_s = 2 * sv.sm.p.max_input_age_s
+    finish(sv, watcher, ["inputs late", "force sample", "max_input_age_s"])
+    assert min(watcher.z) > 0.0                 # stopped on its way down
+
+
+def test_no_heartbeat_while_the_run_judges_the_past_so_the_stage_brakes(graph):
+    st, force, sv, watcher = graph(force_timeout_s=2.0)
+    start_run(watcher)
+    assert sv.sm.phase is Phase.APPROACH
+    sv._judging_the_past = lambda _now_s: True        # as when its inputs are late
+    assert wait_until(lambda: sv.sm.phase is Phase.ABORTED, 5.0), sv.sm.phase
+    del sv._judging_the_past                          # the retract is commanded again
+    finish(sv, watcher, ["deadman"])                 # the stage braked on its own
+    assert min(watcher.z) > 0.0
 
 
 def test_abort_when_the_force_exceeds_the_safety_limit(graph):

@@ -74,20 +74,20 @@ class Rig:
         self.log += cmds
         return cmds
 
-    def to_pierce_move(self, baseline_samples=100):
+    def to_pierce_move(self, baseline_samples=100, noise=NOISE):
         """
         Start, reach the standoff, start the pierce move and collect a baseline above the
-        cell: returns the pierce move.
+        cell (force noise ``noise``): returns the pierce move.
         """
         fast = moves(self.run_start())[0]
         self.accept([fast])
         for _ in range(baseline_samples // 2):
-            self.step(0.0)
+            self.step(0.0, noise=noise)
         self.z = TOP + self.sm.p.standoff_m
         pierce = moves(self.finish(fast))[0]
         self.accept([pierce])
         for _ in range(baseline_samples - baseline_samples // 2):
-            self.step(0.0)
+            self.step(0.0, noise=noise)
         return pierce
 
     def to_contact(self):
@@ -652,3 +652,64 @@ def test_early_stop_needs_the_prediction_passed_and_a_force_drop(passed):
     rig = Rig(early_stop=True)
     assert rig.sm.on_estimate(0.0, math.nan, math.nan, math.nan) == []
     assert rig.sm._predicted is None
+
+
+@pytest.mark.parametrize("what", ["force sample", "needle state"])
+def test_a_run_that_judges_old_inputs_aborts_and_names_the_limit(what):
+    # a supervisor that falls behind its 1 kHz streams would judge samples taken long ago (a
+    # backlog): contact, puncture and the stop would all come late; it aborts instead
+    rig = Rig()
+    rig.to_contact()
+    limit = rig.sm.p.max_input_age_s
+    rig.t += DT
+    fresh = rig.t - 0.5 * limit
+    assert rig.sm.on_needle_state(rig.t, rig.z, rig.vz, motion=rig.motion,
+                                  sample_time_s=fresh) == []
+    assert rig.sm.on_force(rig.t, 25e-6, z_m=rig.z, sample_time_s=fresh) == []
+    assert rig.sm.phase is Phase.PIERCE
+    old = rig.t - 1.5 * limit
+    if what == "force sample":
+        cmds = rig.sm.on_force(rig.t, 25e-6, z_m=rig.z, sample_time_s=old)
+    else:
+        cmds = rig.sm.on_needle_state(rig.t, rig.z, rig.vz, motion=rig.motion,
+                                      sample_time_s=old)
+    assert_safe_abort(rig, cmds, "inputs late", what, "max_input_age_s")
+    assert any(m.purpose.startswith("retract") for m in moves(cmds))
+    # once aborted (the retract runs), old inputs are no reason for anything more
+    assert not rig.sm.input_late(rig.t, old)
+
+
+def test_old_inputs_are_judged_only_while_the_run_drives_the_needle():
+    rig = Rig()
+    assert not rig.sm.input_late(10.0, 0.0)           # idle: nothing is commanded
+    rig.to_pierce_move()
+    assert rig.sm.input_late(rig.t, rig.t - 2 * rig.sm.p.max_input_age_s)
+    assert not rig.sm.input_late(rig.t, rig.t - 0.5 * rig.sm.p.max_input_age_s)
+    assert not rig.sm.input_late(rig.t, math.nan)    # no stamp known: the timeouts judge
+
+
+def test_a_noise_excursion_over_the_contact_threshold_is_not_a_puncture():
+    # a bump of the filtered noise just over the contact threshold trips the online contact;
+    # when it falls back (and dips below the baseline) the membrane has not broken: no peak
+    # that small (relative to the noise) is a loaded membrane
+    rig = Rig(seed=3)
+    rig.to_pierce_move(baseline_samples=400, noise=1.5e-6)      # the demo's sensor noise
+    sigma = rig.sm.noise_force_N
+    threshold = rig.sm.contact_threshold_N - rig.sm.baseline_force_N
+    # the case the k-sigma rule is for: the bump clears every other floor of the peak
+    assert rig.sm.p.puncture_min_peak_N < threshold < rig.sm.p.puncture_min_peak_k_sigma * sigma
+    bump = threshold + 0.5 * sigma
+    k = rig.sm.p.contact_samples + 3
+    shape = np.concatenate([np.full(k, bump), np.linspace(bump, -2 * sigma, 10),
+                            np.full(20, -2 * sigma)])
+    for f in shape:
+        rig.step(f, z=rig.z - 1e-6, noise=0.0)
+    assert math.isfinite(rig.sm.contact_position_m)       # the contact fired
+    assert rig.sm.phase is Phase.PIERCE and not math.isfinite(rig.sm.puncture_position_m)
+    # a real loading of the membrane well above the noise, then its breakage, is a puncture
+    for f in np.linspace(0.0, 30 * sigma, 60):
+        rig.step(f, z=rig.z - 1e-6, noise=0.0)
+    for _ in range(rig.sm.p.puncture_samples + 1):
+        rig.step(0.0, z=rig.z - 1e-6, noise=0.0)
+    assert rig.sm.phase is not Phase.PIERCE and math.isfinite(rig.sm.puncture_position_m)
+    assert rig.sm.puncture_force_N == pytest.approx(30 * sigma)     # the peak sample

@@ -45,6 +45,7 @@ import sys
 import threading
 
 import rclpy
+from rclpy.callback_groups import CallbackGroup
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
@@ -56,6 +57,41 @@ _WAIT_S = 0.05            # longest wait of the spin loop: how late a signal is 
 NICENESS = -10
 #: the SCHED_FIFO priority of the supervisor's heartbeat thread (1..99; see the docstring)
 REALTIME_PRIORITY = 20
+
+
+class NeverExecuted(CallbackGroup):
+    """
+    A callback group no executor runs: its entities are read by the node itself (``take``), and
+    the executor does not wake for them (an executor wake costs about 0.1 ms of Python per
+    message at 1 kHz).
+    """
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
+def take_all(subscription, message_type, raw: bool, limit: int):
+    """
+    Up to ``limit`` messages waiting on ``subscription`` (of a :class:`NeverExecuted` group), in
+    arrival order: CDR bytes if ``raw``, else messages; [] once the subscription is gone.
+    """
+    out = []
+    try:
+        with subscription.handle:
+            for _ in range(limit):
+                taken = subscription.handle.take_message(message_type, raw)
+                if taken is None:
+                    break
+                out.append(taken[0])
+    except Exception:                 # the subscription went away at shutdown
+        pass
+    return out
 
 
 def raise_priority(realtime_priority: int = 0) -> str:

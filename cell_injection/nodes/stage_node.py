@@ -34,7 +34,6 @@ import threading
 
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
-from rclpy.callback_groups import CallbackGroup
 from rclpy.node import Node
 from rclpy.task import Future
 from geometry_msgs.msg import TransformStamped
@@ -53,25 +52,16 @@ from .diagnostics import DiagnosticsPublisher
 from .deadline_loop import DeadlineLoop
 from .parameters import declare_table, table_changes
 from .qos import qos_profile
-from .runtime import run_node
+from .runtime import NeverExecuted, run_node, take_all
+
+
+#: most heartbeats read at one needle sample (a 20 Hz heartbeat brings about one)
+_MAX_BEATS_TAKEN = 1000
 
 
 def _point(p, xyz):
     p.x, p.y, p.z = (float(c) for c in xyz)
     return p
-
-
-class _NeverExecuted(CallbackGroup):
-    """A callback group no executor runs: its entities are read by the node itself."""
-
-    def can_execute(self, entity) -> bool:
-        return False
-
-    def beginning_execution(self, entity) -> bool:
-        return False
-
-    def ending_execution(self, entity) -> None:
-        pass
 
 
 class StageNode(Node):
@@ -106,7 +96,7 @@ class StageNode(Node):
         # executor: a stalled executor thread must not look like a silent client
         self._heartbeat_sub = self.create_subscription(Header, "~/heartbeat", lambda _m: None,
                                                        qos_profile(topics.HEARTBEAT),
-                                                       callback_group=_NeverExecuted())
+                                                       callback_group=NeverExecuted())
         self._rate = health.RateMonitor(values["publish_rate_Hz"])
         # frames: world -> stage once (latched), stage -> needle (the tip) at about 50 Hz
         self._tf_static_pub = self.create_publisher(TFMessage, topics.TF_STATIC.name,
@@ -193,21 +183,14 @@ class StageNode(Node):
     def _take_heartbeats(self) -> bool:
         """Read the heartbeats that arrived; True if there was one (renews the lease)."""
         got, now = False, self._clock_s()
-        try:
-            with self._heartbeat_sub.handle:
-                while True:
-                    taken = self._heartbeat_sub.handle.take_message(Header, False)
-                    if taken is None:
-                        break
-                    stamp = taken[0].stamp
-                    # the lease runs from when the client sent it (never from a later time:
-                    # a heartbeat read late, or stamped by a clock ahead, extends nothing)
-                    sent = min(stamp.sec + 1e-9 * stamp.nanosec, now)
-                    self._lease_until_s = max(self._lease_until_s, sent + self._values["lease_s"])
-                    self._newest_beat_s = max(self._newest_beat_s, sent)
-                    got = True
-        except Exception:                # the subscription went away at shutdown
-            return False
+        for beat in take_all(self._heartbeat_sub, Header, False, _MAX_BEATS_TAKEN):
+            stamp = beat.stamp
+            # the lease runs from when the client sent it (never from a later time:
+            # a heartbeat read late, or stamped by a clock ahead, extends nothing)
+            sent = min(stamp.sec + 1e-9 * stamp.nanosec, now)
+            self._lease_until_s = max(self._lease_until_s, sent + self._values["lease_s"])
+            self._newest_beat_s = max(self._newest_beat_s, sent)
+            got = True
         if got:
             self._last_heartbeat_s = now
             self._heartbeats += 1

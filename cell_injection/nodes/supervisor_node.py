@@ -85,7 +85,7 @@ from .rebuild import AsideBuilder
 from .diagnostics import DiagnosticsPublisher
 from .parameters import declare_table
 from .qos import offered_profile, qos_profile
-from .runtime import REALTIME_PRIORITY, run_node
+from .runtime import REALTIME_PRIORITY, NeverExecuted, run_node, take_all
 
 _SPECS = NODE_TABLE.specs
 
@@ -155,12 +155,21 @@ class SupervisorNode(Node):
         qos = qos_profile(replace(topics.STREAM, depth=2 * topics.STREAM.depth))
         if self._values["best_effort_inputs"]:
             qos.reliability = ReliabilityPolicy.BEST_EFFORT
-        self.create_subscription(NeedleState, topics.NEEDLE_STATE.name, self._on_needle, qos,
-                                 raw=True, callback_group=group)
-        self.create_subscription(WrenchStamped, topics.INJECTION_FORCE.name, self._on_force, qos,
-                                 raw=True, callback_group=group)
-        self.create_subscription(SimulationTruth, topics.SIMULATION_TRUTH.name, self._on_truth,
-                                 qos, raw=True, callback_group=group)
+        # the streams are taken in batches (_take_inputs), never by the executor one sample at a
+        # time: at 1 kHz each executor wake costs about 0.1 ms of Python, and a supervisor that
+        # falls behind its streams judges the past (it then aborts: max_input_age_s)
+        taken = NeverExecuted()
+        self._inputs = [
+            (self.create_subscription(kind, topic.name, lambda _m: None, qos, raw=True,
+                                      callback_group=taken), kind, handler)
+            # needle states first: a force sample looks up the needle state of its stamp
+            for topic, kind, handler in ((topics.NEEDLE_STATE, NeedleState, self._on_needle),
+                                         (topics.INJECTION_FORCE, WrenchStamped, self._on_force),
+                                         (topics.SIMULATION_TRUTH, SimulationTruth,
+                                          self._on_truth))]
+        self._max_taken = max(100, int(4 * qos.depth))
+        self.create_timer(1.0 / self._values["input_rate_Hz"], self._take_inputs,
+                          callback_group=group)
         self._status_pub = self.create_publisher(SupervisorStatus, topics.SUPERVISOR_STATUS.name,
                                                  qos_profile(topics.SUPERVISOR_STATUS.qos))
         self._move = ActionClient(
@@ -220,6 +229,7 @@ class SupervisorNode(Node):
         beating only while the executor runs (EXECUTOR_STALL_S).
         """
         self._alive_mono = time.monotonic()
+        self._judged_stamp_s = math.nan      # the stamp of the newest input judged
         self._heartbeat_pub = self.create_publisher(Header, self._values["stage_heartbeat_topic"],
                                                     qos_profile(topics.HEARTBEAT))
         self._heartbeat = Header(frame_id=self.get_fully_qualified_name())
@@ -228,15 +238,25 @@ class SupervisorNode(Node):
                                             realtime_priority=REALTIME_PRIORITY)
 
     def _beat(self):
-        """One heartbeat (from its thread), none while the executor is hung."""
+        """
+        One heartbeat (from its thread); none while the executor is hung, nor while a run judges
+        inputs older than max_input_age_s (a supervisor behind its streams does not command).
+        """
         if time.monotonic() - self._alive_mono > EXECUTOR_STALL_S:
             return
-        self._heartbeat.stamp = self.get_clock().now().to_msg()
+        now = self.get_clock().now()
+        if self._judging_the_past(now.nanoseconds * 1e-9):
+            return
+        self._heartbeat.stamp = now.to_msg()
         try:
             self._heartbeat_pub.publish(self._heartbeat)
         except Exception:              # the context went away at shutdown: beat no more
             if self.context.ok():
                 raise
+
+    def _judging_the_past(self, now_s: float) -> bool:
+        """True while the run judges inputs older than max_input_age_s (no heartbeat then)."""
+        return self.sm.input_late(now_s, self._judged_stamp_s)
 
     def stages_answering(self) -> int:
         """How many stages answer: needle_state publishers or move_stage action servers."""
@@ -328,6 +348,12 @@ class SupervisorNode(Node):
             return True, f"run {self.run_count} started, logging to {self.log_path}"
 
     # ------------------------------------------------------------------ inputs
+    def _take_inputs(self):
+        """Every needle state, force sample and truth sample that arrived, in order per topic."""
+        for subscription, kind, handler in self._inputs:
+            for data in take_all(subscription, kind, True, self._max_taken):
+                handler(data)
+
     def _on_needle(self, data: bytes):
         msg = deserialize_message(data, NeedleState)
         self._alive_mono = time.monotonic()
@@ -348,7 +374,19 @@ class SupervisorNode(Node):
 
     def _feed_needle(self, t, msg):
         p, v, a = msg.position_m, msg.velocity_m_s, msg.acceleration_m_s2
-        return self.sm.on_needle_state(t, p.z, v.z, a.z, x_m=p.x, y_m=p.y, motion=msg.motion)
+        taken = self._judged(_stamp_ns(msg.header.stamp))
+        return self.sm.on_needle_state(t, p.z, v.z, a.z, x_m=p.x, y_m=p.y, motion=msg.motion,
+                                       sample_time_s=taken)
+
+    def _judged(self, stamp_ns: int) -> float:
+        """
+        Note the stamp of an input the state machine judges now; its time [s] (NaN for a zero
+        stamp: a publisher that does not stamp its samples, whose age is unknown).
+        """
+        if stamp_ns == 0:
+            return math.nan
+        self._judged_stamp_s = stamp_ns * 1e-9
+        return self._judged_stamp_s
 
     def _on_force(self, data: bytes):
         msg = deserialize_message(data, WrenchStamped)
@@ -362,7 +400,8 @@ class SupervisorNode(Node):
             needle = self._needle_at_stamp.get(stamp)
             f = msg.wrench.force.z
             self._execute(self.sm.on_force(self._last_force_t, f,
-                                           z_m=None if needle is None else needle.position_m.z))
+                                           z_m=None if needle is None else needle.position_m.z,
+                                           sample_time_s=self._judged(stamp)))
             self._after_input()
             if (self._feed is not None and needle is not None
                     and self.sm.phase in ESTIMATED_PHASES):

@@ -191,6 +191,15 @@ SUPERVISOR_PARAMETERS: tuple = (
         1.0,
     ),
     _P(
+        "puncture_min_peak_k_sigma",
+        10.0,
+        "1",
+        "the peak a drop counts from must also rise this many baseline noise deviations above the "
+        "baseline (a noise excursion that crossed the contact threshold is not a loaded membrane)",
+        0.0,
+        1000.0,
+    ),
+    _P(
         "puncture_drop_k_sigma",
         6.0,
         "1",
@@ -268,6 +277,17 @@ SUPERVISOR_PARAMETERS: tuple = (
         60.0,
     ),
     _P(
+        "max_input_age_s",
+        1.0,
+        "s",
+        "abort (\"inputs late\") when a needle state or force sample judged during a run was "
+        "taken longer ago than this (its header stamp against the node clock: a supervisor that "
+        "falls behind its 1 kHz streams would judge the past); the heartbeat pauses too, so the "
+        "stage brakes on its deadman",
+        1e-3,
+        60.0,
+    ),
+    _P(
         "move_response_timeout_s",
         2.0,
         "s",
@@ -318,6 +338,15 @@ NODE_PARAMETERS: tuple = (
         1000.0,
     ),
     _P("tick_rate_Hz", 200.0, "Hz", "rate of the timeout checks", 1.0, 10000.0),
+    _P(
+        "input_rate_Hz",
+        500.0,
+        "Hz",
+        "rate at which the node takes every needle state and force sample that arrived (in order; "
+        "one executor wake per batch instead of one per sample of the 1 kHz streams)",
+        10.0,
+        10000.0,
+    ),
     _P(
         "estimate_rate_Hz",
         50.0,

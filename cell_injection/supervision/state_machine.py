@@ -77,6 +77,8 @@ class Phase(enum.IntEnum):
 # : Phases in which the needle is heading for, or is inside, the cell: watched by every safety
 # check.
 NEAR_CELL = frozenset({Phase.APPROACH, Phase.CONTACT, Phase.PIERCE, Phase.PUNCTURED})
+#: the phases in which the run drives the needle towards the cell (inputs must be fresh)
+ACTIVE = frozenset({Phase.APPROACH, Phase.CONTACT, Phase.PIERCE})
 TERMINAL = frozenset({Phase.DONE, Phase.ABORTED})
 
 
@@ -251,17 +253,20 @@ class InjectionSupervisor:
 
     def on_needle_state(self, time_s: float, z_m: float, vz_m_s: float = 0.0,
                         az_m_s2: float = 0.0, x_m: float = 0.0, y_m: float = 0.0,
-                        motion: Optional[int] = None) -> List[Command]:
+                        motion: Optional[int] = None,
+                        sample_time_s: Optional[float] = None) -> List[Command]:
         """
         One needle state; ``motion``: the stage's motion code (NeedleState.MOTION_*), if known
-        (the run's label is then checked against it too).
+        (the run's label is then checked against it too); ``sample_time_s``: when the stage took
+        it (its header stamp, on this clock), if known: a run aborts on a state older than
+        ``max_input_age_s``.
         """
         t = self._clock(time_s)
         self._needle = (finite("x_m", x_m, "m"), finite("y_m", y_m, "m"), finite("z_m", z_m, "m"))
         self._last_needle_s = t
         vz = finite("vz_m_s", vz_m_s, "m/s")
         az = finite("az_m_s2", az_m_s2, "m/s^2")
-        cmds = self._check_timeouts(t)
+        cmds = self._check_timeouts(t) or self._check_age(t, sample_time_s, "needle state")
         if cmds or self.phase not in (Phase.APPROACH, Phase.CONTACT, Phase.PIERCE):
             return cmds
         if not self._piercing():
@@ -284,12 +289,14 @@ class InjectionSupervisor:
         return self._check_timeouts(t) if self.phase in NEAR_CELL else []
 
     def on_force(
-        self, time_s: float, force_N: float, z_m: Optional[float] = None
+        self, time_s: float, force_N: float, z_m: Optional[float] = None,
+        sample_time_s: Optional[float] = None,
     ) -> List[Command]:
         """
         One force sample.  ``z_m``: the needle z when the sample was taken, if known (a sample
         that arrives late over a network then still places contact and puncture right); else the
-        latest needle state's.
+        latest needle state's.  ``sample_time_s``: when it was taken (its header stamp, on this
+        clock), if known: a run aborts on a sample older than ``max_input_age_s``.
         """
         t = self._clock(time_s)
         f = finite("force_N", force_N, "N")
@@ -304,7 +311,7 @@ class InjectionSupervisor:
         if f > self.p.max_force_N:
             return self._abort(t, f"force {f:.4g} N above the safety limit "
                                   f"max_force_N = {self.p.max_force_N:g} N")
-        cmds = self._check_timeouts(t)
+        cmds = self._check_timeouts(t) or self._check_age(t, sample_time_s, "force sample")
         if cmds:
             return cmds
         if self.phase is Phase.APPROACH:
@@ -516,6 +523,23 @@ class InjectionSupervisor:
             )
         return []
 
+    def input_late(self, t: float, sample_time_s: float) -> bool:
+        """True when a run is moving the needle and an input taken at ``sample_time_s`` is too old."""
+        return (self.phase in ACTIVE and math.isfinite(sample_time_s)
+                and t - sample_time_s > self.p.max_input_age_s)
+
+    def _check_age(self, t: float, sample_time_s: Optional[float], what: str) -> List[Command]:
+        """
+        Abort when the input judged now is older than max_input_age_s: a supervisor that falls
+        behind its streams judges the past (contact, puncture and the stop come late).
+        """
+        if sample_time_s is None or not self.input_late(t, sample_time_s):    # NaN: unknown
+            return []
+        return self._abort(t, f"inputs late: the {what} judged now was taken "
+                              f"{t - sample_time_s:.3f} s ago (max_input_age_s = "
+                              f"{self.p.max_input_age_s:g} s): the supervisor is not keeping up "
+                              f"with its streams")
+
     def _approach_force(self, t: float, f: float) -> List[Command]:
         threshold = self.contact_threshold_N
         if not f > threshold:          # also while the baseline is not trusted yet (NaN)
@@ -567,8 +591,10 @@ class InjectionSupervisor:
             self._peak_rel, self._peak_z, self._drop_streak = rel, self._force_z, 0
             return []
         sigma = self.noise_force_N if math.isfinite(self.noise_force_N) else 0.0
-        # the peak must be a real rise (above the contact threshold), not a noise excursion
-        min_peak = max(self.p.puncture_min_peak_N, self.contact_threshold_N - self._baseline.mean)
+        # the peak must be a real rise (above the contact threshold, and puncture_min_peak_k_sigma
+        # noise deviations: a noise excursion that tripped the contact is not a loaded membrane)
+        min_peak = max(self.p.puncture_min_peak_N, self.contact_threshold_N - self._baseline.mean,
+                       self.p.puncture_min_peak_k_sigma * sigma)
         if (self._peak_rel >= min_peak and rel < self.p.puncture_drop_fraction * self._peak_rel
                 and self._peak_rel - rel > self.p.puncture_drop_k_sigma * sigma):
             self._drop_streak += 1
