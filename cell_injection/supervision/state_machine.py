@@ -533,7 +533,8 @@ class InjectionSupervisor:
         Abort when the input judged now is older than max_input_age_s: a supervisor that falls
         behind its streams judges the past (contact, puncture and the stop come late).
         """
-        if sample_time_s is None or not self.input_late(t, sample_time_s):    # NaN: unknown
+        # (None or NaN: the age is unknown, the timeouts judge)
+        if sample_time_s is None or not self.input_late(t, sample_time_s):
             return []
         return self._abort(t, f"inputs late: the {what} judged now was taken "
                               f"{t - sample_time_s:.3f} s ago (max_input_age_s = "
