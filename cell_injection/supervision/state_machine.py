@@ -524,7 +524,7 @@ class InjectionSupervisor:
         return []
 
     def input_late(self, t: float, sample_time_s: float) -> bool:
-        """True when a run is moving the needle and an input taken at ``sample_time_s`` is too old."""
+        """True when a run moves the needle and an input taken at ``sample_time_s`` is too old."""
         return (self.phase in ACTIVE and math.isfinite(sample_time_s)
                 and t - sample_time_s > self.p.max_input_age_s)
 
