@@ -400,351 +400,502 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
     position (e.g. the cell top measured in the microscope image), a Gaussian prior on z_B.
     ``approach_c1 = (scale, rel_stderr(speed_mm_s))``: with a rate-law shape in absolute units
     (``scale`` Pa per unit of ``c1v``) and the step-1 relative error of C1v at a speed, the C1 of
-    the
-    approach before an accelerated pierce is held to C1v(v) within that error (a = 0 there, so the
-    law is known; a free amplitude lets the fit explain a late contact by a huge approach C1 on
-    the last few um before the pierce).
-    """
-    warnings = list(run.warnings) + list(chain.warnings)
-    t_all = run.time_s
-    f_all = chain.undo_decay(run.force_N)
-    fs = 1.0 / run.sample_period_s
-    dts = np.diff(t_all)
-    if dts.max() > 1.5 / fs:
-        warnings.append(
-            f"gaps in the force record (largest {dts.max():.4g} s against {1 / fs:.4g} s "
-            "sampling): the filter model assumes one sample per period"
-        )
-    lag = chain.delay_s
-    settle = chain.memory_samples(0.01) if chain.has_lowpass else 0
-    ev = events or detect_events(t_all, f_all, source=run.source, lag_s=lag, settle_samples=settle)
-    z_all = run.tip_z_m
+    the approach before an accelerated pierce is held to C1v(v) within that error (a = 0 there,
+    so the law is known; a free amplitude lets the fit explain a late contact by a huge approach
+    C1 on the last few um before the pierce).
 
-    lag_n = int(math.ceil(lag * fs))
-    # a membrane breaks while the needle moves into it; a force that falls as the needle slows down
-    # or is withdrawn (C1 follows the speed, Eq. (27), so a stopping needle unloads the cell) is an
-    # indentation without a puncture, e.g. a pierce the supervisor aborted.  The supervisor stops
-    # the needle only after it has seen the drop, so at a real puncture the needle still moves at
-    # the pierce speed when the (lag-corrected) drop happens.
-    speed_in, _ = injection_rate(run.velocity_m_s, run.acceleration_m_s2)
-    j_pk = max(ev.peak_index - lag_n, 0)
-    j_dr = min(max(ev.drop_index - lag_n, j_pk), speed_in.size - 1)
-    v_pk, v_dr = float(speed_in[j_pk]), float(speed_in[j_dr])
-    j_on = min(int(np.searchsorted(t_all, ev.contact_time_s)), j_pk)
-    if v_pk <= 0.2 * float(np.max(speed_in[j_on:j_pk + 1])) or v_dr < 0.7 * v_pk:
-        raise RunError(
-            run.source,
-            f"no puncture: the force peaks at {ev.peak_force_N:.4g} N "
-            f"(t = {ev.peak_time_s:.4f} s) and falls as the needle slows down or is "
-            f"withdrawn ({1e3 * v_pk:.3g} mm/s into the cell at the peak, "
-            f"{1e3 * v_dr:.3g} mm/s at the drop), not while it moves into the cell",
-        )
-    pre = max(int(0.05 * fs), 10 * lag_n, 20)
-    z_b0 = float(np.interp(ev.contact_time_s, t_all, z_all))
-    z_pk = float(z_all[ev.peak_index])
-    depth0 = max(z_b0 - z_pk, 1e-12)
-    z_top = float(np.max(z_all[:ev.peak_index + 1]))
-    # the interval searched for z_B: from half the detected depth after the onset to well before it
-    # (a refit with another C1 shape searches the whole interval again, plus the earlier fit's
-    # neighbourhood: a poor first shape can leave the earlier fit in a wrong, narrow valley)
-    z_lo, z_hi = z_b0 - 0.5 * depth0, min(z_b0 + EARLY_CONTACT_SPAN * depth0, z_top)
-    if start is not None:
-        span = max(20.0 * start.contact_position_stderr_m, 0.02 * depth0)
-        z_lo = min(z_lo, start.contact_position_m - span)
-        z_hi = min(max(z_hi, start.contact_position_m + span), z_top)
-    if contact_prior is not None:
-        z_pr, s_pr = (float(x) for x in contact_prior)
-        if not (math.isfinite(z_pr) and s_pr > 0):
+    The steps, in order (:class:`_RunFitter`): read the record and find its events, check that
+    the force drops while the needle moves into the cell, choose the searched contact interval
+    and the fit window, set the shape of C1 over the window, the noise scale and the priors,
+    locate the contact and the puncture, then the covariance, the profile interval, the bound
+    and the derived quantities at the breakage.
+    """
+    f = _RunFitter(run, cell, chain, c1v, events=events, post_taus_s=post_taus_s, start=start,
+                   contact_prior=contact_prior, approach_c1=approach_c1)
+    f.read_record()
+    f.check_puncture()
+    f.choose_window()
+    f.set_c1_shape()
+    f.set_noise_and_priors()
+    z_b, k_c = f.locate_contact()
+    return f.result(z_b, k_c)
+
+
+@dataclass
+class _Covariance:
+    """The linearised covariance of (amplitudes, z_B, F_post, b) at the best fit."""
+
+    cov: np.ndarray
+    s2_noise: float                  # marginal variance of the (low-passed) noise
+    hh: float                        # sum(h^2) of the low-pass impulse response (1: none)
+    c1_se: float
+    zb_se: float
+
+
+class _RunFitter:
+    """
+    The state of one run's fit, one method per step of :func:`fit_run` (called in that order).
+
+    Lengths in m, times in s; ``k`` indices count samples of the fit window, ``i`` of the record.
+    """
+
+    def __init__(self, run, cell, chain, c1v, *, events, post_taus_s, start, contact_prior,
+                 approach_c1):
+        self.run, self.cell, self.chain, self.c1v = run, cell, chain, c1v
+        self.events, self.post_taus_s, self.start = events, post_taus_s, start
+        self.contact_prior, self.approach_c1 = contact_prior, approach_c1
+
+    # --- the record -----------------------------------------------------------------------------
+    def read_record(self):
+        """The force with the amplifier decay undone, its events and the filter's lag."""
+        run, chain = self.run, self.chain
+        self.warnings = list(run.warnings) + list(chain.warnings)
+        self.t_all = run.time_s
+        self.f_all = chain.undo_decay(run.force_N)
+        self.fs = fs = 1.0 / run.sample_period_s
+        dts = np.diff(self.t_all)
+        if dts.max() > 1.5 / fs:
+            self.warnings.append(
+                f"gaps in the force record (largest {dts.max():.4g} s against {1 / fs:.4g} s "
+                "sampling): the filter model assumes one sample per period"
+            )
+        lag = chain.delay_s
+        self.settle = chain.memory_samples(0.01) if chain.has_lowpass else 0
+        self.ev = self.events or detect_events(self.t_all, self.f_all, source=run.source,
+                                               lag_s=lag, settle_samples=self.settle)
+        self.z_all = run.tip_z_m
+        self.lag_n = int(math.ceil(lag * fs))
+
+    def check_puncture(self):
+        """
+        Raise unless the force drops while the needle moves into the cell.
+
+        A membrane breaks while the needle moves into it; a force that falls as the needle slows
+        down or is withdrawn (C1 follows the speed, Eq. (27), so a stopping needle unloads the
+        cell) is an indentation without a puncture, e.g. a pierce the supervisor aborted.  The
+        supervisor stops the needle only after it has seen the drop, so at a real puncture the
+        needle still moves at the pierce speed when the (lag-corrected) drop happens.
+        """
+        run, ev, t_all, lag_n = self.run, self.ev, self.t_all, self.lag_n
+        speed_in, _ = injection_rate(run.velocity_m_s, run.acceleration_m_s2)
+        j_pk = max(ev.peak_index - lag_n, 0)
+        j_dr = min(max(ev.drop_index - lag_n, j_pk), speed_in.size - 1)
+        v_pk, v_dr = float(speed_in[j_pk]), float(speed_in[j_dr])
+        j_on = min(int(np.searchsorted(t_all, ev.contact_time_s)), j_pk)
+        if v_pk <= 0.2 * float(np.max(speed_in[j_on:j_pk + 1])) or v_dr < 0.7 * v_pk:
             raise RunError(
                 run.source,
-                f"contact prior ({z_pr} m, {s_pr} m): needs a finite position and "
-                "a positive standard deviation",
+                f"no puncture: the force peaks at {ev.peak_force_N:.4g} N "
+                f"(t = {ev.peak_time_s:.4f} s) and falls as the needle slows down or is "
+                f"withdrawn ({1e3 * v_pk:.3g} mm/s into the cell at the peak, "
+                f"{1e3 * v_dr:.3g} mm/s at the drop), not while it moves into the cell",
             )
-        z_lo, z_hi = min(z_lo, z_pr - 3.0 * s_pr), min(max(z_hi, z_pr + 3.0 * s_pr), z_top)
-    z_lo = max(z_lo, z_pk + 1e-3 * depth0)
-    z_hi = max(z_hi, min(z_lo + 0.5 * depth0, z_top))
-    above = np.flatnonzero(z_all[:ev.peak_index + 1] > z_hi)
-    i0 = (int(above[-1]) + 1 if above.size else 0) - pre
-    if i0 < 0:
-        if above.size:
-            warnings.append(
-                "the record starts less than the fit lead-in before contact: the fit window is cut"
-            )
-        i0 = 0
-    i1 = min(ev.drop_index + max(5, 2 * lag_n), t_all.size)
-    sl = slice(i0, i1)
-    motion = None if run.motion is None else run.motion[sl]
-    speed, accel = injection_rate(run.velocity_m_s[sl], run.acceleration_m_s2[sl], motion)
-    z = z_all[sl]
-    k_peak = ev.peak_index - i0
-    accelerating = None if motion is None else (np.asarray(motion) == Motion.CONSTANT_ACCELERATION)
-    if c1v is None:
-        weights, shape_name = _first_pass_weights(
-            speed, k_peak, z < z_b0 + 0.5 * depth0, accelerating
+
+    def choose_window(self):
+        """
+        The interval searched for z_B and the fit window of samples around it.
+
+        From half the detected depth after the onset to well before it (a refit with another C1
+        shape searches the whole interval again, plus the earlier fit's neighbourhood: a poor
+        first shape can leave the earlier fit in a wrong, narrow valley); a contact prior widens
+        it to 3 sigma around the prior's centre.
+        """
+        run, ev, t_all, z_all, start = self.run, self.ev, self.t_all, self.z_all, self.start
+        lag_n = self.lag_n
+        pre = max(int(0.05 * self.fs), 10 * lag_n, 20)
+        self.z_b0 = z_b0 = float(np.interp(ev.contact_time_s, t_all, z_all))
+        self.z_pk = z_pk = float(z_all[ev.peak_index])
+        self.depth0 = depth0 = max(z_b0 - z_pk, 1e-12)
+        self.z_top = z_top = float(np.max(z_all[:ev.peak_index + 1]))
+        z_lo, z_hi = z_b0 - 0.5 * depth0, min(z_b0 + EARLY_CONTACT_SPAN * depth0, z_top)
+        if start is not None:
+            span = max(20.0 * start.contact_position_stderr_m, 0.02 * depth0)
+            z_lo = min(z_lo, start.contact_position_m - span)
+            z_hi = min(max(z_hi, start.contact_position_m + span), z_top)
+        if self.contact_prior is not None:
+            z_pr, s_pr = (float(x) for x in self.contact_prior)
+            self.z_pr, self.s_pr = z_pr, s_pr
+            if not (math.isfinite(z_pr) and s_pr > 0):
+                raise RunError(
+                    run.source,
+                    f"contact prior ({z_pr} m, {s_pr} m): needs a finite position and "
+                    "a positive standard deviation",
+                )
+            z_lo, z_hi = min(z_lo, z_pr - 3.0 * s_pr), min(max(z_hi, z_pr + 3.0 * s_pr), z_top)
+        z_lo = max(z_lo, z_pk + 1e-3 * depth0)
+        self.z_lo = z_lo
+        self.z_hi = z_hi = max(z_hi, min(z_lo + 0.5 * depth0, z_top))
+        above = np.flatnonzero(z_all[:ev.peak_index + 1] > z_hi)
+        i0 = (int(above[-1]) + 1 if above.size else 0) - pre
+        if i0 < 0:
+            if above.size:
+                self.warnings.append(
+                    "the record starts less than the fit lead-in before contact: "
+                    "the fit window is cut"
+                )
+            i0 = 0
+        self.i0, self.i1 = i0, min(ev.drop_index + max(5, 2 * lag_n), t_all.size)
+        sl = slice(self.i0, self.i1)
+        self.motion = None if run.motion is None else run.motion[sl]
+        self.speed, self.accel = injection_rate(run.velocity_m_s[sl], run.acceleration_m_s2[sl],
+                                                self.motion)
+        self.z = z_all[sl]
+        self.k_peak = ev.peak_index - i0
+        self.accelerating = (
+            None if self.motion is None
+            else (np.asarray(self.motion) == Motion.CONSTANT_ACCELERATION)
         )
-        normalise = False
-    else:
-        w = np.asarray(c1v(speed, accel), float)
-        if not np.all(np.isfinite(w)) or np.any(w[:k_peak + 1] <= 0):
-            raise RunError(
-                run.source, "the rate law gives a non-positive or non-finite C1 on this run"
+
+    # --- the model ------------------------------------------------------------------------------
+    def set_c1_shape(self):
+        """The C1 weights over the window, the least-squares problem and its search ranges."""
+        speed, accel, k_peak, accelerating = self.speed, self.accel, self.k_peak, self.accelerating
+        c1v, ev, i0, fs = self.c1v, self.ev, self.i0, self.fs
+        if c1v is None:
+            weights, shape_name = _first_pass_weights(
+                speed, k_peak, self.z < self.z_b0 + 0.5 * self.depth0, accelerating
             )
-        shape_name, normalise = "rate law C1(v(t), a(t))", True
-        weights = w[None, :]
-        if accelerating is not None and accelerating[k_peak] and not accelerating.all():
-            # a constant-acceleration pierce after an approach: its C1 is epsilon(a) C1v(v), with
-            # epsilon constant at constant a; a free amplitude for each part makes the fit of
-            # this run depend on the shape of C1v(v) only, not on the step-2 law (what step 2
-            # then identifies is the ratio at the breakage, as the paper's epsilon)
-            weights = np.stack((w * ~accelerating, w * accelerating))
-            shape_name = (
-                "rate law: C1v(v(t)), separate amplitudes before and during the accelerated pierce"
-            )
-    prob = _Problem(t_all[sl], z, f_all[sl], weights, cell, chain, normalise)
-    m = prob.m
+            normalise = False
+        else:
+            w = np.asarray(c1v(speed, accel), float)
+            if not np.all(np.isfinite(w)) or np.any(w[:k_peak + 1] <= 0):
+                raise RunError(
+                    self.run.source,
+                    "the rate law gives a non-positive or non-finite C1 on this run",
+                )
+            shape_name, normalise = "rate law C1(v(t), a(t))", True
+            weights = w[None, :]
+            if accelerating is not None and accelerating[k_peak] and not accelerating.all():
+                # a constant-acceleration pierce after an approach: its C1 is epsilon(a) C1v(v),
+                # with epsilon constant at constant a; a free amplitude for each part makes the
+                # fit of this run depend on the shape of C1v(v) only, not on the step-2 law (what
+                # step 2 then identifies is the ratio at the breakage, as the paper's epsilon)
+                weights = np.stack((w * ~accelerating, w * accelerating))
+                shape_name = (
+                    "rate law: C1v(v(t)), separate amplitudes before and during the accelerated "
+                    "pierce"
+                )
+        self.shape_name = shape_name
+        sl = slice(self.i0, self.i1)
+        self.prob = prob = _Problem(self.t_all[sl], self.z, self.f_all[sl], weights, self.cell,
+                                    self.chain, normalise)
+        self.m = prob.m
+        # the puncture samples scanned, and the relaxation times tried after the puncture
+        lag_n = self.lag_n
+        i_b0 = int(np.searchsorted(self.t_all, ev.contact_time_s)) - i0
+        lo_k = max(k_peak - 3 * lag_n - 3, min(i_b0 + 2, k_peak))
+        hi_k = min(ev.drop_index - i0 + 1, prob.n)
+        self.k_range = range(max(lo_k, 2), max(hi_k, lo_k + 1) + 1)
+        taus = [t * fs for t in
+                (POST_PUNCTURE_TAUS_S if self.post_taus_s is None else self.post_taus_s)]
+        if self.start is not None:
+            taus = [self.start.post_relaxation_s * fs]
+        self.taus = taus
 
-    i_b0 = int(np.searchsorted(t_all, ev.contact_time_s)) - i0
-    lo_k = max(k_peak - 3 * lag_n - 3, min(i_b0 + 2, k_peak))
-    hi_k = min(ev.drop_index - i0 + 1, prob.n)
-    k_range = range(max(lo_k, 2), max(hi_k, lo_k + 1) + 1)
+    def set_noise_and_priors(self):
+        """
+        One unit of chi-square in residual units, and the priors in them.
 
-    taus = [t * fs for t in (POST_PUNCTURE_TAUS_S if post_taus_s is None else post_taus_s)]
-    if start is not None:
-        taus = [start.post_relaxation_s * fs]
+        The prior enters the residual in its units: one unit of chi-square is sigma^2 / sum(h^2)
+        of residual (the low-passed noise of marginal variance sigma^2 has 1 / sum(h^2)
+        correlated samples per independent one), sigma from the baseline before the contact.
+        With ``approach_c1`` the approach amplitude of an accelerated run gets a Gaussian prior
+        (a ridge) at C1v(v).
+        """
+        chain, prob, speed = self.chain, self.prob, self.speed
+        hh_pre = (
+            float(np.sum(chain.impulse_response(chain.memory_samples() + 1) ** 2))
+            if chain.has_lowpass
+            else 1.0
+        )
+        self.rss_per_chi2 = rss_per_chi2 = (
+            max(_pre_contact_noise(self.f_all, self.settle, self.ev), 1e-300) ** 2 / hh_pre
+        )
+        self.ridge_sigma = None
+        approach_c1 = self.approach_c1
+        if approach_c1 is not None and self.m == 2 and self.c1v is not None:
+            before = (~self.accelerating) & (speed > 0) & (self.z < self.z_hi)
+            before[self.k_peak:] = False
+            if before.any():
+                v_app = float(np.median(speed[before]))
+                self.ridge_sigma = ridge_sigma = (
+                    float(approach_c1[0]) * max(float(approach_c1[1](1e3 * v_app)), 1e-3)
+                )
+                prob.ridge = (0, float(approach_c1[0]), rss_per_chi2 / ridge_sigma ** 2)
 
-    # the prior enters the residual in its units: one unit of chi-square is sigma^2 / sum(h^2) of
-    # residual (the low-passed noise of marginal variance sigma^2 has 1 / sum(h^2) correlated
-    # samples per independent one), sigma from the baseline before the contact
-    hh_pre = (
-        float(np.sum(chain.impulse_response(chain.memory_samples() + 1) ** 2))
-        if chain.has_lowpass
-        else 1.0
-    )
-    rss_per_chi2 = max(_pre_contact_noise(f_all, settle, ev), 1e-300) ** 2 / hh_pre
-    ridge_sigma = None
-    if approach_c1 is not None and m == 2 and c1v is not None:
-        before = (~accelerating) & (speed > 0) & (z < z_hi)
-        before[k_peak:] = False
-        if before.any():
-            v_app = float(np.median(speed[before]))
-            ridge_sigma = float(approach_c1[0]) * max(float(approach_c1[1](1e3 * v_app)), 1e-3)
-            prob.ridge = (0, float(approach_c1[0]), rss_per_chi2 / ridge_sigma ** 2)
-
-    def penalty(z_b):
-        if contact_prior is None:
+    def penalty(self, z_b):
+        """The contact prior in residual units."""
+        if self.contact_prior is None:
             return 0.0
-        return rss_per_chi2 * ((z_b - z_pr) / s_pr) ** 2
+        return self.rss_per_chi2 * ((z_b - self.z_pr) / self.s_pr) ** 2
 
-    def profile(z_b):
+    def profile(self, z_b):
         """
         Residual (and prior) minimised over the puncture sample and the post-puncture relaxation.
         """
+        prob = self.prob
         best = (math.inf, None, None)
-        for tau in active_taus:
+        for tau in self.active_taus:
             prob.set_tau(tau)
-            rss = prob.scan_k(z_b, k_range)
+            rss = prob.scan_k(z_b, self.k_range)
             k = min(rss, key=rss.get)
             if rss[k] < best[0]:
                 best = (rss[k], k, tau)
         prob.set_tau(best[2])
-        return best[0] + penalty(z_b), best[1]
+        return best[0] + self.penalty(z_b), best[1]
 
-    def c1_of(z_b, k_c):
+    def c1_of(self, z_b, k_c):
         """
         C1, the true force at the breakage and C1's variance at fixed z_B (RSS units) for the
         best fit at this z_B and puncture sample.
         """
+        prob, m = self.prob, self.m
         _, beta, X, _ = prob.solve(z_b, k_c)
         return (float(beta[:m] @ prob.c1_weights(k_c)),
                 float(beta[:m] @ prob.g(z_b, k_c)[:, k_c - 1]), prob.c1_variance(X, k_c))
 
-    # z_B: coarse grid of the profile, then Brent's method between the neighbours of the best
-    # point; the puncture sample is re-chosen at every z_B (the two trade off: alternating
-    # searches stall in the wrong valley when the onset estimate is poor)
-    # (a refit starts from an earlier fit: a coarser grid, plus that fit's neighbourhood)
-    grid = np.linspace(z_lo, z_hi, 31 if start is None else 13)
-    if start is not None:
-        near = (
-            start.contact_position_m
-            + np.linspace(-1.0, 1.0, 5) * 2.0 * start.contact_position_stderr_m
-        )
-        grid = np.unique(np.concatenate((grid, near[(near > z_lo) & (near < z_hi)])))
-    active_taus = list(taus)
-    prof = [profile(zb)[0] for zb in grid]
-    j = int(np.argmin(prof))
-    # the relaxation time hardly trades off with z_B: chosen at the best grid point, then held
-    profile(grid[j])
-    active_taus[:] = [prob.tau]
-    lo, hi = grid[max(j - 1, 0)], grid[min(j + 1, grid.size - 1)]
-    res = optimize.minimize_scalar(lambda zb: profile(zb)[0], bounds=(lo, hi), method="bounded",
-                                   options={"xatol": 1e-6 * depth0})
-    z_b = float(res.x)
-    # the relaxation time chosen again at the best z_B (every one of the grid), then held
-    active_taus[:] = list(taus)
-    k_c = profile(z_b)[1]
-    active_taus[:] = [prob.tau]
-    # final polish of z_B at the chosen puncture sample (smooth in z_B there)
-    res = optimize.minimize_scalar(
-        lambda zb: prob.solve(zb, k_c)[0] + penalty(zb),
-        bounds=(z_b - 0.02 * depth0, z_b + 0.02 * depth0),
-        method="bounded",
-        options={"xatol": 1e-7 * depth0},
-    )
-    if res.fun <= prob.solve(z_b, k_c)[0] + penalty(z_b):
+    # --- the search -----------------------------------------------------------------------------
+    def locate_contact(self):
+        """
+        (z_B, puncture sample) of the best fit.
+
+        z_B: coarse grid of the profile, then Brent's method between the neighbours of the best
+        point; the puncture sample is re-chosen at every z_B (the two trade off: alternating
+        searches stall in the wrong valley when the onset estimate is poor).  A refit starts from
+        an earlier fit: a coarser grid, plus that fit's neighbourhood.  The relaxation time is
+        chosen at the best grid point and again at the best z_B, held in between; a final polish
+        of z_B at the chosen puncture sample (smooth in z_B there).
+        """
+        prob, start, depth0 = self.prob, self.start, self.depth0
+        z_lo, z_hi, z_top = self.z_lo, self.z_hi, self.z_top
+        profile, penalty = self.profile, self.penalty
+        grid = np.linspace(z_lo, z_hi, 31 if start is None else 13)
+        if start is not None:
+            near = (
+                start.contact_position_m
+                + np.linspace(-1.0, 1.0, 5) * 2.0 * start.contact_position_stderr_m
+            )
+            grid = np.unique(np.concatenate((grid, near[(near > z_lo) & (near < z_hi)])))
+        self.active_taus = list(self.taus)
+        prof = [profile(zb)[0] for zb in grid]
+        j = int(np.argmin(prof))
+        # the relaxation time hardly trades off with z_B: chosen at the best grid point, then held
+        profile(grid[j])
+        self.active_taus = [prob.tau]
+        lo, hi = grid[max(j - 1, 0)], grid[min(j + 1, grid.size - 1)]
+        res = optimize.minimize_scalar(lambda zb: profile(zb)[0], bounds=(lo, hi),
+                                       method="bounded", options={"xatol": 1e-6 * depth0})
         z_b = float(res.x)
-    if z_b >= z_hi - 1e-3 * (z_hi - z_lo) and z_hi < z_top:
-        warnings.append("the best contact point is at the early end of the searched interval: "
-                        "the contact may be earlier still")
+        # the relaxation time chosen again at the best z_B (every one of the grid), then held
+        self.active_taus = list(self.taus)
+        k_c = profile(z_b)[1]
+        self.active_taus = [prob.tau]
+        res = optimize.minimize_scalar(
+            lambda zb: prob.solve(zb, k_c)[0] + penalty(zb),
+            bounds=(z_b - 0.02 * depth0, z_b + 0.02 * depth0),
+            method="bounded",
+            options={"xatol": 1e-7 * depth0},
+        )
+        if res.fun <= prob.solve(z_b, k_c)[0] + penalty(z_b):
+            z_b = float(res.x)
+        if z_b >= z_hi - 1e-3 * (z_hi - z_lo) and z_hi < z_top:
+            self.warnings.append(
+                "the best contact point is at the early end of the searched interval: "
+                "the contact may be earlier still"
+            )
+        return z_b, k_c
 
-    rss, beta, X, r = prob.solve(z_b, k_c)
-    cw = prob.c1_weights(k_c)
-    c1 = float(beta[:m] @ cw)
-    f_post, b = float(beta[m]), float(beta[m + 1])
-    if not c1 > 0:
-        raise RunError(
-            run.source,
-            f"the fit gives a non-positive C1 = {c1:.4g} Pa: the force record "
-            "does not look like an indentation",
+    # --- the errors -----------------------------------------------------------------------------
+    def jacobian(self, z_b, k_c, beta, X):
+        """d(filtered model) / d(amplitudes, z_B, F_post, b) at the best fit, n x (m + 3)."""
+        prob, m, chain = self.prob, self.m, self.chain
+        dg_full = prob.dg(z_b, k_c)
+        e_sh = prob._shifted(prob._exp, k_c)
+        d_col = sum(
+            beta[j] * (chain.lowpass(dg_full[j]) + dg_full[j, k_c - 1] * e_sh) for j in range(m)
         )
-    # Jacobian in (amplitudes, z_B, F_post, b) and the sandwich covariance
-    dg_full = prob.dg(z_b, k_c)
-    e_sh = prob._shifted(prob._exp, k_c)
-    d_col = sum(
-        beta[j] * (chain.lowpass(dg_full[j]) + dg_full[j, k_c - 1] * e_sh) for j in range(m)
-    )
-    J = np.column_stack([X[:, :m], d_col, X[:, m], X[:, m + 1]])
-    p = J.shape[1]
-    dof = max(prob.n - p, 1)
-    s2_out = rss / dof
-    scale = np.linalg.norm(J, axis=0)
-    # a C1 shape that vanishes wherever the needle touches the cell (e.g. the approach part of a
-    # run whose whole contact is at one speed or one acceleration) carries no information: its
-    # amplitude is fixed at 0 (zero variance) instead of making the fit singular
-    dead = scale == 0
-    scale[dead] = 1.0
-    Js = J / scale
-    try:
-        A_inv = np.linalg.inv(Js.T @ Js + np.diag(dead.astype(float)))
-    except np.linalg.LinAlgError:
-        raise RunError(
-            run.source, "singular fit: contact point and C1 cannot be separated in this record"
-        ) from None
-    A_inv[dead, :] = A_inv[:, dead] = 0.0
-    if chain.has_lowpass:
-        extra = chain.memory_samples()
-        h = chain.impulse_response(extra + prob.n)
-        HtJ = np.column_stack([chain.lowpass_adjoint(Js[:, j], extra) for j in range(p)])
-        meat1 = (HtJ.T @ HtJ) / float(h @ h)        # J^T Gamma J for unit marginal noise variance
-        # E[rss] = s2 (n - tr(P Gamma1)): correlated noise leaves fewer effective dof than n - p
-        s2 = rss / max(prob.n - float(np.trace(A_inv @ meat1)), 1.0)
-        cov_s = s2 * (A_inv @ meat1 @ A_inv)
-    else:
-        s2 = s2_out
-        cov_s = s2_out * A_inv
-    s2_noise = s2
-    cov = cov_s / np.outer(scale, scale)
-    if contact_prior is not None:
-        # the prior's information on z_B added to the data's (a rank-one update of the covariance)
-        cz = cov[:, m].copy()
-        cov = cov - np.outer(cz, cz) / (cz[m] + s_pr ** 2)
-    if ridge_sigma is not None:
-        c0 = cov[:, 0].copy()
-        cov = cov - np.outer(c0, c0) / (c0[0] + ridge_sigma ** 2)
-    a_c1 = np.concatenate((cw, np.zeros(p - m)))
-    c1_se = float(math.sqrt(max(a_c1 @ cov @ a_c1, 0.0)))
-    zb_se = float(math.sqrt(max(cov[m, m], 0.0)))
+        return np.column_stack([X[:, :m], d_col, X[:, m], X[:, m + 1]]), dg_full
 
-    # derived quantities at breakage (last sample before the drop)
-    kc1 = k_c - 1
-    g_true = prob.g(z_b, k_c)
-    f_punct = float(beta[:m] @ g_true[:, kc1])
-    depth = z_b - float(z[kc1])
-    v_c = float(speed[kc1])
-    # the puncture sample is chosen by a scan, so its uncertainty is not in the Jacobian: the
-    # samples whose residual is within one unit of chi-square of the best (the low-passed noise
-    # has about 1 / sum(h^2) correlated samples per independent one) bound it
-    hh = float(h @ h) if chain.has_lowpass else 1.0
-    dchi = hh / max(s2_noise, 1e-300)
-    scan = prob.scan_k(z_b, k_range)
-    near = [k for k, v in scan.items() if (v - scan[k_c]) * dchi < 1.0] or [k_c]
-    k_half = 0.5 * (max(near) - min(near))
-    # Profile likelihood in z_B: where the force rises softly the residual is flat along a valley
-    # of (z_B, C1) pairs, and the linearised errors can understate the uncertainty.  The profile
-    # (every other parameter, the puncture sample included, re-fitted at each z_B) is scanned out
-    # to where it rises by one unit of chi-square; if that interval is wider than the linearised
-    # one, it is what is reported, for z_B, C1 and the deformation.
-    prof = _profile_interval(profile, c1_of, z_b, rss + penalty(z_b), zb_se, dchi, z_top,
-                             z_pk + 1e-3 * depth0)
-    half_z, half_c, half_f = prof["half_z"], prof["half_c"], prof["half_f"]
-    c_range = prof["c1_68"]
-    # the profile's C1 range is asymmetric (C1 grows steeply as the contact moves towards the
-    # puncture): reported beside the symmetric standard error
-    profile_info = {"z_m": prof["z"], "c1_Pa": prof["c1"], "delta_chi2": prof["d"],
-                    "c1_interval_Pa": (min(c_range[0], c1), max(c_range[1], c1))}
-    c1_ci95 = (min(prof["c1_95"][0], c1), max(prof["c1_95"][1], c1))
-    # the bound at the fitted parameters; the noise level (white, before the filter) from the
-    # residual
-    jac = prob.true_jacobian(z_b, k_c, beta)
-    extra = [(0, 1.0 / ridge_sigma ** 2)] if ridge_sigma is not None else None
-    bound = c1_bound(jac, a_c1, math.sqrt(s2_noise / hh), contact_column=m,
-                     prior_sigma_m=s_pr if contact_prior is not None else None,
-                     extra_information=extra, c1_Pa=c1)
-    if half_z > zb_se or half_c > c1_se:
-        warnings.append(
-            f"the contact point is poorly determined by the force (profile interval "
-            f"+-{1e6 * half_z:.3g} um against +-{1e6 * zb_se:.3g} um linearised): C1 and the "
-            f"deformation carry the profile's uncertainty"
-        )
-        zb_se = max(zb_se, half_z)
-        c1_se = max(c1_se, half_c)
-    grad = np.zeros(p)
-    grad[:m] = g_true[:, kc1]
-    grad[m] = float(beta[:m] @ dg_full[:, kc1])
-    f_punct_se = float(math.sqrt(max(grad @ cov @ grad, 0.0)))
-    if zb_se > math.sqrt(max(cov[m, m], 0.0)):
-        f_punct_se = max(f_punct_se, half_f)
-    depth_se = float(math.sqrt(zb_se ** 2 + (v_c / fs) ** 2 * (k_half ** 2 + 1.0 / 12.0)))
-    in_contact = (z < z_b)
-    in_contact[k_c:] = False
-    # the acceleration of the pierce at the breakage (an approach at constant speed can take most
-    # of the contact; Eq. (27) is evaluated at the rate when the membrane breaks)
-    idx = np.flatnonzero(in_contact)
-    acc = accel[idx[-5:]]
-    acc_mm = 1e3 * float(np.median(acc)) if acc.size else 0.0
-    rev = slice(None, None, -1)
-    t_b = float(np.interp(z_b, z[:k_c][rev], prob.t[:k_c][rev]))
-    if depth / cell.radius_m > cell.max_delta:
-        warnings.append(
-            f"deformation at puncture {depth:.4g} m is beyond the master curve's reach "
-            f"{cell.max_delta * cell.radius_m:.4g} m"
-        )
-    resid = float(math.sqrt(rss / prob.n))
-    if ev.noise_N > 0 and resid > 3.0 * ev.noise_N:
-        warnings.append(
-            f"fit residual {resid:.3g} N is {resid / ev.noise_N:.1f} times the baseline noise: "
-            "the model does not describe this run well"
-        )
+    def covariance(self, J, rss, a_c1):
+        """
+        The sandwich covariance of the parameters, with the priors' information added.
+
+        A C1 shape that vanishes wherever the needle touches the cell (e.g. the approach part of
+        a run whose whole contact is at one speed or one acceleration) carries no information:
+        its amplitude is fixed at 0 (zero variance) instead of making the fit singular.  The
+        noise is the low-passed white noise (covariance sigma_w^2 H H^T); correlated noise leaves
+        fewer effective degrees of freedom than n - p: E[rss] = s2 (n - tr(P Gamma1)).
+        """
+        prob, m, chain = self.prob, self.m, self.chain
+        p = J.shape[1]
+        dof = max(prob.n - p, 1)
+        s2_out = rss / dof
+        scale = np.linalg.norm(J, axis=0)
+        dead = scale == 0
+        scale[dead] = 1.0
+        Js = J / scale
+        try:
+            A_inv = np.linalg.inv(Js.T @ Js + np.diag(dead.astype(float)))
+        except np.linalg.LinAlgError:
+            raise RunError(
+                self.run.source,
+                "singular fit: contact point and C1 cannot be separated in this record",
+            ) from None
+        A_inv[dead, :] = A_inv[:, dead] = 0.0
+        if chain.has_lowpass:
+            extra = chain.memory_samples()
+            h = chain.impulse_response(extra + prob.n)
+            HtJ = np.column_stack([chain.lowpass_adjoint(Js[:, j], extra) for j in range(p)])
+            meat1 = (HtJ.T @ HtJ) / float(h @ h)    # J^T Gamma J for unit marginal noise variance
+            s2 = rss / max(prob.n - float(np.trace(A_inv @ meat1)), 1.0)
+            cov_s = s2 * (A_inv @ meat1 @ A_inv)
+            hh = float(h @ h)
+        else:
+            s2, hh = s2_out, 1.0
+            cov_s = s2_out * A_inv
+        cov = cov_s / np.outer(scale, scale)
+        if self.contact_prior is not None:
+            # the prior's information on z_B added to the data's (a rank-one update)
+            cz = cov[:, m].copy()
+            cov = cov - np.outer(cz, cz) / (cz[m] + self.s_pr ** 2)
+        if self.ridge_sigma is not None:
+            c0 = cov[:, 0].copy()
+            cov = cov - np.outer(c0, c0) / (c0[0] + self.ridge_sigma ** 2)
+        return _Covariance(cov, s2, hh, float(math.sqrt(max(a_c1 @ cov @ a_c1, 0.0))),
+                           float(math.sqrt(max(cov[m, m], 0.0))))
+
+    def puncture_spread(self, z_b, k_c, dchi):
+        """
+        Half the spread of the puncture samples within one unit of chi-square of the best.
+
+        The puncture sample is chosen by a scan, so its uncertainty is not in the Jacobian (the
+        low-passed noise has about 1 / sum(h^2) correlated samples per independent one).
+        """
+        scan = self.prob.scan_k(z_b, self.k_range)
+        near = [k for k, v in scan.items() if (v - scan[k_c]) * dchi < 1.0] or [k_c]
+        return 0.5 * (max(near) - min(near))
+
+    def profile_interval(self, z_b, rss, zb_se, dchi, c1):
+        """
+        The profile likelihood in z_B, its C1 ranges (68 % and 95 %) and the figure's data.
+
+        Where the force rises softly the residual is flat along a valley of (z_B, C1) pairs, and
+        the linearised errors can understate the uncertainty.  The profile (every other
+        parameter, the puncture sample included, re-fitted at each z_B) is scanned out to where
+        it rises by the 95 % level of chi-square; if its 68 % interval is wider than the
+        linearised one, it is what is reported, for z_B, C1 and the deformation.  The profile's
+        C1 range is asymmetric (C1 grows steeply as the contact moves towards the puncture): it
+        is reported beside the symmetric standard error.
+        """
+        prof = _profile_interval(self.profile, self.c1_of, z_b, rss + self.penalty(z_b), zb_se,
+                                 dchi, self.z_top, self.z_pk + 1e-3 * self.depth0)
+        c_range = prof["c1_68"]
+        profile_info = {"z_m": prof["z"], "c1_Pa": prof["c1"], "delta_chi2": prof["d"],
+                        "c1_interval_Pa": (min(c_range[0], c1), max(c_range[1], c1))}
+        c1_ci95 = (min(prof["c1_95"][0], c1), max(prof["c1_95"][1], c1))
+        return prof, profile_info, c1_ci95
+
+    def result(self, z_b, k_c) -> RunFit:
+        """The fit at (z_B, k_C): C1 and its errors, the bound, the quantities at breakage."""
+        run, prob, m, cell = self.run, self.prob, self.m, self.cell
+        ev, fs, z, i0 = self.ev, self.fs, self.z, self.i0
+        warnings = self.warnings
+        rss, beta, X, r = prob.solve(z_b, k_c)
+        cw = prob.c1_weights(k_c)
+        c1 = float(beta[:m] @ cw)
+        f_post, b = float(beta[m]), float(beta[m + 1])
+        if not c1 > 0:
+            raise RunError(
+                run.source,
+                f"the fit gives a non-positive C1 = {c1:.4g} Pa: the force record "
+                "does not look like an indentation",
+            )
+        J, dg_full = self.jacobian(z_b, k_c, beta, X)
+        p = J.shape[1]
+        a_c1 = np.concatenate((cw, np.zeros(p - m)))
+        lin = self.covariance(J, rss, a_c1)
+        cov, s2_noise, c1_se, zb_se = lin.cov, lin.s2_noise, lin.c1_se, lin.zb_se
+
+        # derived quantities at breakage (last sample before the drop)
+        kc1 = k_c - 1
+        g_true = prob.g(z_b, k_c)
+        f_punct = float(beta[:m] @ g_true[:, kc1])
+        depth = z_b - float(z[kc1])
+        v_c = float(self.speed[kc1])
+        hh = lin.hh
+        dchi = hh / max(s2_noise, 1e-300)
+        k_half = self.puncture_spread(z_b, k_c, dchi)
+        prof, profile_info, c1_ci95 = self.profile_interval(z_b, rss, zb_se, dchi, c1)
+        half_z, half_c, half_f = prof["half_z"], prof["half_c"], prof["half_f"]
+        # the bound at the fitted parameters; the noise level (white, before the filter) from
+        # the residual
+        jac = prob.true_jacobian(z_b, k_c, beta)
+        ridge_sigma = self.ridge_sigma
+        extra = [(0, 1.0 / ridge_sigma ** 2)] if ridge_sigma is not None else None
+        bound = c1_bound(jac, a_c1, math.sqrt(s2_noise / hh), contact_column=m,
+                         prior_sigma_m=self.s_pr if self.contact_prior is not None else None,
+                         extra_information=extra, c1_Pa=c1)
+        if half_z > zb_se or half_c > c1_se:
+            warnings.append(
+                f"the contact point is poorly determined by the force (profile interval "
+                f"+-{1e6 * half_z:.3g} um against +-{1e6 * zb_se:.3g} um linearised): C1 and the "
+                f"deformation carry the profile's uncertainty"
+            )
+            zb_se = max(zb_se, half_z)
+            c1_se = max(c1_se, half_c)
+        grad = np.zeros(p)
+        grad[:m] = g_true[:, kc1]
+        grad[m] = float(beta[:m] @ dg_full[:, kc1])
+        f_punct_se = float(math.sqrt(max(grad @ cov @ grad, 0.0)))
+        if zb_se > math.sqrt(max(cov[m, m], 0.0)):
+            f_punct_se = max(f_punct_se, half_f)
+        depth_se = float(math.sqrt(zb_se ** 2 + (v_c / fs) ** 2 * (k_half ** 2 + 1.0 / 12.0)))
+        in_contact = (z < z_b)
+        in_contact[k_c:] = False
+        # the acceleration of the pierce at the breakage (an approach at constant speed can take
+        # most of the contact; Eq. (27) is evaluated at the rate when the membrane breaks)
+        idx = np.flatnonzero(in_contact)
+        acc = self.accel[idx[-5:]]
+        acc_mm = 1e3 * float(np.median(acc)) if acc.size else 0.0
+        rev = slice(None, None, -1)
+        t_b = float(np.interp(z_b, z[:k_c][rev], prob.t[:k_c][rev]))
+        if depth / cell.radius_m > cell.max_delta:
+            warnings.append(
+                f"deformation at puncture {depth:.4g} m is beyond the master curve's reach "
+                f"{cell.max_delta * cell.radius_m:.4g} m"
+            )
+        resid = float(math.sqrt(rss / prob.n))
+        if ev.noise_N > 0 and resid > 3.0 * ev.noise_N:
+            warnings.append(
+                f"fit residual {resid:.3g} N is {resid / ev.noise_N:.1f} times the baseline "
+                "noise: the model does not describe this run well"
+            )
+        truth = _truth_at(run, i0 + kc1)
+        return RunFit(
+            source=run.source, c1_Pa=c1, c1_stderr_Pa=c1_se, contact_position_m=z_b,
+            contact_position_stderr_m=zb_se, contact_time_s=t_b, puncture_index=i0 + kc1,
+            puncture_time_s=float(prob.t[kc1]), puncture_force_N=f_punct,
+            puncture_force_stderr_N=f_punct_se, puncture_deformation_m=float(depth),
+            puncture_deformation_stderr_m=depth_se, measured_peak_force_N=ev.peak_force_N,
+            uncorrected_deformation_m=ev.uncorrected_deformation_m(self.t_all, run.tip_z_m),
+            velocity_mm_s=1e3 * v_c, acceleration_mm_s2=acc_mm, post_puncture_force_N=f_post,
+            post_relaxation_s=prob.tau / fs, baseline_N=b, fit_residual_N=resid,
+            noise_N=ev.noise_N, window=(i0, self.i1), shape=self.shape_name, events=ev,
+            model_force_N=X @ beta, true_model_force_N=prob.true_force(z_b, k_c, beta),
+            warnings=warnings, truth=truth, profile=profile_info, c1_ci95_Pa=c1_ci95,
+            bound=bound,
+            contact_prior=(self.z_pr, self.s_pr) if self.contact_prior is not None else None)
+
+
+def _truth_at(run, j) -> dict:
+    """A simulated run's own truth at record sample ``j`` (for reports; the fit never reads it)."""
     truth = {}
     if run.truth:
-        j = i0 + kc1
         for key, name in (("c1_Pa", "true_c1_Pa"), ("true_force_N", "true_puncture_force_N"),
                           ("deformation_m", "true_deformation_m")):
             if key in run.truth:
                 truth[name] = float(np.asarray(run.truth[key])[j])
-    return RunFit(source=run.source, c1_Pa=c1, c1_stderr_Pa=c1_se, contact_position_m=z_b,
-                  contact_position_stderr_m=zb_se, contact_time_s=t_b, puncture_index=i0 + kc1,
-                  puncture_time_s=float(prob.t[kc1]), puncture_force_N=f_punct,
-                  puncture_force_stderr_N=f_punct_se, puncture_deformation_m=float(depth),
-                  puncture_deformation_stderr_m=depth_se, measured_peak_force_N=ev.peak_force_N,
-                  uncorrected_deformation_m=ev.uncorrected_deformation_m(t_all, run.tip_z_m),
-                  velocity_mm_s=1e3 * v_c, acceleration_mm_s2=acc_mm, post_puncture_force_N=f_post,
-                  post_relaxation_s=prob.tau / fs,
-                  baseline_N=b, fit_residual_N=resid, noise_N=ev.noise_N, window=(i0, i1),
-                  shape=shape_name, events=ev,
-                  model_force_N=X @ beta, true_model_force_N=prob.true_force(z_b, k_c, beta),
-                  warnings=warnings, truth=truth, profile=profile_info, c1_ci95_Pa=c1_ci95,
-                  bound=bound,
-                  contact_prior=(z_pr, s_pr) if contact_prior is not None else None)
+    return truth
 
 
 def _pre_contact_noise(force, settle, ev):

@@ -220,6 +220,11 @@ def fit_epsilon(
     g2 = exp(u) g1); free, ``(g0, log g1, log g2)``.  Intervals are computed there from the
     Jacobian and mapped to g (asymmetric where the map is: log g2), which keeps them honest where
     a linearisation in g2 itself is not.
+
+    The steps: check the design (:func:`_epsilon_design_reason`), whiten the residuals with the
+    covariance of the epsilons, least squares from several starts (:func:`_epsilon_solve`), the
+    covariance in the fitted parameters, scaled by the reduced chi-square when it exceeds 1, and
+    its map to g with the intervals (:func:`_epsilon_intervals`).
     """
     a = np.asarray(acceleration_mm_s2, float)
     e = np.asarray(epsilon, float)
@@ -231,30 +236,80 @@ def fit_epsilon(
         res.notes.append(
             "epsilon(0) = g0 + 1/g1 = 1 held (the constant-velocity law defines C1 at a = 0)"
         )
-    if a.size == 0:
-        res.reason = "no accelerated runs: g0, g1, g2 cannot be identified"
-        return res
-    if res.n_distinct < free:
-        res.reason = (f"{res.n_distinct} distinct accelerations for {free} free parameters: "
-                      f"run injections at {free} or more accelerations")
+    res.reason = _epsilon_design_reason(a, res.n_distinct, free)
+    if res.reason:
         return res
     try:
         L = np.linalg.cholesky(cov)
     except np.linalg.LinAlgError:
         res.status, res.reason = FAILED, "covariance of epsilon is not positive definite"
         return res
+    best = _epsilon_solve(a, e, L, anchor_zero)
+    if best is None:
+        res.status, res.reason = FAILED, "least squares did not converge from any start"
+        return res
+    J = best.jac
+    JTJ = J.T @ J
+    if np.linalg.matrix_rank(J) < J.shape[1] or np.linalg.cond(JTJ) > _COND_MAX:
+        res.reason = "singular Jacobian: the accelerations do not determine the parameters"
+        return res
+    cov_p = np.linalg.inv(JTJ)
+    chi2 = float(2.0 * best.cost)
+    dof = a.size - free
+    scaled = dof > 0 and chi2 / dof > 1.0
+    if scaled:
+        cov_p = cov_p * (chi2 / dof)
+        res.notes.append(
+            "intervals scaled by the reduced chi-square (scatter beyond the per-run errors)"
+        )
+    values, D, fn = _epsilon_intervals(best.x, cov_p, anchor_zero, scaled, dof)
+    ci = fn(0.95)
+    res.interval_fn = fn
+    cov_full = D @ cov_p @ D.T
+    res.status, res.covariance = OK, cov_full
+    res.values = dict(zip(names, values))
+    res.stderr = dict(zip(names, np.sqrt(np.clip(np.diag(cov_full), 0.0, None))))
+    res.ci95 = {k: (float(lo_), float(hi_)) for k, (lo_, hi_) in ci.items()}
+    res.dof, res.chi2_reduced = dof, (chi2 / dof if dof > 0 else float("nan"))
+    if dof == 0:
+        res.notes.append(
+            "as many accelerations as free parameters: no scatter left to check the errors"
+        )
+    return flag_undetermined(res)
 
+
+def _epsilon_design_reason(a, n_distinct, free) -> str:
+    """Why the accelerations cannot determine the free parameters of step 2 ("" if they can)."""
+    if a.size == 0:
+        return "no accelerated runs: g0, g1, g2 cannot be identified"
+    if n_distinct < free:
+        return (f"{n_distinct} distinct accelerations for {free} free parameters: "
+                f"run injections at {free} or more accelerations")
+    return ""
+
+
+def _epsilon_model_of(a, anchor_zero):
+    """epsilon(a) in the fitted parameters: (g0, u) anchored, (g0, log g1, log g2) free."""
     def model(p):
         if anchor_zero:
             g0, u = p
             return g0 + (1.0 - g0) / (1.0 + np.exp(u) * a)
         g0, v, w = p
         return g0 + 1.0 / (np.exp(v) + np.exp(w) * a)
+    return model
+
+
+def _epsilon_solve(a, e, L, anchor_zero):
+    """
+    The best least-squares solution of the whitened residuals (L the Cholesky factor of the
+    epsilons' covariance) over several starts, or None: the asymptote g0 below the smallest
+    epsilon, the rate from the data.
+    """
+    model = _epsilon_model_of(a, anchor_zero)
 
     def resid(p):
         return np.linalg.solve(L, model(p) - e)
 
-    # several starts: the asymptote g0 below the smallest epsilon, the rate from the data
     best = None
     for g0s in float(np.min(e)) - np.array([0.02, 0.1, 0.3]) * max(float(np.ptp(e)), 0.05):
         if anchor_zero:
@@ -276,29 +331,20 @@ def fit_epsilon(
             continue
         if sol.status > 0 and (best is None or sol.cost < best.cost):
             best = sol
-    if best is None:
-        res.status, res.reason = FAILED, "least squares did not converge from any start"
-        return res
-    J = best.jac
-    JTJ = J.T @ J
-    if np.linalg.matrix_rank(J) < J.shape[1] or np.linalg.cond(JTJ) > _COND_MAX:
-        res.reason = "singular Jacobian: the accelerations do not determine the parameters"
-        return res
-    cov_p = np.linalg.inv(JTJ)
-    chi2 = float(2.0 * best.cost)
-    dof = a.size - free
-    scaled = dof > 0 and chi2 / dof > 1.0
-    if scaled:
-        cov_p = cov_p * (chi2 / dof)
-        res.notes.append(
-            "intervals scaled by the reduced chi-square (scatter beyond the per-run errors)"
-        )
-    p = best.x
+    return best
+
+
+def _epsilon_intervals(p, cov_p, anchor_zero, scaled, dof):
+    """
+    (g0, g1, g2), d(g) / d(fitted parameters), and the intervals at a level (a function).
+
+    The intervals are those of the fitted parameters mapped to g: anchored, g0 and log g2 as
+    linear maps of (g0, u) at the solution (g1 is monotone in g0); free, g0, log g1, log g2.
+    """
     if anchor_zero:
         g0, u = p
         g1 = 1.0 / (1.0 - g0)
         g2 = math.exp(u) * g1
-        # (g0, log g2) as linear maps of (g0, u) at the solution; g1 is monotone in g0
         T = np.array([[1.0, 0.0], [g1, 1.0]])
         se0, sl2 = np.sqrt(np.clip(np.diag(T @ cov_p @ T.T), 0.0, None))
 
@@ -327,17 +373,4 @@ def fit_epsilon(
                 "g2": (g2 * math.exp(-q * sw), g2 * math.exp(q * sw)),
             }
         D = np.diag([1.0, g1, g2])
-    ci = fn(0.95)
-    res.interval_fn = fn
-    cov_full = D @ cov_p @ D.T
-    values = (g0, g1, g2)
-    res.status, res.covariance = OK, cov_full
-    res.values = dict(zip(names, values))
-    res.stderr = dict(zip(names, np.sqrt(np.clip(np.diag(cov_full), 0.0, None))))
-    res.ci95 = {k: (float(lo_), float(hi_)) for k, (lo_, hi_) in ci.items()}
-    res.dof, res.chi2_reduced = dof, (chi2 / dof if dof > 0 else float("nan"))
-    if dof == 0:
-        res.notes.append(
-            "as many accelerations as free parameters: no scatter left to check the errors"
-        )
-    return flag_undetermined(res)
+    return (g0, g1, g2), D, fn
