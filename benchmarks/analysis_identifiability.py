@@ -21,7 +21,9 @@ constant C1).  Against the truth of the simulated cell:
   half-width on the side of the truth (the tails);
 - the run's own reported bound (at its fitted parameters, noise from its residual).
 
-Writes benchmarks/results/analysis_identifiability.{json,md}.
+Writes benchmarks/results/analysis_identifiability.{json,md}; every run's row as it comes to
+``<out>.rows.jsonl`` (the settings interleaved in chunks of ``--chunk`` runs, so a stopped
+benchmark has about as many runs of each; ``--from-rows`` summarises such a file).
 """
 
 from __future__ import annotations
@@ -181,26 +183,46 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="two settings only")
     ap.add_argument("--no-force-only", action="store_true",
                     help="skip the rows without a prior on the cell top")
+    ap.add_argument("--chunk", type=int, default=10,
+                    help="runs per job (the jobs go round the settings chunk by chunk)")
+    ap.add_argument("--from-rows", metavar="FILE.jsonl",
+                    help="summarise the rows of an earlier (or stopped) run instead of simulating")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" /
                                          "analysis_identifiability"))
     args = ap.parse_args(argv)
     settings = [s + (PRIOR_SIGMA_M,) for s in (QUICK if args.quick else FULL)]
     if not args.quick and not args.no_force_only:
         settings += [s + (None,) for s in FORCE_ONLY]
-    chunk = max(1, math.ceil(args.runs / 4))
+    chunk = max(1, args.chunk)
     jobs = [(n, m, x, p, list(range(i, min(i + chunk, args.runs))))
-            for (n, m, x, p) in settings for i in range(0, args.runs, chunk)]
+            for i in range(0, args.runs, chunk) for (n, m, x, p) in settings]
     t0 = time.perf_counter()
     results = {}
     workers = max(1, min(2, args.workers))
-    with mp.get_context("fork").Pool(workers) as pool:
-        for key, rows in pool.imap_unordered(one_setting, jobs):
-            results.setdefault(key, []).extend(rows)
-            done = sum(len(v) for v in results.values())
-            print(f"\r{done}/{len(settings) * args.runs} runs, {time.perf_counter() - t0:.0f} s",
-                  end="", file=sys.stderr, flush=True)
-    print(file=sys.stderr)
-    elapsed = time.perf_counter() - t0
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if args.from_rows:
+        for line in Path(args.from_rows).read_text().splitlines():
+            if line:
+                r = json.loads(line)
+                key = tuple(r.pop("setting"))
+                key = key[:3] + (None if key[3] is None else float(key[3]),)
+                results.setdefault(key, []).append(r)
+        elapsed = float("nan")
+    else:
+        with open(out.with_suffix(".rows.jsonl"), "w") as raw, \
+                mp.get_context("fork").Pool(workers) as pool:
+            for key, rows in pool.imap_unordered(one_setting, jobs):
+                results.setdefault(key, []).extend(rows)
+                for r in rows:
+                    raw.write(json.dumps({"setting": list(key), **r}) + "\n")
+                raw.flush()
+                done = sum(len(v) for v in results.values())
+                print(f"\r{done}/{len(settings) * args.runs} runs, "
+                      f"{time.perf_counter() - t0:.0f} s", end="", file=sys.stderr, flush=True)
+        print(file=sys.stderr)
+        elapsed = time.perf_counter() - t0
+    n_min = min((len(results.get(k, [])) for k in settings), default=0)
     table = []
     for key in settings:
         s = summarise(results.get(key, []))
@@ -210,7 +232,8 @@ def main(argv=None) -> int:
                       "prior_sigma_um": None if prior is None else 1e6 * prior, **s})
     lines = ["# Per-run C1: bias, efficiency against the Cramer-Rao bound, 95 % interval coverage",
              "",
-             f"{args.runs} simulated runs per setting (supervisor in simulated time, real master "
+             f"{n_min} to {max(len(v) for v in results.values())} simulated runs per setting "
+             f"(of {args.runs} asked for; supervisor in simulated time, real master "
              "curves, default sensor: 1 mV rms white before the 20 Hz low-pass). Prior: the cell "
              "top from the microscope, its centre drawn from N(true top, sigma). `scatter` = "
              "1.4826 MAD of the relative error; `bound` = CRB at the true parameters from the "
@@ -231,13 +254,14 @@ def main(argv=None) -> int:
             f"{100 * s['bound_truth']:.1f} % | {s['scatter_over_bound']:.2f} | "
             f"{100 * s['bound_reported_median']:.1f} % | {100 * s['coverage95']:.1f} % | "
             f"{s['max_tail']:.2f} | {100 * s['bound_contact_known']:.1f} % |")
-    lines += ["", f"Total {elapsed:.0f} s with {workers} worker(s)."]
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    lines += ["", f"Total {elapsed:.0f} s with {workers} worker(s)." if math.isfinite(elapsed)
+              else f"Summarised from {args.from_rows}."]
     out.with_suffix(".md").write_text("\n".join(lines) + "\n")
     out.with_suffix(".json").write_text(json.dumps(
         {"benchmark": "analysis_identifiability", "runs_per_setting": args.runs,
-         "workers": workers, "elapsed_s": elapsed, "table": table}, indent=2) + "\n")
+         "runs_per_setting_done": n_min, "workers": workers,
+         "elapsed_s": elapsed if math.isfinite(elapsed) else None, "table": table},
+        indent=2) + "\n")
     print("\n".join(lines))
     return 0
 

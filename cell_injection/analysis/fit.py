@@ -276,6 +276,48 @@ class _Problem:
         A normalisation of the weights at the breakage only rescales a column, which leaves the
         RSS unchanged, so the unnormalised weights are used here.
         """
+        ks, G, rhs, extra, d, Gs = self._scan_normal(z_b, k_values)
+        f = self.f
+        try:
+            beta = np.linalg.solve(Gs, (rhs / d)[:, :, None])[:, :, 0] / d
+        except np.linalg.LinAlgError:
+            beta = (
+                np.stack(
+                    [np.linalg.lstsq(Gs[j], rhs[j] / d[j], rcond=None)[0] for j in range(len(ks))]
+                )
+                / d
+            )
+        rss = float(f @ f) + extra - np.einsum("ij,ij->i", beta, rhs)
+        return dict(zip(ks, rss.tolist()))
+
+    def scan_k_c1(self, z_b, k_values):
+        """
+        For every candidate puncture sample at fixed z_B: the RSS, C1 at the breakage and C1's
+        variance at fixed (z_B, k) in RSS units (as :meth:`c1_variance`), as arrays over the
+        sorted ``k_values``.
+        """
+        ks, G, rhs, extra, d, Gs = self._scan_normal(z_b, k_values)
+        f = self.f
+        scale = d[:, :, None] * d[:, None, :]
+        try:
+            inv = np.linalg.inv(Gs) / scale
+        except np.linalg.LinAlgError:
+            inv = np.linalg.pinv(Gs) / scale
+        beta = np.einsum("kij,kj->ki", inv, rhs)
+        rss = float(f @ f) + extra - np.einsum("ij,ij->i", beta, rhs)
+        # d C1(breakage) / d beta: the unnormalised weights at the last intact sample
+        a = np.zeros_like(beta)
+        a[:, :self.m] = self.w[:, np.asarray(ks) - 1].T
+        a[np.einsum("kii->ki", G) == 0] = 0.0
+        c1 = np.einsum("ki,ki->k", beta, a)
+        q = np.clip(np.einsum("ki,kij,kj->k", a, inv, a), 0.0, None)
+        return rss, c1, q
+
+    def _scan_normal(self, z_b, k_values):
+        """
+        The batched normal equations of the columns for every candidate puncture sample:
+        (ks, G, rhs, extra RSS of the ridge, diagonal scale, G scaled to unit diagonal).
+        """
         ks = sorted(k_values)
         n, m = self.n, self.m
         g_full = self.phi(z_b)[None, :] * self.w
@@ -298,10 +340,9 @@ class _Problem:
             C[j, :m] = y
             C[j, :m, kj:] += g_full[:, kj - 1:kj] * e[None, :]
             C[j, m, kj:] = self._step[:n - kj] - e
-        f = self.f
         # batched normal equations of the columns for every k
         G = np.einsum("kin,kjn->kij", C, C)
-        rhs = np.einsum("kin,n->ki", C, f)
+        rhs = np.einsum("kin,n->ki", C, self.f)
         extra = 0.0
         if self.ridge is not None:
             jr, t, w = self.ridge
@@ -316,17 +357,7 @@ class _Problem:
         if zero.any():
             kk, ii = np.nonzero(zero)
             Gs[kk, ii, ii] = 1.0
-        try:
-            beta = np.linalg.solve(Gs, (rhs / d)[:, :, None])[:, :, 0] / d
-        except np.linalg.LinAlgError:
-            beta = (
-                np.stack(
-                    [np.linalg.lstsq(Gs[j], rhs[j] / d[j], rcond=None)[0] for j in range(len(ks))]
-                )
-                / d
-            )
-        rss = float(f @ f) + extra - np.einsum("ij,ij->i", beta, rhs)
-        return dict(zip(ks, rss.tolist()))
+        return ks, G, rhs, extra, d, Gs
 
 
 #: relaxation times of the force after the puncture tried by the fit [s]
@@ -407,8 +438,9 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
     The steps, in order (:class:`_RunFitter`): read the record and find its events, check that
     the force drops while the needle moves into the cell, choose the searched contact interval
     and the fit window, set the shape of C1 over the window, the noise scale and the priors,
-    locate the contact and the puncture, then the covariance, the profile interval, the bound
-    and the derived quantities at the breakage.
+    locate the contact and the puncture, weigh the priors in the fit's own noise unit and refine
+    them, then the covariance, the profile interval (over z_B, the puncture sample and the
+    relaxation time), the bound and the derived quantities at the breakage.
     """
     f = _RunFitter(run, cell, chain, c1v, events=events, post_taus_s=post_taus_s, start=start,
                    contact_prior=contact_prior, approach_c1=approach_c1)
@@ -418,6 +450,7 @@ def fit_run(run: Run, cell: CellCurve, chain: ForwardChain, c1v: Optional[Callab
     f.set_c1_shape()
     f.set_noise_and_priors()
     z_b, k_c = f.locate_contact()
+    z_b, k_c = f.rescale_priors(z_b, k_c)
     return f.result(z_b, k_c)
 
 
@@ -588,6 +621,8 @@ class _RunFitter:
         self.k_range = range(max(lo_k, 2), max(hi_k, lo_k + 1) + 1)
         taus = [t * fs for t in
                 (POST_PUNCTURE_TAUS_S if self.post_taus_s is None else self.post_taus_s)]
+        #: the relaxation times the C1 interval is profiled over (the whole grid, also in a refit)
+        self.interval_taus = list(taus)
         if self.start is not None:
             taus = [self.start.post_relaxation_s * fs]
         self.taus = taus
@@ -654,21 +689,37 @@ class _RunFitter:
         return (float(beta[:m] @ prob.c1_weights(k_c)),
                 float(beta[:m] @ prob.g(z_b, k_c)[:, k_c - 1]), prob.c1_variance(X, k_c))
 
+    def nuisance_scan(self, z_b):
+        """
+        At fixed z_B, every (puncture sample, relaxation time) of the grid: the residual with
+        the prior, C1 at the breakage and its variance at fixed (z_B, k, tau) (RSS units).
+
+        The puncture sample and the relaxation time trade off against each other (a relaxation
+        shorter than the low-pass looks like a later step) and, through the force at the
+        breakage, against C1: the C1 interval is profiled over them as over z_B.
+        """
+        prob, held = self.prob, self.prob.tau
+        out = []
+        for tau in self.interval_taus:
+            prob.set_tau(tau)
+            rss, c1, q = prob.scan_k_c1(z_b, self.k_range)
+            out.append((rss + self.penalty(z_b), c1, q))
+        prob.set_tau(held)
+        return tuple(np.concatenate(x) for x in zip(*out))
+
     # --- the search -----------------------------------------------------------------------------
     def locate_contact(self):
         """
         (z_B, puncture sample) of the best fit.
 
         z_B: coarse grid of the profile, then Brent's method between the neighbours of the best
-        point; the puncture sample is re-chosen at every z_B (the two trade off: alternating
-        searches stall in the wrong valley when the onset estimate is poor).  A refit starts from
-        an earlier fit: a coarser grid, plus that fit's neighbourhood.  The relaxation time is
-        chosen at the best grid point and again at the best z_B, held in between; a final polish
-        of z_B at the chosen puncture sample (smooth in z_B there).
+        point (:meth:`refine_contact`); the puncture sample is re-chosen at every z_B (the two
+        trade off: alternating searches stall in the wrong valley when the onset estimate is
+        poor).  A refit starts from an earlier fit: a coarser grid, plus that fit's
+        neighbourhood.  The relaxation time is chosen at the best grid point, held in between.
         """
-        prob, start, depth0 = self.prob, self.start, self.depth0
-        z_lo, z_hi, z_top = self.z_lo, self.z_hi, self.z_top
-        profile, penalty = self.profile, self.penalty
+        prob, start = self.prob, self.start
+        z_lo, z_hi = self.z_lo, self.z_hi
         grid = np.linspace(z_lo, z_hi, 31 if start is None else 13)
         if start is not None:
             near = (
@@ -677,16 +728,26 @@ class _RunFitter:
             )
             grid = np.unique(np.concatenate((grid, near[(near > z_lo) & (near < z_hi)])))
         self.active_taus = list(self.taus)
-        prof = [profile(zb)[0] for zb in grid]
+        prof = [self.profile(zb)[0] for zb in grid]
         j = int(np.argmin(prof))
         # the relaxation time hardly trades off with z_B: chosen at the best grid point, then held
-        profile(grid[j])
+        self.profile(grid[j])
         self.active_taus = [prob.tau]
-        lo, hi = grid[max(j - 1, 0)], grid[min(j + 1, grid.size - 1)]
+        self.bracket = (grid[max(j - 1, 0)], grid[min(j + 1, grid.size - 1)])
+        return self.refine_contact()
+
+    def refine_contact(self):
+        """
+        Brent's method for z_B within :attr:`bracket` at the held relaxation time, the
+        relaxation time chosen again at the best z_B (every one of the grid), then a final polish
+        of z_B at the chosen puncture sample (smooth in z_B there).
+        """
+        prob, depth0, profile, penalty = self.prob, self.depth0, self.profile, self.penalty
+        z_lo, z_hi, z_top = self.z_lo, self.z_hi, self.z_top
+        lo, hi = self.bracket
         res = optimize.minimize_scalar(lambda zb: profile(zb)[0], bounds=(lo, hi),
                                        method="bounded", options={"xatol": 1e-6 * depth0})
         z_b = float(res.x)
-        # the relaxation time chosen again at the best z_B (every one of the grid), then held
         self.active_taus = list(self.taus)
         k_c = profile(z_b)[1]
         self.active_taus = [prob.tau]
@@ -704,6 +765,32 @@ class _RunFitter:
                 "the contact may be earlier still"
             )
         return z_b, k_c
+
+    def rescale_priors(self, z_b, k_c):
+        """
+        The priors weighed in the noise unit of the fit itself, then the contact refined again.
+
+        The search weighs the priors with the noise of the record before the contact
+        (:func:`_pre_contact_noise`: the soft start of the contact is in it, and a few
+        correlation times of noise); the errors and the profile use the noise of the fit's own
+        residual.  Two units would weigh the prior by their ratio (1.1-1.6 on simulated slow
+        runs): too narrow an interval whenever the prior is off.  The unit of the residual at
+        the first optimum is taken for both, and z_B refined within the same bracket.
+        """
+        if self.contact_prior is None and self.ridge_sigma is None:
+            return z_b, k_c
+        prob, m = self.prob, self.m
+        rss, beta, X, _ = prob.solve(z_b, k_c)
+        J, _ = self.jacobian(z_b, k_c, beta, X)
+        a_c1 = np.concatenate((prob.c1_weights(k_c), np.zeros(J.shape[1] - m)))
+        lin = self.covariance(J, rss, a_c1)
+        self.rss_per_chi2 = max(lin.s2_noise, 1e-300) / lin.hh
+        if self.ridge_sigma is not None:
+            prob.ridge = prob.ridge[:2] + (self.rss_per_chi2 / self.ridge_sigma ** 2,)
+        warned = list(self.warnings)
+        out = self.refine_contact()
+        self.warnings = warned + [w for w in self.warnings[len(warned):] if w not in warned]
+        return out
 
     # --- the errors -----------------------------------------------------------------------------
     def jacobian(self, z_b, k_c, beta, X):
@@ -788,7 +875,8 @@ class _RunFitter:
         is reported beside the symmetric standard error.
         """
         prof = _profile_interval(self.profile, self.c1_of, z_b, rss + self.penalty(z_b), zb_se,
-                                 dchi, self.z_top, self.z_pk + 1e-3 * self.depth0)
+                                 dchi, self.z_top, self.z_pk + 1e-3 * self.depth0,
+                                 nuisance=self.nuisance_scan)
         c_range = prof["c1_68"]
         profile_info = {"z_m": prof["z"], "c1_Pa": prof["c1"], "delta_chi2": prof["d"],
                         "c1_interval_Pa": (min(c_range[0], c1), max(c_range[1], c1))}
@@ -917,7 +1005,8 @@ def _pre_contact_noise(force, settle, ev):
 CHI2_95 = 3.841458820694124
 
 
-def _profile_interval(profile, c1_of, z_b, rss_min, se_lin, dchi, z_top, z_bottom, max_steps=14):
+def _profile_interval(profile, c1_of, z_b, rss_min, se_lin, dchi, z_top, z_bottom, max_steps=14,
+                      nuisance=None):
     """
     The profile likelihood in z_B out to the 95 % level on either side, and what it implies.
 
@@ -930,6 +1019,10 @@ def _profile_interval(profile, c1_of, z_b, rss_min, se_lin, dchi, z_top, z_botto
     the contact moves towards the puncture), hence asymmetric intervals.  Returns the scanned
     points (z, C1, delta chi-square), the 68 % half-widths of z_B, C1 and the breakage force, and
     the C1 intervals at 68 % and 95 %.
+
+    ``nuisance(z)``: (residual, C1, variance) arrays over the other discrete parameters at z (the
+    puncture sample and the relaxation time); the C1 intervals are then the union over them too,
+    the profile of C1 over every parameter, not only z_B.
     """
     step0 = max(se_lin, 1e-9)
 
@@ -965,13 +1058,21 @@ def _profile_interval(profile, c1_of, z_b, rss_min, se_lin, dchi, z_top, z_botto
             ends[(sign, level)] = end
     zs = sorted(pts)
     arr = np.array([pts[zz] for zz in zs])            # d, C1, F_C, q (chi-square units)
+    cand = arr[:, [0, 1, 3]]
+    if nuisance is not None:
+        more = []
+        for zz in zs:
+            rss, c, q = nuisance(zz)
+            more.append(np.column_stack((np.clip((rss - rss_min) * dchi, 0.0, None), c,
+                                         q / dchi)))
+        cand = np.concatenate([cand] + more)
 
     def c1_interval(level):
-        ok = arr[:, 0] < level
+        ok = cand[:, 0] < level
         if not ok.any():
             return float(arr[:, 1].min()), float(arr[:, 1].max())
-        w = np.sqrt(np.clip(level - arr[ok, 0], 0.0, None) * arr[ok, 3])
-        return float(np.min(arr[ok, 1] - w)), float(np.max(arr[ok, 1] + w))
+        w = np.sqrt(np.clip(level - cand[ok, 0], 0.0, None) * cand[ok, 2])
+        return float(np.min(cand[ok, 1] - w)), float(np.max(cand[ok, 1] + w))
 
     half_z = 0.5 * abs(ends[(1.0, 1.0)] - ends[(-1.0, 1.0)])
     inside = arr[arr[:, 0] <= 1.0 + 1e-9][:, 1:3]
