@@ -55,6 +55,7 @@ FORCE_ONLY = [("zebrafish", "v", x) for x in (0.2, 1.0, 2.0)]
 QUICK = [("zebrafish", "v", 0.5), ("zebrafish", "a", 3.0)]
 
 _MODELS = {}
+_CURVES = []          # one master-curve cache per worker process, kept across its jobs
 
 
 def model_of(name):
@@ -118,7 +119,9 @@ def one_setting(args):
     shape = None
     if mode == "a" and hasattr(law, "k0"):
         shape = _law_shape(law.k0, law.k1, law.k2, (law.g0, law.g1, law.g2))
-    curves = CurveCache()
+    if not _CURVES:
+        _CURVES.append(CurveCache())
+    curves = _CURVES[0]
     opts = AnalysisOptions()
     rows = []
     for seed in seeds:
@@ -181,6 +184,8 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", type=int, default=200, help="runs per setting")
     ap.add_argument("--workers", type=int, default=2, help="processes (at most 2 on this machine)")
     ap.add_argument("--quick", action="store_true", help="two settings only")
+    ap.add_argument("--only", metavar="LAW:v|a:VALUE,...",
+                    help="these settings only (with the prior), e.g. zebrafish:v:2,constant:a:3")
     ap.add_argument("--no-force-only", action="store_true",
                     help="skip the rows without a prior on the cell top")
     ap.add_argument("--chunk", type=int, default=10,
@@ -190,8 +195,12 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" /
                                          "analysis_identifiability"))
     args = ap.parse_args(argv)
-    settings = [s + (PRIOR_SIGMA_M,) for s in (QUICK if args.quick else FULL)]
-    if not args.quick and not args.no_force_only:
+    chosen = QUICK if args.quick else FULL
+    if args.only:
+        chosen = [(n, m, float(x))
+                  for n, m, x in (item.split(":") for item in args.only.split(","))]
+    settings = [s + (PRIOR_SIGMA_M,) for s in chosen]
+    if not args.quick and not args.only and not args.no_force_only:
         settings += [s + (None,) for s in FORCE_ONLY]
     chunk = max(1, args.chunk)
     jobs = [(n, m, x, p, list(range(i, min(i + chunk, args.runs))))

@@ -25,8 +25,12 @@ covariance with the noise covariance sigma_w^2 H H^T of the filter H: ordinary l
 low-passed noise would understate them by about sqrt(fs / (2 ENBW)), a factor 5 at 1 kHz and
 20 Hz).  Where the contact point trades off against C1 (small forces against the noise) the
 linearised errors understate the uncertainty; the profile likelihood in z_B is then scanned to
-one unit of chi-square and its interval is reported instead.  An independent estimate of the
-contact position (the cell top from the image) can enter as a Gaussian prior on z_B.
+one unit of chi-square and its interval is reported instead.  The reported C1 intervals are
+profiled over the puncture sample and the post-puncture relaxation time too: a relaxation shorter
+than the low-pass looks like a later step, so at 2 mm/s (a contact of some 60 samples) the two
+trade off over several samples and, through the force at the breakage, against C1.  An
+independent estimate of the contact position (the cell top from the image) can enter as a
+Gaussian prior on z_B, weighed in the noise unit of the fit's own residual.
 """
 
 from __future__ import annotations
