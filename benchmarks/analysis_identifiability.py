@@ -232,6 +232,8 @@ def main(argv=None) -> int:
         print(file=sys.stderr)
         elapsed = time.perf_counter() - t0
     n_min = min((len(results.get(k, [])) for k in settings), default=0)
+    n_max = max((len(results.get(k, [])) for k in settings), default=0)
+    runs_done = f"{n_min}" if n_min == n_max else f"{n_min} to {n_max}"
     table = []
     for key in settings:
         s = summarise(results.get(key, []))
@@ -241,10 +243,10 @@ def main(argv=None) -> int:
                       "prior_sigma_um": None if prior is None else 1e6 * prior, **s})
     lines = ["# Per-run C1: bias, efficiency against the Cramer-Rao bound, 95 % interval coverage",
              "",
-             f"{n_min} to {max(len(v) for v in results.values())} simulated runs per setting "
-             f"(of {args.runs} asked for; supervisor in simulated time, real master "
-             "curves, default sensor: 1 mV rms white before the 20 Hz low-pass). Prior: the cell "
-             "top from the microscope, its centre drawn from N(true top, sigma). `scatter` = "
+             f"{runs_done} simulated runs per setting (of {args.runs} asked for; supervisor in "
+             "simulated time, real master curves, default sensor: 1 mV rms white before the "
+             "20 Hz low-pass). Prior: the cell top from the microscope, its centre drawn from "
+             "N(true top, sigma). `scatter` = "
              "1.4826 MAD of the relative error; `bound` = CRB at the true parameters from the "
              "simulation's own force record; `cover` = share of reported 95 % intervals holding "
              "the truth; `tail` = largest error in half-widths of the interval.", "",
