@@ -106,6 +106,23 @@ def test_a_prior_on_the_cell_top_shrinks_the_bound_as_it_says(curve):
     assert hi - lo < hi0 - lo0
 
 
+@pytest.mark.parametrize("velocity_mm_s, seed", [(0.5, 1), (0.2, 3)])
+def test_a_prior_and_the_force_combine_as_independent_gaussian_information(curve, velocity_mm_s,
+                                                                           seed):
+    # Two independent Gaussian estimates of the contact point combine by their precisions: a
+    # prior of the force-alone standard error sigma_d, centred 2 sigma_d from the force-alone
+    # estimate, pulls the contact half-way (weight sigma_d^2 / (sigma_d^2 + s^2) = 0.5) and leaves
+    # an error of sigma_d / sqrt(2).  A prior weighed in another noise unit than the force's (e.g.
+    # the noise before the contact instead of the fit's residual) moves it by 0.29 or 0.59.
+    run, _ = make_run(velocity_mm_s=velocity_mm_s, seed=seed)
+    alone = fit_run(run, curve, chain())
+    z_d, s_d = alone.contact_position_m, alone.contact_position_stderr_m
+    both = fit_run(run, curve, chain(), contact_prior=(z_d + 2.0 * s_d, s_d))
+    pull = (both.contact_position_m - z_d) / (2.0 * s_d)
+    assert pull == pytest.approx(0.5, abs=0.05)
+    assert both.contact_position_stderr_m == pytest.approx(s_d / math.sqrt(2.0), rel=0.05)
+
+
 def test_accelerated_pierce_from_rest_has_a_finite_interval(curve):
     # the paper's protocol: one constant acceleration from rest at the standoff, so the C1 column
     # of the approach (before the accelerated pierce) has no contact in it: it must not make the
