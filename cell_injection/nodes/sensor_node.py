@@ -38,12 +38,14 @@ from std_srvs.srv import Trigger
 from cell_injection_msgs.msg import NeedleState, SimulationTruth
 from geometry_msgs.msg import WrenchStamped
 
-from .. import health, topics
+from .. import health, messages, topics
 from ..errors import ParameterError
 from ..sensing.cell_contact import default_critical_stress_Pa, default_strength_reference_c1_Pa
+from ..sensing.simulated_sensor import sense
 from . import model_parameters as mp
 from . import sensor_parameters as params
 from .diagnostics import DiagnosticsPublisher
+from .messages import fill
 from .parameters import declare_table, table_values
 from .qos import qos_profile
 from .rebuild import AsideBuilder, RebuiltAside
@@ -169,9 +171,8 @@ class SensorNode(RebuiltAside, Node):
         with self._lock:
             setup = self._setup
             try:
-                r = setup.cell.step_stage(msg.position_m.z, msg.velocity_m_s.z,
-                                          msg.acceleration_m_s2.z, msg.motion, time_s=t_s)
-                s = setup.chain.step(r.true_force_N)
+                r, s = sense(setup.cell, setup.chain, msg.position_m.z, msg.velocity_m_s.z,
+                             msg.acceleration_m_s2.z, msg.motion, time_s=t_s)
             except ParameterError as exc:
                 self._dropped += 1
                 self.get_logger().warning(f"needle state dropped ({self._dropped} so far): {exc}",
@@ -179,20 +180,10 @@ class SensorNode(RebuiltAside, Node):
                 return
         self._check_rate(t_s, setup.values["sample_rate_Hz"])
         self._rate.tick(t_s)
-        out = WrenchStamped()
-        out.header.stamp = stamp
-        out.header.frame_id = setup.values["frame_id"]
-        out.wrench.force.z = float(s.force_N)
-        truth = SimulationTruth()
-        truth.header = out.header
-        truth.true_force_n = float(r.true_force_N)
-        truth.deformation_m = float(r.deformation_m)
-        truth.c1_pa = float(r.c1_Pa)
-        truth.max_stress_pa = float(r.max_stress_Pa)
-        truth.in_contact = bool(r.in_contact)
-        truth.punctured = bool(r.punctured)
-        truth.voltage_v = float(s.raw_voltage_V)
-        truth.filtered_voltage_v = float(s.filtered_voltage_V)
+        t_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+        frame_id = setup.values["frame_id"]
+        out = fill(WrenchStamped(), messages.injection_force(t_ns, s, frame_id))
+        truth = fill(SimulationTruth(), messages.simulation_truth(t_ns, r, s, frame_id))
         self._pub.publish(out)
         self._truth_pub.publish(truth)
 

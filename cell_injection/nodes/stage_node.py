@@ -45,11 +45,12 @@ from std_srvs.srv import Trigger
 from cell_injection_msgs.action import MoveStage
 from cell_injection_msgs.msg import NeedleState
 
-from .. import health, topics
+from .. import health, messages, topics
 from ..errors import ParameterError
 from ..motion import StageSimulator
 from ..motion import parameters as params
 from .diagnostics import DiagnosticsPublisher
+from .messages import fill
 from .deadline_loop import DeadlineLoop
 from .parameters import declare_table, table_changes
 from .qos import qos_profile
@@ -228,16 +229,9 @@ class StageNode(Node):
         self._last_published_s = s.time_s
         # one message reused (publish() serialises it at once; one publisher at a time): building
         # a NeedleState per tick is a third of the tick's cost at 1 kHz
-        msg = self._state_msg
-        ns = int(round(s.time_s * 1e9))            # stamped with the sample's own time
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
-        msg.header.frame_id = self._values["frame_id"]
-        _point(msg.position_m, s.position_m)
-        v, a = msg.velocity_m_s, msg.acceleration_m_s2
-        v.x, v.y, v.z = s.velocity_m_s
-        a.x, a.y, a.z = s.acceleration_m_s2
-        msg.motion = int(s.motion)
-        msg.move_id = int(s.move_id)
+        # stamped with the sample's own time
+        msg = fill(self._state_msg, messages.needle_state(int(round(s.time_s * 1e9)), s,
+                                                          self._values["frame_id"]))
         try:
             self._state_pub.publish(msg)
         except Exception:

@@ -43,8 +43,6 @@ in ``config/supervisor.yaml`` (written by
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import math
 import sys
 from collections import OrderedDict, deque
@@ -72,17 +70,19 @@ from cell_injection_msgs.msg import (NeedleState, PunctureEstimate, SimulationTr
                                      SupervisorStatus)
 from geometry_msgs.msg import WrenchStamped
 
-from .. import health, topics
+from .. import health, messages, topics
 from ..errors import ParameterError
 from ..recording.bag import BagWriter
-from ..supervision.live_feed import (ESTIMATED_PHASES, LiveFeed, estimate_fields,
-                                     rig_estimator)
+from ..supervision import commands, run_log
+from ..supervision.commands import CommandPump
+from ..supervision.live_feed import ESTIMATED_PHASES, LiveFeed, rig_estimator
 from ..supervision.parameters import NODE_TABLE, SUPERVISOR_PARAMETERS, SupervisorParameters
 from ..supervision.log_records import cell_disagreement
-from ..supervision.state_machine import InjectionSupervisor, MoveCommand, Phase, StopCommand
+from ..supervision.state_machine import InjectionSupervisor, MoveCommand, Phase
 from .deadline_loop import DeadlineLoop
 from .rebuild import AsideBuilder
 from .diagnostics import DiagnosticsPublisher
+from .messages import fill
 from .parameters import declare_table
 from .qos import offered_profile, qos_profile
 from .runtime import REALTIME_PRIORITY, run_node
@@ -90,27 +90,17 @@ from .runtime import REALTIME_PRIORITY, run_node
 _SPECS = NODE_TABLE.specs
 
 
-def status_message(status, stamp) -> SupervisorStatus:
-    msg = SupervisorStatus()
-    msg.header.stamp = stamp
-    msg.header.frame_id = topics.STAGE_FRAME
-    msg.phase = int(status.phase)
-    msg.phase_name = status.phase_name
-    msg.reason = status.reason
-    msg.contact_position_m = float(status.contact_position_m)
-    msg.puncture_position_m = float(status.puncture_position_m)
-    msg.puncture_force_n = float(status.puncture_force_N)
-    msg.peak_force_n = float(status.peak_force_N)
-    return msg
+class _ActionStage:
+    """The stage as the command pump sees it: the ``move_stage`` action and ``~/stop``."""
 
+    def __init__(self, node):
+        self._node = node
 
-def estimate_message(stamp_ns: int, estimate) -> PunctureEstimate:
-    msg = PunctureEstimate()
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
-    msg.header.frame_id = topics.STAGE_FRAME
-    for k, v in estimate_fields(estimate).items():
-        setattr(msg, k, v)
-    return msg
+    def stop(self, _reason) -> bool:
+        return self._node._send_stop()
+
+    def move(self, cmd):
+        self._node._send_move(cmd)
 
 
 class SupervisorNode(Node):
@@ -130,7 +120,9 @@ class SupervisorNode(Node):
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._commit_parameters)
 
-        self.sm = InjectionSupervisor(self._supervisor_parameters())
+        # the commands of the run to the stage (the pump holds the run's state machine)
+        self._commands = CommandPump(InjectionSupervisor(self._supervisor_parameters()),
+                                     _ActionStage(self))
         self._n_transitions = 0
         self._writer = None
         self.log_path = None
@@ -141,8 +133,6 @@ class SupervisorNode(Node):
         self._last_needle_t = -math.inf
         self._last_t = -math.inf          # the node clock, held non-decreasing
         self._next_stage_check_t = -math.inf
-        self._command_queue = []
-        self._command_busy = False
         self.run_count = 0
         self._log_error = ""             # why the last log write failed
         # arrivals on the node clock, against the streams' nominal rate
@@ -170,8 +160,6 @@ class SupervisorNode(Node):
                                         callback_group=group)
         self.create_service(Trigger, "~/start", self._on_start, callback_group=group)
         # the stage explains a rejected goal on a topic (an action's goal response carries no text)
-        self._rejection = ("", -math.inf)
-        self._pending_rejection = None   # (move id, time) of a rejected goal awaiting its reason
         self.create_subscription(String, self._values["stage_rejection_topic"],
                                  self._on_stage_rejection, 10, callback_group=group)
         self._peers = {}
@@ -207,6 +195,11 @@ class SupervisorNode(Node):
         if self._estimate_loop is not None:
             self._estimate_loop.start()
 
+    @property
+    def sm(self) -> InjectionSupervisor:
+        """The state machine of the current (or last) run."""
+        return self._commands.sm
+
     # ------------------------------------------------------------------ clock and stage
     def _now_s(self) -> float:
         """The node clock [s], never going backwards (the state machine refuses that)."""
@@ -229,7 +222,7 @@ class SupervisorNode(Node):
 
     def _beat(self):
         """One heartbeat (from its thread), none while the executor is hung."""
-        if time.monotonic() - self._alive_mono > EXECUTOR_STALL_S:
+        if time.monotonic() - self._alive_mono > commands.EXECUTOR_STALL_S:
             return
         self._heartbeat.stamp = self.get_clock().now().to_msg()
         try:
@@ -259,8 +252,7 @@ class SupervisorNode(Node):
                     continue          # e.g. use_sim_time
                 new[p.name] = _SPECS[p.name].check(p.value)
             SupervisorParameters(**{s.name: new[s.name] for s in SUPERVISOR_PARAMETERS})
-            if new["extra_metadata_json"]:
-                _parse_metadata_json(new["extra_metadata_json"])
+            run_log.extra_records(new["extra_metadata_json"])
         except ParameterError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         with self._lock:
@@ -314,7 +306,7 @@ class SupervisorNode(Node):
                 self._open_log()
             except (ParameterError, OSError) as exc:
                 return False, f"cannot open the log: {exc}"
-            self.sm = InjectionSupervisor(self._supervisor_parameters())
+            self._commands.sm = InjectionSupervisor(self._supervisor_parameters())
             rate = self._values["estimate_rate_Hz"]
             self._feed = (LiveFeed(1.0 / rate, self._estimator()) if rate > 0
                           and self._estimate_loop is not None else None)
@@ -338,7 +330,7 @@ class SupervisorNode(Node):
             # the sensor stamps each force sample with the needle state it came from: remember
             # where the needle was at each stamp, so late samples still place contact right
             self._needle_at_stamp[_stamp_ns(msg.header.stamp)] = msg
-            while len(self._needle_at_stamp) > 5000:
+            while len(self._needle_at_stamp) > commands.NEEDLE_HISTORY:
                 self._needle_at_stamp.popitem(last=False)
             self._log(topics.NEEDLE_STATE, data)
             if self.sm.phase is Phase.IDLE:
@@ -399,20 +391,18 @@ class SupervisorNode(Node):
                         self.get_logger().error(message, throttle_duration_sec=5.0)
                 return
             if not self.sm.finished and now >= self._next_stage_check_t:
-                self._next_stage_check_t = now + 0.25
+                self._next_stage_check_t = now + commands.STAGE_CHECK_PERIOD_S
                 stages = self.stages_answering()
                 if stages > 1:
                     self._execute(self.sm.abort(now, f"{stages} stages answer: a second stage "
                                                      f"appeared during the run"))
-            if self._pending_rejection is not None and now - self._pending_rejection[1] > 0.2:
-                self._reject_pending("the stage rejected the goal (no reason received)")
+            self._commands.tick(now)
             self._execute(self.sm.tick(now))
             self._after_input()
-            if self._end_time is not None and self._writer is not None:
-                waiting = self.sm.phase is Phase.ABORTED and not self.sm.safe_retract_complete
-                tail = self._values["log_tail_s"]
-                if now - self._end_time >= (tail if not waiting else max(tail, 10.0)):
-                    self._close_log()
+            if (self._end_time is not None and self._writer is not None
+                    and run_log.may_close(self.sm, now - self._end_time,
+                                          self._values["log_tail_s"])):
+                self._close_log()
 
     def _after_input(self):
         """Publish the status on every phase change; note the end of the run."""
@@ -432,67 +422,44 @@ class SupervisorNode(Node):
 
     def _publish_status(self, transition=None):
         with self._lock:
-            status = self.sm.status()
-            if transition is not None:
-                status = dataclasses.replace(status, phase=transition.to_phase,
-                                             reason=transition.reason)
-            msg = status_message(status, self.get_clock().now().to_msg())
-            data = serialize_message(msg)
+            now_ns = self.get_clock().now().nanoseconds
+            fields = messages.supervisor_status(now_ns, self.sm.status(), transition)
+            data = serialize_message(fill(SupervisorStatus(), fields))
             self._status_pub.publish(data)
             self._log(topics.SUPERVISOR_STATUS, data)
 
     def _on_stage_rejection(self, msg):
         with self._lock:
-            self._rejection = (msg.data, self._now_s())
-            if self._pending_rejection is not None:
-                self._reject_pending(msg.data)
-
-    def _reject_pending(self, reason):
-        move_id, _ = self._pending_rejection
-        self._pending_rejection = None
-        self._execute(self.sm.on_move_rejected(self._now_s(), move_id, reason))
-        self._after_input()
-
-    def _on_goal_rejected(self, move_id, now):
-        """The reason travels on its own topic and may arrive just after the goal response."""
-        text, t = self._rejection
-        self._pending_rejection = (move_id, now)
-        if text and now - t < 0.5:
-            self._reject_pending(text)
+            self._commands.rejection_reason(self._now_s(), msg.data)
+            self._after_input()
 
     # ------------------------------------------------------------------ commands to the stage
     def _execute(self, cmds):
-        """Run commands in order; a stop must be answered before the next command is sent."""
-        self._command_queue.extend(cmds)
-        self._pump()
+        """Run the state machine's commands on the stage, in order (:class:`CommandPump`)."""
+        self._commands.execute(cmds)
 
-    def _pump(self):
-        while self._command_queue and not self._command_busy:
-            cmd = self._command_queue.pop(0)
-            if isinstance(cmd, StopCommand):
-                if not self._stop.service_is_ready():
-                    self.get_logger().error("stage stop service is not available")
-                    continue
-                self._command_busy = True
-                fut = self._stop.call_async(Trigger.Request())
-                fut.add_done_callback(self._on_stop_done)
-            elif isinstance(cmd, MoveCommand):
-                self._send_move(cmd)
+    def _send_stop(self) -> bool:
+        """Ask the stage to stop; False while its answer is awaited."""
+        if not self._stop.service_is_ready():
+            self.get_logger().error("stage stop service is not available")
+            return True
+        self._stop.call_async(Trigger.Request()).add_done_callback(self._on_stop_done)
+        return False
 
     def _on_stop_done(self, fut):
         with self._lock:
-            self._command_busy = False
             res = fut.result() if not fut.cancelled() else None
             if res is None or not res.success:
                 self.get_logger().error(
                     f"stage stop failed: {getattr(res, 'message', 'no answer')}"
                 )
-            self._pump()
+            self._commands.stop_answered()
+            self._after_input()
 
     def _send_move(self, cmd: MoveCommand):
         if not self._move.server_is_ready():
-            self._execute(self.sm.on_move_rejected(self._now_s(), cmd.move_id,
-                                                   "stage action server not available"))
+            self._commands.rejected(self._now_s(), cmd.move_id,
+                                    "stage action server not available")
             self._after_input()
             return
         goal = MoveStage.Goal()
@@ -509,9 +476,9 @@ class SupervisorNode(Node):
             handle = fut.result()
             now = self._now_s()
             if handle is None or not handle.accepted:
-                self._on_goal_rejected(move_id, now)
+                self._commands.goal_rejected(now, move_id)
             else:
-                self._execute(self.sm.on_move_accepted(now, move_id))
+                self._commands.accepted(now, move_id)
                 handle.get_result_async().add_done_callback(
                     lambda f, mid=move_id: self._on_move_result(mid, f))
             self._after_input()
@@ -522,24 +489,16 @@ class SupervisorNode(Node):
             res = wrapped.result
             success = wrapped.status == GoalStatus.STATUS_SUCCEEDED and res.success
             message = res.message or f"goal status {wrapped.status}"
-            self._execute(self.sm.on_move_finished(self._now_s(), move_id, success, message))
+            self._commands.finished(self._now_s(), move_id, success, message)
             self._after_input()
 
     # ------------------------------------------------------------------ the log
     def _open_log(self):
-        log_dir = Path(self._values["log_dir"]).expanduser()
-        log_dir.mkdir(parents=True, exist_ok=True)
-        name = self._values["log_name"] or datetime.now(timezone.utc).strftime(
-            "injection_%Y%m%dT%H%M%S_%fZ")
-        if name.endswith(".mcap"):        # the bag folder is named without the file suffix
-            name = name[:-len(".mcap")]
-        path, n = log_dir / name, 1
-        while path.exists():              # a second run never overwrites the first one's log
-            n += 1
-            path = log_dir / f"{name}_{n}"
-        metadata = {"supervisor": self.parameters_dict()}
-        if self._values["extra_metadata_json"]:
-            metadata.update(_parse_metadata_json(self._values["extra_metadata_json"]))
+        path = run_log.bag_path(self._values["log_dir"], self._values["log_name"],
+                                datetime.now(timezone.utc))
+        path.parent.mkdir(parents=True, exist_ok=True)
+        metadata = {"supervisor": self.parameters_dict(),
+                    **run_log.extra_records(self._values["extra_metadata_json"])}
         self._writer = BagWriter(path, metadata, offered_qos=self._offered_qos)
         self.log_path = str(path)
         self._log_error = ""
@@ -708,7 +667,8 @@ class SupervisorNode(Node):
         self._estimate_count += len(out)
         self._last_estimate = out[-1][1]
         for stamp_ns, estimate in out:
-            data = serialize_message(estimate_message(stamp_ns, estimate))
+            data = serialize_message(fill(PunctureEstimate(),
+                                          messages.puncture_estimate(stamp_ns, estimate)))
             try:
                 self._estimate_pub.publish(data)
             except Exception:              # the context went away at shutdown
@@ -793,23 +753,8 @@ class SupervisorNode(Node):
         return super().destroy_node()
 
 
-#: the heartbeat stops when the executor thread has run no callback for this long [s]
-EXECUTOR_STALL_S = 0.5
-
-
 def _stamp_ns(stamp) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
-
-
-def _parse_metadata_json(text):
-    try:
-        records = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ParameterError("extra_metadata_json", text[:60], "", f"is not JSON: {exc}") from None
-    if not isinstance(records, dict) or not all(isinstance(v, dict) for v in records.values()):
-        raise ParameterError("extra_metadata_json", text[:60], "",
-                             "must be a JSON object of records {name: {parameter: value}}")
-    return records
 
 
 def main(args=None) -> int:

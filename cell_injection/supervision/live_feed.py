@@ -155,31 +155,3 @@ class LiveFeed:
             out.append((b[-1][0], self.estimator.estimate()))
             self.updates += 1
         return out
-
-
-def estimate_fields(estimate: LiveEstimate) -> dict:
-    """
-    The fields of a ``PunctureEstimate`` message (msg_defs/msg/PunctureEstimate.msg) but its
-    header: NaN for every number the estimate does not carry.
-    """
-    def num(x):
-        return math.nan if x is None else float(x)
-
-    def pair(x):
-        return (math.nan, math.nan) if x is None else (float(x[0]), float(x[1]))
-
-    e = estimate
-    out = {"status": e.status, "message": e.message, "samples": int(e.samples),
-           "c1_pa": num(e.c1_Pa), "contact_position_m": num(e.contact_position_m),
-           "deformation_m": num(e.deformation_m),
-           "puncture_deformation_m": num(e.puncture_deformation_m),
-           "puncture_force_n": num(e.puncture_force_N),
-           "puncture_position_m": num(e.puncture_position_m),
-           "puncture_probability": num(e.puncture_probability)}
-    for name, value in (("c1", e.c1_ci95_Pa), ("contact", e.contact_ci95_m),
-                        ("puncture_deformation", e.puncture_deformation_ci95_m),
-                        ("puncture_force", e.puncture_force_ci95_N),
-                        ("puncture_position", e.puncture_position_ci95_m)):
-        unit = {"c1": "pa", "puncture_force": "n"}.get(name, "m")
-        out[f"{name}_low_{unit}"], out[f"{name}_high_{unit}"] = pair(value)
-    return out

@@ -2,21 +2,24 @@
 Simulated-time injection: stage, cell, sensor chain and supervisor coupled at a fixed step.
 
 One call of :func:`simulate_injection` runs a whole injection without ROS, deterministically for
-a given seed, in a fraction of the real time: each step (1 kHz by default)
+a given seed, in a fraction of the real time.  It runs the logic the nodes run, without their
+message passing: each step (1 kHz by default)
 
-1. advances the stage (:class:`cell_injection.motion.StageSimulator`, exact kinematics);
+1. advances the stage (:class:`cell_injection.motion.StageSimulator`, exact kinematics: what the
+   stage node advances on its clock);
 2. gives the supervisor the needle state (encoder position, velocity, acceleration);
-3. presses the simulated cell with the true tip position
-   (:class:`cell_injection.sensing.cell_contact.SimulatedCell`)
-   and runs its true force through the PVDF chain
-   (:class:`cell_injection.sensing.pvdf.SensorChain`);
-4. gives the supervisor the measured force, and executes its commands on the stage at once
-   (a move the stage refuses is answered as rejected, as the stage node does).
+3. presses the simulated cell with the true tip position and runs its true force through the
+   PVDF chain (:func:`cell_injection.sensing.simulated_sensor.sense`, what the sensor node runs
+   for every needle state);
+4. gives the supervisor the measured force, and executes its commands on the stage through the
+   supervisor node's :class:`~cell_injection.supervision.commands.CommandPump`, the stage
+   answering at once (a move the stage refuses is answered as rejected, as the stage node does).
 
 The run returns every signal as arrays (:class:`SimulatedInjection`) and can write the same MCAP
 log the supervisor node writes: the topics of :data:`cell_injection.topics.RECORDED`
 (``/needle_state``, ``/injection_force`` as geometry_msgs/WrenchStamped, ``/simulation_truth``,
-``/supervisor_status``, ``/puncture_estimate``) with the same types, as dicts, and the parameters
+``/supervisor_status``, ``/puncture_estimate``) with the same types and the same fields (the dicts
+of :mod:`cell_injection.messages`, from which the nodes fill their messages), and the parameters
 of every node as the supervisor records them (``supervisor``, ``stage``, ``sensor``, ``model``).
 Faults for the reliability tests: the force signal can stop at a given time.
 """
@@ -30,12 +33,15 @@ from typing import Optional
 
 import numpy as np
 
-from .. import topics
+from .. import messages, topics
 from ..errors import ParameterError
+from ..sensing.simulated_sensor import sense
 from ..validation import finite, positive
+from .commands import CommandPump
 from .live_feed import ESTIMATED_PHASES
 from .parameters import NODE_TABLE, SupervisorParameters
-from .state_machine import InjectionSupervisor, MoveCommand, Phase, StopCommand
+from .run_log import extra_metadata_json
+from .state_machine import InjectionSupervisor, Phase
 
 
 #: how long the simulated sensor runs (unlogged, no load) before the injection starts [s]
@@ -114,63 +120,6 @@ _COLUMNS = ("time_s", "tip_z_m", "true_tip_z_m", "velocity_m_s", "acceleration_m
             "max_stress_Pa", "in_contact", "punctured", "force_delivered", "phase")
 
 
-def _stamp(t_ns: int) -> dict:
-    return {"sec": t_ns // 1_000_000_000, "nanosec": t_ns % 1_000_000_000}
-
-
-def needle_state_dict(t_ns: int, sample) -> dict:
-    """A NeedleState (msg_defs/msg/NeedleState.msg) as a dict, from a motion.StageSample."""
-    (x, y, z), (vx, vy, vz), (ax, ay, az) = (sample.position_m, sample.velocity_m_s,
-                                             sample.acceleration_m_s2)
-    return {"header": {"stamp": _stamp(t_ns), "frame_id": topics.STAGE_FRAME},
-            "position_m": {"x": x, "y": y, "z": z},
-            "velocity_m_s": {"x": vx, "y": vy, "z": vz},
-            "acceleration_m_s2": {"x": ax, "y": ay, "z": az},
-            "motion": int(sample.motion), "move_id": int(sample.move_id)}
-
-
-def injection_force_dict(t_ns: int, reading) -> dict:
-    """The measured force as a geometry_msgs/WrenchStamped dict (as the sensor node fills it)."""
-    zero = {"x": 0.0, "y": 0.0, "z": 0.0}
-    return {"header": {"stamp": _stamp(t_ns), "frame_id": topics.NEEDLE_FRAME},
-            "wrench": {"force": {"x": 0.0, "y": 0.0, "z": reading.force_N}, "torque": zero}}
-
-
-def simulation_truth_dict(t_ns: int, response, reading) -> dict:
-    """A SimulationTruth (msg_defs/msg/SimulationTruth.msg) as a dict."""
-    return {"header": {"stamp": _stamp(t_ns), "frame_id": topics.NEEDLE_FRAME},
-            "true_force_n": response.true_force_N, "deformation_m": response.deformation_m,
-            "c1_pa": response.c1_Pa, "max_stress_pa": response.max_stress_Pa,
-            "in_contact": bool(response.in_contact), "punctured": bool(response.punctured),
-            "voltage_v": reading.raw_voltage_V,
-            "filtered_voltage_v": reading.filtered_voltage_V}
-
-
-def supervisor_status_dict(t_ns: int, status, transition=None) -> dict:
-    """
-    A SupervisorStatus (msg_defs/msg/SupervisorStatus.msg) as a dict.
-
-    With ``transition``, the phase and reason are that transition's (one status per phase
-    change, also when several happen within one step).
-    """
-    phase, reason = status.phase, status.reason
-    if transition is not None:
-        phase, reason = transition.to_phase, transition.reason
-    return {"header": {"stamp": _stamp(t_ns), "frame_id": topics.STAGE_FRAME},
-            "phase": int(phase), "phase_name": phase.label, "reason": reason,
-            "contact_position_m": float(status.contact_position_m),
-            "puncture_position_m": float(status.puncture_position_m),
-            "puncture_force_n": float(status.puncture_force_N),
-            "peak_force_n": float(status.peak_force_N)}
-
-
-def puncture_estimate_dict(t_ns: int, estimate) -> dict:
-    """A PunctureEstimate (msg_defs/msg/PunctureEstimate.msg) as a dict, from a LiveEstimate."""
-    from .live_feed import estimate_fields
-    return {"header": {"stamp": _stamp(t_ns), "frame_id": topics.STAGE_FRAME},
-            **estimate_fields(estimate)}
-
-
 #: the supervisor node's default estimate_rate_Hz
 _NODE_ESTIMATE_RATE_HZ = NODE_TABLE.defaults()["estimate_rate_Hz"]
 
@@ -209,8 +158,7 @@ def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] 
       ``/puncture_estimate``, given to the supervisor for its ``early_stop``); default: the
       supervisor node's rate when a log is written or the early stop is on, none otherwise.
     """
-    from ..motion import MoveRejected, StageSimulator
-    from ..sensing import SensorChain, SensorParameters
+    from ..motion import StageSimulator
 
     dt = 1.0 / positive("rate_Hz", rate_Hz, "Hz")
     positive("max_duration_s", max_duration_s, "s")
@@ -229,7 +177,47 @@ def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] 
     if force_dropout_s is not None:
         force_dropout_s = finite("force_dropout_s", force_dropout_s, "s")
 
-    # --- the supervisor's parameters -----------------------------------------------------
+    sup_params = _supervisor_parameters(supervisor, cell_top_z_m, velocity_mm_s,
+                                        acceleration_mm_s2)
+    if cell is None:
+        cell = _simulated_cell(model, cell_top_z_m, critical_stress_Pa)
+    sensor, chain = _warm_sensor(sensor, int(seed), dt)
+    stage = StageSimulator(stage_limits, position_m=(0.0, 0.0, start_z_m))
+    if estimate_rate_Hz is None:
+        wanted = log_path is not None or sup_params.early_stop
+        estimate_rate_Hz = _NODE_ESTIMATE_RATE_HZ if wanted else 0.0
+    feed = _live_feed(estimate_rate_Hz, cell, sensor, sup_params)
+    metadata = _metadata(cell, sensor, stage, sup_params, 1.0 / dt, start_z_m, model_record,
+                         log_path, extra_metadata)
+    writer = None
+    if log_path is not None:
+        from ..recording.bag import BagWriter
+        writer = BagWriter(Path(log_path), metadata)
+
+    run = _Run(stage, cell, chain, InjectionSupervisor(sup_params), feed, writer,
+               status_period_s, force_dropout_s)
+    timed_out = True
+    try:
+        run.start()
+        for _ in range(int(math.ceil(max_duration_s / dt))):
+            run.step(dt)
+            if run.ended(tail_s):
+                timed_out = False
+                break
+    finally:
+        run.close()
+
+    sm = run.sm
+    columns = list(zip(*run.rows)) if run.rows else [()] * len(_COLUMNS)
+    arrays = {k: np.asarray(v) for k, v in zip(_COLUMNS, columns)}
+    return SimulatedInjection(**arrays, transitions=tuple(sm.transitions), events=tuple(sm.events),
+                              status=sm.status(), metadata=metadata,
+                              log_path=str(log_path) if log_path is not None else None,
+                              timed_out=timed_out, estimates=tuple(run.estimates))
+
+
+def _supervisor_parameters(supervisor, cell_top_z_m, velocity_mm_s, acceleration_mm_s2):
+    """The supervisor's parameters: given, or overrides of the defaults, and the pierce mode."""
     if supervisor is None:
         supervisor = {}
     if isinstance(supervisor, SupervisorParameters):
@@ -249,170 +237,192 @@ def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] 
     if acceleration_mm_s2 is not None:
         a = positive("acceleration_mm_s2", acceleration_mm_s2, "mm/s^2") * 1e-3
         sup_params = sup_params.replace(pierce_mode="acceleration", pierce_acceleration_m_s2=a)
+    return sup_params
 
-    # --- the parts --------------------------------------------------------------------------
-    if cell is None:
-        from ..sensing.cell_contact import SimulatedCell
-        if model is None:
-            from ..mechanics import CellModel
-            model = CellModel.preset("zebrafish")
-        kw = {} if critical_stress_Pa is None else {"critical_stress_Pa": critical_stress_Pa}
-        cell = SimulatedCell(model, cell_top_z_m=cell_top_z_m, **kw)
+
+def _simulated_cell(model, cell_top_z_m, critical_stress_Pa):
+    """The simulated cell of ``model`` (default: the zebrafish preset)."""
+    from ..sensing.cell_contact import SimulatedCell
+    if model is None:
+        from ..mechanics import CellModel
+        model = CellModel.preset("zebrafish")
+    kw = {} if critical_stress_Pa is None else {"critical_stress_Pa": critical_stress_Pa}
+    return SimulatedCell(model, cell_top_z_m=cell_top_z_m, **kw)
+
+
+def _warm_sensor(sensor, seed: int, dt: float):
+    """
+    The sensor's parameters (with the run's seed) and its chain in steady state: the sensor of a
+    rig runs long before an injection starts, so its filters have settled (noise at its full
+    level) when the supervisor learns the baseline.
+    """
+    from ..sensing import SensorChain, SensorParameters
+
     sensor = SensorParameters() if sensor is None else sensor
     if not isinstance(sensor, SensorParameters):
         raise ParameterError("sensor", sensor, "", "must be a SensorParameters")
-    sensor = _with_seed(sensor, int(seed), 1.0 / dt)
+    sensor = _with_seed(sensor, seed, 1.0 / dt)
     chain = SensorChain(sensor)
-    # the sensor of a rig runs long before an injection starts: its filters are in steady state
-    # (noise at its full level) when the supervisor learns the baseline
     for _ in range(int(round(SENSOR_WARMUP_S / dt))):
         chain.step(0.0)
-    stage = StageSimulator(stage_limits, position_m=(0.0, 0.0, start_z_m))
-    sm = InjectionSupervisor(sup_params)
-    if estimate_rate_Hz is None:
-        wanted = log_path is not None or sup_params.early_stop
-        estimate_rate_Hz = _NODE_ESTIMATE_RATE_HZ if wanted else 0.0
-    feed = None
-    if estimate_rate_Hz > 0:
-        from .live_feed import LiveFeed, rig_estimator
-        try:
-            estimator = rig_estimator(cell.model, cell, sensor, sup_params)
-        except AttributeError:               # a stand-in model without a master curve
-            estimator = None
-        feed = LiveFeed(1.0 / positive("estimate_rate_Hz", estimate_rate_Hz, "Hz"), estimator)
-    estimates = []
+    return sensor, chain
 
-    metadata = _metadata(cell, sensor, stage, sup_params, 1.0 / dt, start_z_m, model_record,
-                         log_path, extra_metadata)
 
-    writer = None
-    if log_path is not None:
-        from ..recording.bag import BagWriter
-        writer = BagWriter(Path(log_path), metadata)
-    rows = []                    # one tuple of the _COLUMNS per step
-
-    def log(topic, message, t_ns):
-        writer.write(topic.log_name, topic.type_name, message, t_ns)
-
-    if writer is not None:       # the 1 kHz streams, without a lookup per message
-        write = writer.write
-        needle_topic, needle_type = topics.NEEDLE_STATE.log_name, topics.NEEDLE_STATE.type_name
-        force_topic, force_type = (topics.INJECTION_FORCE.log_name,
-                                   topics.INJECTION_FORCE.type_name)
-        truth_topic, truth_type = (topics.SIMULATION_TRUTH.log_name,
-                                   topics.SIMULATION_TRUTH.type_name)
-
-    # --- the loop ---------------------------------------------------------------------------
-    active_plan_id = {}          # supervisor move id -> stage plan id
-    stage_move = None            # (supervisor move id, stage plan id) being executed
-    n_steps = int(math.ceil(max_duration_s / dt))
-    next_status_s = 0.0
-    end_s = None
-    timed_out = True
-
-    def execute(cmds, t):
-        nonlocal stage_move
-        while cmds:
-            cmd = cmds.pop(0)
-            if isinstance(cmd, StopCommand):
-                stage.stop()
-                stage_move = None
-            elif isinstance(cmd, MoveCommand):
-                try:
-                    plan = stage.start_move(cmd.target_m, int(cmd.profile), cmd.velocity_m_s,
-                                            cmd.acceleration_m_s2, cmd.stop_at_target)
-                except MoveRejected as exc:
-                    cmds = sm.on_move_rejected(t, cmd.move_id, str(exc)) + cmds
-                    continue
-                stage_move = (cmd.move_id, plan.move_id)
-                active_plan_id[cmd.move_id] = plan.move_id
-                cmds = sm.on_move_accepted(t, cmd.move_id) + cmds
-
-    n_transitions = 0
+def _live_feed(estimate_rate_Hz, cell, sensor, sup_params):
+    """The live estimate's feed, as the supervisor node runs it (None for a rate of 0)."""
+    if not estimate_rate_Hz > 0:
+        return None
+    from .live_feed import LiveFeed, rig_estimator
     try:
-        sample = stage.sample()
-        sm.on_needle_state(0.0, sample.position_m[2], sample.velocity_m_s[2],
-                           sample.acceleration_m_s2[2], x_m=sample.position_m[0],
-                           y_m=sample.position_m[1])
-        execute(sm.start(0.0), 0.0)
-        for k in range(1, n_steps + 1):
-            sample = stage.step(dt)
-            t = sample.time_s
-            t_ns = EPOCH_NS + int(round(t * 1e9))
-            cmds = sm.on_needle_state(t, sample.position_m[2], sample.velocity_m_s[2],
-                                      sample.acceleration_m_s2[2], x_m=sample.position_m[0],
-                                      y_m=sample.position_m[1], motion=int(sample.motion))
-            # a finished move: the stage is at rest at the end of the plan the supervisor asked for
-            if stage_move is not None and not stage.moving:
-                move_id, _ = stage_move
-                stage_move = None
-                cmds += sm.on_move_finished(t, move_id, True, "target reached")
-            vz, az = sample.velocity_m_s[2], sample.acceleration_m_s2[2]
-            response = cell.step_stage(sample.true_position_m[2], vz, az, sample.motion)
-            reading = chain.step(response.true_force_N)
-            delivered = force_dropout_s is None or t < force_dropout_s
-            if delivered:
-                cmds += sm.on_force(t, reading.force_N)
-            else:
-                cmds += sm.tick(t)
-            execute(cmds, t)
-            if feed is not None:
-                if delivered and sm.phase in ESTIMATED_PHASES:
-                    feed.push(t_ns, sample.position_m[2], vz, az, reading.force_N,
-                              int(sample.motion))
-                for stamp_ns, estimate in feed.update():
-                    estimates.append(((stamp_ns - EPOCH_NS) * 1e-9, estimate))
-                    if estimate.ok:
-                        execute(sm.on_estimate(t, estimate.puncture_position_m,
-                                               *estimate.puncture_position_ci95_m), t)
-                    if writer is not None:
-                        log(topics.PUNCTURE_ESTIMATE, puncture_estimate_dict(stamp_ns, estimate),
-                            t_ns)
+        estimator = rig_estimator(cell.model, cell, sensor, sup_params)
+    except AttributeError:               # a stand-in model without a master curve
+        estimator = None
+    return LiveFeed(1.0 / positive("estimate_rate_Hz", estimate_rate_Hz, "Hz"), estimator)
 
-            if writer is not None:
-                write(needle_topic, needle_type, needle_state_dict(t_ns, sample), t_ns)
-                if delivered:
-                    write(force_topic, force_type, injection_force_dict(t_ns, reading), t_ns)
-                    write(truth_topic, truth_type, simulation_truth_dict(t_ns, response, reading),
+
+class _SimulatedStage:
+    """
+    A StageSimulator as the command pump's stage: every answer at once; a move the stage
+    refuses is answered as rejected (as the stage node does), and a move ends when the stage is
+    at rest at the end of the plan the supervisor asked for.
+    """
+
+    def __init__(self, stage):
+        self.stage = stage
+        self.pump = None
+        self.move_id = None           # the supervisor's id of the move being executed
+
+    def stop(self, _reason) -> bool:
+        self.stage.stop()
+        self.move_id = None
+        return True
+
+    def move(self, cmd):
+        from ..motion import MoveRejected
+
+        t = self.stage.time_s
+        try:
+            self.stage.start_move(cmd.target_m, int(cmd.profile), cmd.velocity_m_s,
+                                  cmd.acceleration_m_s2, cmd.stop_at_target)
+        except MoveRejected as exc:
+            self.pump.rejected(t, cmd.move_id, str(exc))
+            return
+        self.move_id = cmd.move_id
+        self.pump.accepted(t, cmd.move_id)
+
+    def finished_move(self) -> Optional[int]:
+        """The supervisor's id of the move that has just ended (None: none did)."""
+        if self.move_id is None or self.stage.moving:
+            return None
+        move_id, self.move_id = self.move_id, None
+        return move_id
+
+
+class _Run:
+    """The coupled parts of one simulated injection, stepped at a fixed rate."""
+
+    def __init__(self, stage, cell, chain, sm, feed, writer, status_period_s, force_dropout_s):
+        self.stage, self.cell, self.chain, self.sm = stage, cell, chain, sm
+        self.feed, self.writer = feed, writer
+        self.status_period_s, self.force_dropout_s = status_period_s, force_dropout_s
+        self.port = _SimulatedStage(stage)
+        self.pump = CommandPump(sm, self.port)
+        self.port.pump = self.pump
+        self.rows = []               # one tuple of the _COLUMNS per step
+        self.estimates = []          # (time [s], LiveEstimate)
+        self._n_transitions = 0
+        self._next_status_s = 0.0
+        self._end_s = None
+
+    def start(self):
+        """The supervisor sees the needle at rest and starts the run at t = 0."""
+        sample = self.stage.sample()
+        self.sm.on_needle_state(0.0, sample.position_m[2], sample.velocity_m_s[2],
+                                sample.acceleration_m_s2[2], x_m=sample.position_m[0],
+                                y_m=sample.position_m[1])
+        self.pump.execute(self.sm.start(0.0))
+
+    def step(self, dt):
+        """One step: stage, supervisor, cell and sensor, the commands, the estimate, the log."""
+        sm, sample = self.sm, self.stage.step(dt)
+        t = sample.time_s
+        t_ns = EPOCH_NS + int(round(t * 1e9))
+        vz, az = sample.velocity_m_s[2], sample.acceleration_m_s2[2]
+        cmds = sm.on_needle_state(t, sample.position_m[2], vz, az, x_m=sample.position_m[0],
+                                  y_m=sample.position_m[1], motion=int(sample.motion))
+        finished = self.port.finished_move()
+        if finished is not None:
+            cmds += sm.on_move_finished(t, finished, True, "target reached")
+        response, reading = sense(self.cell, self.chain, sample.true_position_m[2], vz, az,
+                                  sample.motion)
+        delivered = self.force_dropout_s is None or t < self.force_dropout_s
+        cmds += sm.on_force(t, reading.force_N) if delivered else sm.tick(t)
+        self.pump.execute(cmds)
+        if self.feed is not None:
+            self._estimate(t, t_ns, sample, reading, delivered)
+        if self.writer is not None:
+            self._log_step(t, t_ns, sample, response, reading, delivered)
+        self._n_transitions = len(sm.transitions)
+        self.rows.append((t, sample.position_m[2], sample.true_position_m[2], vz, az,
+                          int(sample.motion), response.true_force_N, reading.force_N,
+                          reading.raw_voltage_V, reading.filtered_voltage_V,
+                          response.deformation_m, response.c1_Pa, response.max_stress_Pa,
+                          bool(response.in_contact), bool(response.punctured), delivered,
+                          int(sm.phase)))
+
+    def _estimate(self, t, t_ns, sample, reading, delivered):
+        """The live estimate: the sample pushed, each finished block estimated, used, logged."""
+        if delivered and self.sm.phase in ESTIMATED_PHASES:
+            self.feed.push(t_ns, sample.position_m[2], sample.velocity_m_s[2],
+                           sample.acceleration_m_s2[2], reading.force_N, int(sample.motion))
+        for stamp_ns, estimate in self.feed.update():
+            self.estimates.append(((stamp_ns - EPOCH_NS) * 1e-9, estimate))
+            if estimate.ok:
+                self.pump.execute(self.sm.on_estimate(t, estimate.puncture_position_m,
+                                                      *estimate.puncture_position_ci95_m))
+            if self.writer is not None:
+                self._log(topics.PUNCTURE_ESTIMATE,
+                          messages.puncture_estimate(stamp_ns, estimate), t_ns)
+
+    def _log(self, topic, fields, t_ns):
+        self.writer.write(topic.log_name, topic.type_name, fields, t_ns)
+
+    def _log_step(self, t, t_ns, sample, response, reading, delivered):
+        """The step's messages, as the nodes publish them; a status per phase change and period."""
+        self._log(topics.NEEDLE_STATE, messages.needle_state(t_ns, sample), t_ns)
+        if delivered:
+            self._log(topics.INJECTION_FORCE, messages.injection_force(t_ns, reading), t_ns)
+            self._log(topics.SIMULATION_TRUTH, messages.simulation_truth(t_ns, response, reading),
+                      t_ns)
+        sm = self.sm
+        if len(sm.transitions) > self._n_transitions or t >= self._next_status_s:
+            status = sm.status()
+            for tr in sm.transitions[self._n_transitions:]:
+                self._log(topics.SUPERVISOR_STATUS, messages.supervisor_status(t_ns, status, tr),
                           t_ns)
-                if len(sm.transitions) > n_transitions or t >= next_status_s:
-                    status = sm.status()
-                    for tr in sm.transitions[n_transitions:]:
-                        log(topics.SUPERVISOR_STATUS, supervisor_status_dict(t_ns, status, tr),
-                            t_ns)
-                        next_status_s = t + status_period_s
-                    if t >= next_status_s:
-                        log(topics.SUPERVISOR_STATUS, supervisor_status_dict(t_ns, status), t_ns)
-                        next_status_s = t + status_period_s
-            n_transitions = len(sm.transitions)
-            rows.append((t, sample.position_m[2], sample.true_position_m[2], vz, az,
-                         int(sample.motion), response.true_force_N, reading.force_N,
-                         reading.raw_voltage_V, reading.filtered_voltage_V,
-                         response.deformation_m, response.c1_Pa, response.max_stress_Pa,
-                         bool(response.in_contact), bool(response.punctured), delivered,
-                         int(sm.phase)))
-            # the run ends once the supervisor is done (or aborted) and the stage is at rest
-            if sm.finished and not stage.moving:
-                if end_s is None:
-                    end_s = t
-                if t - end_s >= tail_s:
-                    timed_out = False
-                    break
-            else:
-                end_s = None
-    finally:
-        if writer is not None:
-            if not sm.finished:
-                t_ns = EPOCH_NS + int(round(stage.time_s * 1e9))
-                log(topics.SUPERVISOR_STATUS, supervisor_status_dict(t_ns, sm.status()), t_ns)
-            writer.close()
+                self._next_status_s = t + self.status_period_s
+            if t >= self._next_status_s:
+                self._log(topics.SUPERVISOR_STATUS, messages.supervisor_status(t_ns, status), t_ns)
+                self._next_status_s = t + self.status_period_s
 
-    columns = list(zip(*rows)) if rows else [()] * len(_COLUMNS)
-    arrays = {k: np.asarray(v) for k, v in zip(_COLUMNS, columns)}
-    return SimulatedInjection(**arrays, transitions=tuple(sm.transitions), events=tuple(sm.events),
-                              status=sm.status(), metadata=metadata,
-                              log_path=str(log_path) if log_path is not None else None,
-                              timed_out=timed_out, estimates=tuple(estimates))
+    def ended(self, tail_s) -> bool:
+        """The run ends ``tail_s`` after the supervisor is done and the stage rests."""
+        if self.sm.finished and not self.stage.moving:
+            if self._end_s is None:
+                self._end_s = self.stage.time_s
+            return self.stage.time_s - self._end_s >= tail_s
+        self._end_s = None
+        return False
+
+    def close(self):
+        """The log closed, with the last status of a run that did not finish."""
+        if self.writer is None:
+            return
+        if not self.sm.finished:
+            t_ns = EPOCH_NS + int(round(self.stage.time_s * 1e9))
+            self._log(topics.SUPERVISOR_STATUS,
+                      messages.supervisor_status(t_ns, self.sm.status()), t_ns)
+        self.writer.close()
 
 
 def _with_seed(sensor, seed: int, rate_Hz: float):
@@ -427,8 +437,6 @@ def _with_seed(sensor, seed: int, rate_Hz: float):
 def _metadata(cell, sensor, stage, sup_params, rate_Hz, start_z_m, model_record=None,
               log_path=None, extra=None) -> dict:
     """The log's metadata records, as the supervisor node writes them (see log_records)."""
-    import json
-
     from . import log_records as lr
 
     own = lr.model_values(cell.model)
@@ -437,7 +445,7 @@ def _metadata(cell, sensor, stage, sup_params, rate_Hz, start_z_m, model_record=
                       "critical_stress_Pa": cell.critical_stress_Pa}
     else:
         model_vals = dict(model_record)
-    node = {"autostart": True, "extra_metadata_json": json.dumps(extra) if extra else ""}
+    node = {"autostart": True, "extra_metadata_json": extra_metadata_json(extra)}
     if log_path is not None:
         node.update(log_dir=str(Path(log_path).parent), log_name=Path(log_path).name)
     return lr.log_records(
