@@ -177,6 +177,7 @@ def test_the_sensor_node_publishes_the_records_of_a_simulated_run(ros_context):
     For the same needle states, the sensor node's WrenchStamped and SimulationTruth are the
     bytes of the simulated runner's records made by the same step (sense) on a twin cell and chain.
     """
+    from rclpy.serialization import deserialize_message, serialize_message
     from sensing_fakes import FakeCellModel
 
     from cell_injection.nodes import sensor_parameters as sp
@@ -189,8 +190,13 @@ def test_the_sensor_node_publishes_the_records_of_a_simulated_run(ros_context):
                       cli_args=["--ros-args", "-p", "seed:=11", "-p", "cell_top_z_m:=0.0"])
     try:
         published = []
-        node._pub.publish = lambda m: published.append(("injection_force", m))
-        node._truth_pub.publish = lambda m: published.append(("simulation_truth", m))
+
+        def keep(name):        # a copy: the node reuses its messages
+            return lambda m: published.append((name, deserialize_message(serialize_message(m),
+                                                                         type(m))))
+
+        node._pub.publish = keep("injection_force")
+        node._truth_pub.publish = keep("simulation_truth")
         twin = sp.build(node._setup.values, lambda values: FakeCellModel())
         stage = StageSimulator(position_m=(0.0, 0.0, 60e-6))
         stage.start_move((0.0, 0.0, -150e-6), velocity_m_s=1e-3, acceleration_m_s2=0.05)
