@@ -54,7 +54,7 @@ def main(argv=None):
                     ns = f"/hb_{os.getpid()}_{k}"
                     t0 = time.monotonic()
                     summary = run_demo(ns, args.domain_id, f"{tmp}/run_{k}",
-                                       "--acceleration-mm-s2", "5.0")
+                                       "--pierce-acceleration-mm-s2", "5.0")
                     time.sleep(1.5)              # the stage's last diagnostics (1 Hz)
                     deadman = listener.take(f"{ns}/stage_node") or {}
                     run = {"source": source, "status": summary.get("status"),

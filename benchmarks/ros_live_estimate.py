@@ -100,8 +100,8 @@ def main(argv=None):
                 for rate in (50.0, 0.0):
                     ns = f"/le_{os.getpid()}_{k}_{int(rate)}"
                     log_dir = f"{tmp}/run_{k}_{int(rate)}"
-                    summary = run_demo(ns, args.domain_id, log_dir, "--velocity-mm-s", "1.0",
-                                       "--node-param",
+                    summary = run_demo(ns, args.domain_id, log_dir,
+                                       "--pierce-velocity-mm-s", "1.0", "--node-param",
                                        f"supervisor_node:estimate_rate_Hz:={rate}")
                     time.sleep(1.5)              # the supervisor's last diagnostics (1 Hz)
                     cost = listener.take(f"{ns}/supervisor_node") or {}

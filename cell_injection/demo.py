@@ -58,9 +58,9 @@ def add_parser(subparsers):
         help="directory of the log (a rosbag2 bag folder) " "(default: %(default)s)",
     )
     mode = p.add_mutually_exclusive_group()
-    mode.add_argument("--velocity-mm-s", type=float, metavar="V",
+    mode.add_argument("--pierce-velocity-mm-s", type=float, metavar="V",
                       help="pierce at constant velocity V [mm/s] (the default mode, 1 mm/s)")
-    mode.add_argument("--acceleration-mm-s2", type=float, metavar="A",
+    mode.add_argument("--pierce-acceleration-mm-s2", type=float, metavar="A",
                       help="pierce at constant acceleration A [mm/s^2]")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--namespace", metavar="NS",
@@ -97,14 +97,14 @@ def _scenario(args) -> dict:
            # machine can pause for tens of ms); a rig keeps the supervisor's 0.1 s default
            "force_timeout_s": repr(DEMO_FORCE_TIMEOUT_S),
            "needle_timeout_s": repr(DEMO_FORCE_TIMEOUT_S)}
-    if args.acceleration_mm_s2 is not None:
-        a = positive("acceleration_mm_s2", args.acceleration_mm_s2, "mm/s^2")
-        in_range("acceleration_mm_s2", a, 1e-3, 1e4, "mm/s^2")
+    if args.pierce_acceleration_mm_s2 is not None:
+        a = positive("pierce_acceleration_mm_s2", args.pierce_acceleration_mm_s2, "mm/s^2")
+        in_range("pierce_acceleration_mm_s2", a, 1e-3, 1e4, "mm/s^2")
         sup.update(pierce_mode="acceleration", pierce_acceleration_m_s2=repr(a * 1e-3))
     else:
-        v = 1.0 if args.velocity_mm_s is None else args.velocity_mm_s
-        v = positive("velocity_mm_s", v, "mm/s")
-        in_range("velocity_mm_s", v, 1e-3, 50.0, "mm/s")
+        v = 1.0 if args.pierce_velocity_mm_s is None else args.pierce_velocity_mm_s
+        v = positive("pierce_velocity_mm_s", v, "mm/s")
+        in_range("pierce_velocity_mm_s", v, 1e-3, 50.0, "mm/s")
         sup.update(pierce_mode="velocity", pierce_velocity_m_s=repr(v * 1e-3))
     out = {name: {} for name in NODES}
     out["supervisor_node"] = sup
@@ -420,6 +420,7 @@ def _from_log(path: Path) -> dict:
     import numpy as np
 
     from .recording.reader import read_log
+    from .motion.profiles import along_injection
     from .sensing.cell_contact import injection_rate, rate_law_acceleration
 
     out = {"contact_position_m": CELL_TOP_Z_M, "puncture_force_N": None,
@@ -450,9 +451,10 @@ def _from_log(path: Path) -> dict:
     # (a recording queue overflowing on a loaded machine), the one just before it
     k = int(np.searchsorted(n.stamp_ns, f.stamp_ns[i], side="right")) - 1
     if k >= 0 and f.stamp_ns[i] - n.stamp_ns[k] <= 5_000_000:
-        # what the sensor node feeds the rate law (the injection direction is -z)
-        acc = rate_law_acceleration(-float(n.acceleration_z_m_s2[k]), int(n.motion[k]))
-        speed, acc = injection_rate(-float(n.velocity_z_m_s[k]), acc)
+        # what the sensor node feeds the rate law (SimulatedCell.step_stage)
+        acc = rate_law_acceleration(along_injection(float(n.acceleration_z_m_s2[k])),
+                                    int(n.motion[k]))
+        speed, acc = injection_rate(along_injection(float(n.velocity_z_m_s[k])), acc)
         out.update(velocity_mm_s=speed * 1e3, acceleration_mm_s2=acc * 1e3)
     return out
 

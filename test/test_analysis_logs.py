@@ -179,9 +179,9 @@ def test_csv_run_matches_the_same_run_from_mcap(logs, runs):
 
 def test_cli_without_inputs_and_with_bad_option(capsys):
     assert cli.main(["analyze"]) == 2
-    assert cli.main(["analyze", "x.mcap", "--radius-um", "-3"]) == 2
+    assert cli.main(["analyze", "x.mcap", "--cell-radius-um", "-3"]) == 2
     err = capsys.readouterr().err
-    assert "radius_um" in err and "um" in err
+    assert "cell_radius_um" in err and "um" in err
 
 
 def test_the_analysis_reads_the_cell_and_chain_by_their_node_table_names():

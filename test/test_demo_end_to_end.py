@@ -35,7 +35,8 @@ def run_demo(tmp_path, domain, *extra, timeout_s=240):
     return proc
 
 
-MODES = {"velocity": ("--velocity-mm-s", "1.0"), "acceleration": ("--acceleration-mm-s2", "5.0")}
+MODES = {"velocity": ("--pierce-velocity-mm-s", "1.0"),
+         "acceleration": ("--pierce-acceleration-mm-s2", "5.0")}
 
 
 #: how many demo runs a fixture tries before failing (aborts under load come in bursts)
@@ -120,11 +121,11 @@ def test_log_opens_with_an_independent_reader(demo_run):
 
 
 def test_bad_option_is_refused_before_anything_starts(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "cell_injection.cli", "demo", "--velocity-mm-s",
-                           "-2", "--log-dir", str(tmp_path)], capture_output=True, text=True,
-                          timeout=60)
+    proc = subprocess.run([sys.executable, "-m", "cell_injection.cli", "demo",
+                           "--pierce-velocity-mm-s", "-2", "--log-dir", str(tmp_path)],
+                          capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
-    assert "velocity_mm_s" in proc.stderr and "mm/s" in proc.stderr
+    assert "pierce_velocity_mm_s" in proc.stderr and "mm/s" in proc.stderr
     assert not any(tmp_path.iterdir())                # no log, no node started
 
 
@@ -161,7 +162,7 @@ def test_two_demos_at_once_on_one_domain_each_report_their_own_run(tmp_path):
         env = dict(os.environ, ROS_LOG_DIR=str(tmp_path / f"roslog_{name}"))
         cmd = [sys.executable, "-m", "cell_injection.cli", "demo", "--json", "--log-dir",
                str(tmp_path / "logs"), "--domain-id", str(domain_id()), "--timeout-s", "120",
-               "--velocity-mm-s", str(v)]
+               "--pierce-velocity-mm-s", str(v)]
         procs[name] = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
                                        stderr=subprocess.PIPE, text=True)
     out = {name: p.communicate(timeout=300) for name, p in procs.items()}

@@ -23,7 +23,7 @@ from cell_injection.cli import build_parser
 
 def test_plan_draws_each_embryo_and_never_places_the_prior_at_the_truth():
     spec = CampaignSpec(velocities_mm_s=(0.5, 1.0), accelerations_mm_s2=(2.0,),
-                        runs_per_setting=200, radius_std_um=10.0, c1_factor_std=0.1,
+                        runs_per_setting=200, cell_radius_std_um=10.0, c1_factor_std=0.1,
                         cell_top_std_m=5e-6, seed=4)
     runs = plan_runs(spec)
     assert len(runs) == spec.n_runs == 600
@@ -34,12 +34,12 @@ def test_plan_draws_each_embryo_and_never_places_the_prior_at_the_truth():
     # the microscope's error has the stated spread and no bias (600 draws: 3 standard errors)
     assert err.std() == pytest.approx(5e-6, rel=0.1)
     assert abs(err.mean()) < 3 * 5e-6 / np.sqrt(600)
-    radius = np.array([r["radius_um"] for r in runs])
-    assert np.all(np.mod(radius, spec.radius_step_um) == 0)
+    radius = np.array([r["cell_radius_um"] for r in runs])
+    assert np.all(np.mod(radius, spec.cell_radius_step_um) == 0)
     assert radius.std() == pytest.approx(10.0, rel=0.15)
     # an embryo rests on the slide: a larger one has a higher top (2 r0 above the slide)
     tops = np.array([r["cell_top_z_m"] for r in runs])
-    assert np.allclose(tops, 2e-6 * (radius - spec.radius_um))
+    assert np.allclose(tops, 2e-6 * (radius - spec.cell_radius_um))
     log_factor = np.log([r["c1_factor"] for r in runs])
     assert log_factor.std() == pytest.approx(0.1, rel=0.1)
     assert len({r["log_name"] for r in runs}) == 600

@@ -38,8 +38,8 @@ def add_parser(subparsers):
     p.add_argument("--output", metavar="FILE", help="also write the JSON report to FILE")
     p.add_argument("--plot-dir", metavar="DIR", help="write figures (PNG) into DIR")
     g = p.add_argument_group("cell (override the log; needed for a CSV without metadata)")
-    g.add_argument("--radius-um", type=float, help="cell radius r0 [um]")
-    g.add_argument("--thickness-um", type=float, help="membrane thickness h [um]")
+    g.add_argument("--cell-radius-um", type=float, help="cell radius r0 [um]")
+    g.add_argument("--membrane-thickness-um", type=float, help="membrane thickness h [um]")
     g.add_argument("--tip-radius-um", type=float, help="needle tip radius rho0 [um]")
     g.add_argument("--alpha", type=float, help="Mooney-Rivlin C2/C1 (default 0.2 for CSV runs)")
     g.add_argument("--formulation", choices=("paper", "energy", "tension-field"),
@@ -50,7 +50,7 @@ def add_parser(subparsers):
         help="low-pass cut-off of the force signal [Hz]"
     )
     f.add_argument("--lowpass-order", type=int, help="Butterworth order of the low-pass")
-    f.add_argument("--amplifier-tau-s", type=float,
+    f.add_argument("--amplifier-time-constant-s", type=float,
                    help="charge-amplifier time constant [s] ('inf' for a DC-coupled amplifier)")
     i = p.add_argument_group("identification")
     i.add_argument("--accel-threshold-mm-s2", type=float, default=0.05,
@@ -88,10 +88,11 @@ def add_parser(subparsers):
 
 def options_from_args(args) -> AnalysisOptions:
     cell = {}
-    if args.radius_um is not None:
-        cell["radius_m"] = 1e-6 * positive("radius_um", args.radius_um, "um")
-    if args.thickness_um is not None:
-        cell["thickness_m"] = 1e-6 * positive("thickness_um", args.thickness_um, "um")
+    if args.cell_radius_um is not None:
+        cell["radius_m"] = 1e-6 * positive("cell_radius_um", args.cell_radius_um, "um")
+    if args.membrane_thickness_um is not None:
+        cell["thickness_m"] = 1e-6 * positive("membrane_thickness_um",
+                                              args.membrane_thickness_um, "um")
     if args.tip_radius_um is not None:
         cell["tip_radius_m"] = 1e-6 * positive("tip_radius_um", args.tip_radius_um, "um")
     if args.alpha is not None:
@@ -103,10 +104,10 @@ def options_from_args(args) -> AnalysisOptions:
         chain["lowpass_cutoff_Hz"] = positive("lowpass_cutoff_Hz", args.lowpass_cutoff_Hz, "Hz")
     if args.lowpass_order is not None:
         chain["lowpass_order"] = int(in_range("lowpass_order", args.lowpass_order, 1, 8, "1"))
-    if args.amplifier_tau_s is not None:
-        tau = args.amplifier_tau_s
+    if args.amplifier_time_constant_s is not None:
+        tau = args.amplifier_time_constant_s
         chain["amplifier_time_constant_s"] = (
-            math.inf if tau == math.inf else positive("amplifier_tau_s", tau, "s")
+            math.inf if tau == math.inf else positive("amplifier_time_constant_s", tau, "s")
         )
     from ..mechanics.rate_law import RATE_LAW_PRESETS
 

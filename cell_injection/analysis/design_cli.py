@@ -2,7 +2,7 @@
 ``cell-injection design``: the speeds and accelerations that determine k and g.
 
     cell-injection design --precision 20 [--rate-law zebrafish | --k K0,K1,K2 --g G0,G1,G2]
-                          [--pilot REPORT.json] [--prior-um 5] [--json]
+                          [--pilot REPORT.json] [--cell-top-std-um 5] [--json]
 
 From the Fisher information of the paper's protocol (:mod:`cell_injection.analysis.design`):
 each run's Cramer-Rao bound on C1 from the master curve, the noise and the prior on the cell
@@ -37,8 +37,9 @@ def add_parser(subparsers):
     p.add_argument("--pilot", metavar="REPORT.json",
                    help="report of a pilot campaign (analyze --output): its identified law and "
                         "its measured puncture deformations")
-    p.add_argument("--radius-um", type=float, default=500.0, help="cell radius r0 [um]")
-    p.add_argument("--thickness-um", type=float, default=3.0, help="membrane thickness h [um]")
+    p.add_argument("--cell-radius-um", type=float, default=500.0, help="cell radius r0 [um]")
+    p.add_argument("--membrane-thickness-um", type=float, default=3.0,
+                   help="membrane thickness h [um]")
     p.add_argument("--tip-radius-um", type=float, default=50.0, help="needle tip radius [um]")
     p.add_argument("--alpha", type=float, default=0.2, help="Mooney-Rivlin C2/C1")
     p.add_argument("--deformation-um", type=float, default=200.0,
@@ -47,12 +48,13 @@ def add_parser(subparsers):
                    help="height above the cell top where an accelerated pierce starts from rest")
     p.add_argument("--noise-white-un", type=float, default=10.2,
                    help="white force noise before the low-pass [uN rms] (1 mV x 0.0102 mN/mV)")
-    p.add_argument("--prior-um", type=float, default=5.0,
-                   help="prior on the cell top [um] (0: the contact point from the force alone)")
-    p.add_argument("--population-sd", type=float, default=0.0,
+    p.add_argument("--cell-top-std-um", type=float, default=5.0,
+                   help="uncertainty of the expected cell top, the contact point's prior [um] "
+                        "(0: the contact point from the force alone)")
+    p.add_argument("--c1-factor-std", type=float, default=0.0,
                    help="relative spread of C1 between embryos (e.g. 0.05)")
-    p.add_argument("--speeds-mm-s", default="0.2,2.0", metavar="V1,V2,...",
-                   help="candidate speeds (two values: a range, 19 speeds between them)")
+    p.add_argument("--velocities-mm-s", default="0.2,2.0", metavar="V1,V2,...",
+                   help="candidate pierce velocities [mm/s] (two: a range, 19 between them)")
     p.add_argument("--accelerations-mm-s2", default="1,2,3,5,7,10", metavar="A1,A2,...",
                    help="candidate accelerations [mm/s^2]")
     p.add_argument("--max-runs", type=int, default=400, help="run budget")
@@ -163,7 +165,7 @@ def candidates(speeds, accels):
     if len(speeds) == 2:
         speeds = list(np.linspace(min(speeds), max(speeds), 19))
     for x in list(speeds) + list(accels):
-        positive("speeds_mm_s/accelerations_mm_s2", x, "mm/s or mm/s^2")
+        positive("velocities_mm_s/accelerations_mm_s2", x, "mm/s or mm/s^2")
     return speeds, list(accels)
 
 
@@ -184,20 +186,20 @@ def run(args) -> int:
         k = _floats("k", args.k, 3) if args.k else [law.k0, law.k1, law.k2]
         g = _floats("g", args.g, 3) if args.g else [law.g0, law.g1, law.g2]
         law = RateLaw(*k, *g, name="given")
-    prior = non_negative("prior_um", args.prior_um, "um")
+    prior = non_negative("cell_top_std_um", args.cell_top_std_um, "um")
     protocol = Protocol(deformation_m=1e-6 * positive("deformation_um", args.deformation_um, "um"),
                         standoff_m=1e-6 * positive("standoff_um", args.standoff_um, "um"),
                         noise_white_N=1e-6 * positive("noise_white_un", args.noise_white_un, "uN"),
                         prior_sigma_m=1e-6 * prior if prior > 0 else None)
-    speeds, accels = candidates(_floats("speeds_mm_s", args.speeds_mm_s),
+    speeds, accels = candidates(_floats("velocities_mm_s", args.velocities_mm_s),
                                 _floats("accelerations_mm_s2", args.accelerations_mm_s2))
-    spec = CellSpec(1e-6 * positive("radius_um", args.radius_um, "um"),
-                    1e-6 * positive("thickness_um", args.thickness_um, "um"),
+    spec = CellSpec(1e-6 * positive("cell_radius_um", args.cell_radius_um, "um"),
+                    1e-6 * positive("membrane_thickness_um", args.membrane_thickness_um, "um"),
                     1e-6 * positive("tip_radius_um", args.tip_radius_um, "um"),
                     non_negative("alpha", args.alpha, "1"))
     rec, out = plan(law, protocol, spec, target, speeds=speeds, accels=accels,
                     max_runs=int(positive("max_runs", args.max_runs, "")),
-                    population_sd=non_negative("population_sd", args.population_sd, "1"),
+                    population_sd=non_negative("c1_factor_std", args.c1_factor_std, "1"),
                     pilot_points=pts)
     if args.json:
         print(json.dumps(out, indent=2))

@@ -26,8 +26,9 @@ MAX_CURVE_POINTS = 100_000
 
 def _cell_options(p):
     g = p.add_argument_group("cell and needle")
-    g.add_argument("--radius-um", type=float, default=500.0, help="cell radius r0 [um] (500)")
-    g.add_argument("--thickness-um", type=float, default=3.0, help="membrane thickness h [um] (3)")
+    g.add_argument("--cell-radius-um", type=float, default=500.0, help="cell radius r0 [um] (500)")
+    g.add_argument("--membrane-thickness-um", type=float, default=3.0,
+                   help="membrane thickness h [um] (3)")
     g.add_argument("--tip-radius-um", type=float, default=None,
                    help="needle tip radius rho0 [um] (40 for the simulation preset, 50 for "
                         "zebrafish)")
@@ -47,8 +48,9 @@ def _cell_options(p):
 
 def model_from_args(args) -> CellModel:
     tip = args.tip_radius_um if args.tip_radius_um is not None else TIP_DEFAULT_UM[args.rate_law]
-    geometry = CellGeometry(positive("radius_um", args.radius_um, "um") * 1e-6,
-                            positive("thickness_um", args.thickness_um, "um") * 1e-6,
+    geometry = CellGeometry(positive("cell_radius_um", args.cell_radius_um, "um") * 1e-6,
+                            positive("membrane_thickness_um", args.membrane_thickness_um,
+                                     "um") * 1e-6,
                             positive("tip_radius_um", tip, "um") * 1e-6)
     if args.rate_law == "constant":
         if args.c1_mpa is None:

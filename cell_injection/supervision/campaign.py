@@ -5,8 +5,8 @@ The paper's campaign (Section 5.2): 50 zebrafish embryos of radius about 500 um,
 several constant velocities (step 1 of the identification: k0, k1, k2) and several constant
 accelerations (step 2: g0, g1, g2).  Each run here is one embryo drawn from a population:
 
-- its radius r0 from a normal spread (rounded to ``radius_step_um``: each distinct radius needs
-  its own master curve, about a second to build once, then cached on disk);
+- its radius r0 from a normal spread (rounded to ``cell_radius_step_um``: each distinct radius
+  needs its own master curve, about a second to build once, then cached on disk);
 - its C1 from the rate law times a per-embryo factor (log-normal, ``c1_factor_std``): embryos
   are alike but not identical;
 - it rests on the slide, so its top is at ``2 r0`` above the slide; the slide is placed so that
@@ -61,10 +61,10 @@ class CampaignSpec:
     c1_Pa: float = 150e3
     k: tuple = ()
     g: tuple = ()
-    radius_um: float = 500.0
-    radius_std_um: float = 10.0
-    radius_step_um: float = 5.0
-    thickness_um: float = 3.0
+    cell_radius_um: float = 500.0
+    cell_radius_std_um: float = 10.0
+    cell_radius_step_um: float = 5.0
+    membrane_thickness_um: float = 3.0
     tip_radius_um: float = 50.0
     c1_factor_std: float = 0.05
     noise_std_V: float = 1e-3
@@ -92,10 +92,10 @@ class CampaignSpec:
             raise ParameterError("k", self.k, "MPa, mm/s",
                                  "a custom rate law needs k = (k0, k1, k2) and g = (g0, g1, g2)")
         positive("c1_Pa", self.c1_Pa, "Pa")
-        positive("radius_um", self.radius_um, "um")
-        non_negative("radius_std_um", self.radius_std_um, "um")
-        positive("radius_step_um", self.radius_step_um, "um")
-        positive("thickness_um", self.thickness_um, "um")
+        positive("cell_radius_um", self.cell_radius_um, "um")
+        non_negative("cell_radius_std_um", self.cell_radius_std_um, "um")
+        positive("cell_radius_step_um", self.cell_radius_step_um, "um")
+        positive("membrane_thickness_um", self.membrane_thickness_um, "um")
         positive("tip_radius_um", self.tip_radius_um, "um")
         non_negative("c1_factor_std", self.c1_factor_std, "1")
         non_negative("noise_std_V", self.noise_std_V, "V")
@@ -128,19 +128,19 @@ class CampaignSpec:
 def plan_runs(spec: CampaignSpec) -> list:
     """One dict per run: its setting, its embryo, its seeds, its log name (deterministic)."""
     rng = np.random.default_rng(np.random.SeedSequence([int(spec.seed), 11]))
-    slide_z_m = -2 * spec.radius_um * 1e-6
+    slide_z_m = -2 * spec.cell_radius_um * 1e-6
     runs = []
     for key, value in spec.settings():
         for j in range(spec.runs_per_setting):
             i = len(runs)
-            r_um = spec.radius_um + spec.radius_std_um * rng.standard_normal()
-            step = spec.radius_step_um
+            r_um = spec.cell_radius_um + spec.cell_radius_std_um * rng.standard_normal()
+            step = spec.cell_radius_step_um
             r_um = max(step, step * round(r_um / step))
             factor = float(math.exp(spec.c1_factor_std * rng.standard_normal()))
             top = slide_z_m + 2 * r_um * 1e-6
             expected = top + spec.cell_top_std_m * rng.standard_normal()
             tag = f"v{value:g}mm_s" if key == "velocity_mm_s" else f"a{value:g}mm_s2"
-            runs.append({"index": i, "setting": key, "value": value, "radius_um": r_um,
+            runs.append({"index": i, "setting": key, "value": value, "cell_radius_um": r_um,
                          "dish_z_m": slide_z_m,
                          "c1_factor": factor, "cell_top_z_m": top,
                          "expected_cell_top_z_m": expected,
@@ -164,24 +164,25 @@ def embryo_law(base, factor: float):
 _MODELS: dict = {}
 
 
-def _model(spec: CampaignSpec, radius_um: float, law):
+def _model(spec: CampaignSpec, cell_radius_um: float, law):
     from ..mechanics import CellModel
     from ..mechanics.constitutive import MooneyRivlin
     from ..mechanics.geometry import CellGeometry
 
-    geometry = CellGeometry(radius_m=radius_um * 1e-6, thickness_m=spec.thickness_um * 1e-6,
+    geometry = CellGeometry(radius_m=cell_radius_um * 1e-6,
+                            thickness_m=spec.membrane_thickness_um * 1e-6,
                             tip_radius_m=spec.tip_radius_um * 1e-6)
     model = CellModel(geometry, MooneyRivlin(0.2), law)
-    key = (radius_um, repr(law))
+    key = (cell_radius_um, repr(law))
     if key not in _MODELS:
         _MODELS[key] = model
     return _MODELS[key]
 
 
-def prepare_curve(spec: CampaignSpec, radius_um: float) -> float:
+def prepare_curve(spec: CampaignSpec, cell_radius_um: float) -> float:
     """Build (or load) the master curve of one radius; returns the seconds it took."""
     t0 = time.perf_counter()
-    _model(spec, radius_um, spec.base_law()).master_curve
+    _model(spec, cell_radius_um, spec.base_law()).master_curve
     return time.perf_counter() - t0
 
 
@@ -194,8 +195,8 @@ def simulate_run(spec: CampaignSpec, run: dict, out_dir: str) -> dict:
 
     t0 = time.perf_counter()
     base = spec.base_law()
-    cell_model = _model(spec, run["radius_um"], embryo_law(base, run["c1_factor"]))
-    lab_model = _model(spec, run["radius_um"], base)
+    cell_model = _model(spec, run["cell_radius_um"], embryo_law(base, run["c1_factor"]))
+    lab_model = _model(spec, run["cell_radius_um"], base)
     supervisor = dict(spec.supervisor)
     supervisor.update(expected_cell_top_z_m=run["expected_cell_top_z_m"],
                       cell_top_std_m=spec.cell_top_std_m, dish_z_m=run["dish_z_m"])
@@ -239,7 +240,7 @@ def run_campaign(spec: CampaignSpec, out_dir, *, workers: Optional[int] = None,
     if workers is None:
         workers = max(1, min(2, len(os.sched_getaffinity(0))))
     t0 = time.perf_counter()
-    radii = sorted({r["radius_um"] for r in runs})
+    radii = sorted({r["cell_radius_um"] for r in runs})
     say(f"{len(runs)} runs ({len(spec.settings())} settings x {spec.runs_per_setting}), "
         f"{len(radii)} distinct radii, {workers} worker(s)")
     results = []

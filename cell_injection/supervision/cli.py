@@ -3,7 +3,7 @@
 
     cell-injection campaign --out DIR [--velocities-mm-s 0.2,0.5,1,1.5,2]
         [--accelerations-mm-s2 1,2,5,8,10] [--runs-per-setting 5] [--rate-law zebrafish]
-        [--k K0,K1,K2 --g G0,G1,G2] [--radius-std-um 10] [--c1-factor-std 0.05]
+        [--k K0,K1,K2 --g G0,G1,G2] [--cell-radius-std-um 10] [--c1-factor-std 0.05]
         [--noise-std-mv 1] [--cell-top-std-um 5] [--seed 0] [--workers N]
 
 Runs in simulated time (no ROS graph); each log has the supervisor's format, so
@@ -68,10 +68,10 @@ def add_parser(subparsers):
     law.add_argument("--g", metavar="G0,G1,G2",
                      help="a custom law: g0, g1, g2 [s^2/mm] (with --k)")
     pop = p.add_argument_group("population and set-up")
-    pop.add_argument("--radius-um", type=float, default=500.0, help="mean radius r0 [um]")
-    pop.add_argument("--radius-std-um", type=float, default=10.0,
+    pop.add_argument("--cell-radius-um", type=float, default=500.0, help="mean radius r0 [um]")
+    pop.add_argument("--cell-radius-std-um", type=float, default=10.0,
                      help="spread of r0 between embryos [um] (default: %(default)s)")
-    pop.add_argument("--radius-step-um", type=float, default=5.0,
+    pop.add_argument("--cell-radius-step-um", type=float, default=5.0,
                      help="r0 is rounded to this step (one master curve per radius; default: "
                           "%(default)s)")
     pop.add_argument("--c1-factor-std", type=float, default=0.05,
@@ -102,8 +102,8 @@ def spec_from_args(args) -> CampaignSpec:
         velocities_mm_s=_floats("velocities_mm_s", "mm/s")(args.velocities_mm_s),
         accelerations_mm_s2=_floats("accelerations_mm_s2", "mm/s^2")(args.accelerations_mm_s2),
         runs_per_setting=args.runs_per_setting, rate_law=rate_law, c1_Pa=args.c1_kpa * 1e3,
-        k=k, g=g, radius_um=args.radius_um, radius_std_um=args.radius_std_um,
-        radius_step_um=args.radius_step_um, c1_factor_std=args.c1_factor_std,
+        k=k, g=g, cell_radius_um=args.cell_radius_um, cell_radius_std_um=args.cell_radius_std_um,
+        cell_radius_step_um=args.cell_radius_step_um, c1_factor_std=args.c1_factor_std,
         noise_std_V=args.noise_std_mv * 1e-3, cell_top_std_m=args.cell_top_std_um * 1e-6,
         seed=args.seed)
 
@@ -129,7 +129,8 @@ def design(args, spec) -> int:
     v = spec.velocities_mm_s if len(spec.velocities_mm_s) >= 3 else (0.2, 2.0)
     a = spec.accelerations_mm_s2 if len(spec.accelerations_mm_s2) >= 2 else (1, 2, 3, 5, 7, 10)
     speeds, accels = candidates(v, a)
-    cell = CellSpec(1e-6 * spec.radius_um, 1e-6 * spec.thickness_um, 1e-6 * spec.tip_radius_um,
+    cell = CellSpec(1e-6 * spec.cell_radius_um, 1e-6 * spec.membrane_thickness_um,
+                    1e-6 * spec.tip_radius_um,
                     0.2)
     rec, out = plan(law, protocol, cell, target, speeds=speeds, accels=accels, max_runs=1000,
                     population_sd=spec.c1_factor_std)
