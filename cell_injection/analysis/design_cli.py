@@ -37,22 +37,22 @@ def add_parser(subparsers):
     p.add_argument("--pilot", metavar="REPORT.json",
                    help="report of a pilot campaign (analyze --output): its identified law and "
                         "its measured puncture deformations")
-    p.add_argument("--cell-radius-um", type=float, default=500.0, help="cell radius r0 [um]")
-    p.add_argument("--membrane-thickness-um", type=float, default=3.0,
-                   help="membrane thickness h [um]")
-    p.add_argument("--tip-radius-um", type=float, default=50.0, help="needle tip radius [um]")
-    p.add_argument("--alpha", type=float, default=0.2, help="Mooney-Rivlin C2/C1")
-    p.add_argument("--deformation-um", type=float, default=200.0,
-                   help="deformation at the puncture [um] (without a pilot)")
-    p.add_argument("--standoff-um", type=float, default=100.0,
-                   help="height above the cell top where an accelerated pierce starts from rest")
-    p.add_argument("--noise-white-un", type=float, default=10.2,
-                   help="white force noise before the low-pass [uN rms] (1 mV x 0.0102 mN/mV)")
-    p.add_argument("--cell-top-std-um", type=float, default=5.0,
-                   help="uncertainty of the expected cell top, the contact point's prior [um] "
-                        "(0: the contact point from the force alone)")
-    p.add_argument("--c1-factor-std", type=float, default=0.0,
-                   help="relative spread of C1 between embryos (e.g. 0.05)")
+    # (flag, default, help) of the cell, the protocol and the population (planning values)
+    for flag, default, text in (
+            ("--cell-radius-um", 500.0, "cell radius r0 [um]"),
+            ("--membrane-thickness-um", 3.0, "membrane thickness h [um]"),
+            ("--tip-radius-um", 50.0, "needle tip radius [um]"),
+            ("--alpha", 0.2, "Mooney-Rivlin C2/C1"),
+            ("--deformation-um", 200.0, "deformation at the puncture [um] (without a pilot)"),
+            ("--standoff-um", 100.0,
+             "height above the cell top where an accelerated pierce starts from rest"),
+            ("--noise-white-un", 10.2,
+             "white force noise before the low-pass [uN rms] (1 mV x 0.0102 mN/mV)"),
+            ("--cell-top-std-um", 5.0, "uncertainty of the expected cell top, the contact "
+                                       "point's prior [um] (0: the contact point from the force "
+                                       "alone)"),
+            ("--c1-factor-std", 0.0, "relative spread of C1 between embryos (e.g. 0.05)")):
+        p.add_argument(flag, type=float, default=default, help=text)
     p.add_argument("--velocities-mm-s", default="0.2,2.0", metavar="V1,V2,...",
                    help="candidate pierce velocities [mm/s] (two: a range, 19 between them)")
     p.add_argument("--accelerations-mm-s2", default="1,2,3,5,7,10", metavar="A1,A2,...",

@@ -175,7 +175,33 @@ def read_log(path, required: Sequence[str] = ("needle_state", "injection_force")
     for r in required:
         if r not in TRACK_TYPES:
             raise ParameterError("required", r, "", f"must be among {sorted(TRACK_TYPES)}")
-    p = Path(path)
+    p = _log_file(Path(path))
+    rec = _read_records(p)
+    note = _loss_note(rec)
+    channels = _decode_channels(p, rec)
+    if channels.message_count == 0:
+        raise LogReadError(p, "the log holds no messages" + (f" ({note})" if note else ""))
+    missing = [r for r in required if TRACK_TYPES[r] not in channels.by_type]
+    if missing:
+        present = ", ".join(f"{t.topic} ({t.type_name})"
+                            for t in channels.topics.values()) or "none"
+        want = ", ".join(f"{r} ({TRACK_TYPES[r]})" for r in missing)
+        raise LogReadError(p, f"required topic missing: {want}; topics present: {present}"
+                           + (f" ({note})" if note else ""))
+    picked = {t: _pick(channels.by_type, TRACK_TYPES[t], t) for t in TRACK_TYPES}
+    stamps = [stamp_ns(cols) for _, cols in picked.values() if cols is not None]
+    t0 = int(min(s.min() for s in stamps if s.size)) if stamps else 0
+    tracks = {field: (_track(track, *picked[track], t0) if picked[track][1] is not None
+                      else None)
+              for track, field in _TRACK_FIELDS.items()}
+    return InjectionLog(path=p, metadata=rec.metadata, topics=channels.topics, t0_ns=t0,
+                        **tracks, recovered=not rec.complete, note=note,
+                        message_count=channels.message_count, library=rec.header.library,
+                        other_messages=channels.other, bag_metadata=rec.bag_metadata)
+
+
+def _log_file(p: Path) -> Path:
+    """The MCAP file of a bag folder (single-file bags only) or a bare file, checked to exist."""
     if p.is_dir():
         from .bag import bag_paths
 
@@ -189,70 +215,98 @@ def read_log(path, required: Sequence[str] = ("needle_state", "injection_force")
         p = files[0]
     if not p.is_file():
         raise LogReadError(p, "no such file or bag folder")
-    size = p.stat().st_size
-    if size == 0:
+    if p.stat().st_size == 0:
         raise LogReadError(p, "the file is empty (0 bytes)")
+    return p
 
-    schemas: Dict[int, Schema] = {}
-    channels: Dict[int, Channel] = {}
-    metadata: Dict[str, Dict[str, str]] = {}
-    bag_metadata = ""
-    raw: Dict[int, list] = {}                   # channel id -> [(log_time, data)]
-    header = None
-    complete, data_end_seen, error = False, False, None
+
+@dataclass
+class _Records:
+    """What a sequential read of the file found, up to where it could read."""
+
+    size: int
+    header: Optional[Header] = None
+    schemas: Dict[int, Schema] = field(default_factory=dict)
+    channels: Dict[int, Channel] = field(default_factory=dict)
+    metadata: Dict[str, Dict[str, str]] = field(default_factory=dict)
+    bag_metadata: str = ""
+    raw: Dict[int, list] = field(default_factory=dict)      # channel id -> [(log_time, data)]
+    complete: bool = False                                   # the footer was read
+    data_end_seen: bool = False
+    error: Optional[Exception] = None                        # what ended the read early
+
+
+def _read_records(p: Path) -> _Records:
+    """Every record up to the end of the file or the first damage (CRCs checked)."""
+    rec = _Records(size=p.stat().st_size)
     with open(p, "rb") as f:
-        reader = StreamReader(f, validate_crcs=True)
-        records = reader.records
         try:
-            for rec in records:
-                if isinstance(rec, Header):
-                    header = rec
-                elif isinstance(rec, Schema):
-                    schemas[rec.id] = rec
-                elif isinstance(rec, Channel):
-                    channels[rec.id] = rec
-                elif isinstance(rec, Message):
-                    raw.setdefault(rec.channel_id, []).append((rec.log_time, rec.data))
-                elif isinstance(rec, Metadata) and rec.name == "rosbag2":
-                    bag_metadata = rec.metadata.get("serialized_metadata", "")
-                elif isinstance(rec, Metadata):
-                    metadata[rec.name] = dict(rec.metadata)
-                elif isinstance(rec, DataEnd):
-                    data_end_seen = True
-                elif isinstance(rec, Footer):
-                    complete = True
+            for r in StreamReader(f, validate_crcs=True).records:
+                _take(rec, r)
         except InvalidMagic as e:
-            if header is None:
+            if rec.header is None:
                 raise LogReadError(p, "not an MCAP file (bad magic bytes)") from e
-            error = e                                 # the closing magic is damaged
+            rec.error = e                                # the closing magic is damaged
         except Exception as e:  # noqa: BLE001 (any damage ends the readable part)
-            if header is None:
+            if rec.header is None:
                 raise LogReadError(p, f"not a readable MCAP file ({type(e).__name__}: {e})") from e
-            error = e
-    if header is None:
+            rec.error = e
+    if rec.header is None:
         raise LogReadError(p, "not an MCAP file (no header record)")
+    return rec
 
-    note = ""
-    if not complete:
-        from mcap.stream_reader import CRCValidationError
 
-        if isinstance(error, CRCValidationError):
-            note = (f"the file is damaged (a chunk fails its CRC check, {size} bytes); "
-                    f"read up to the last intact chunk before it")
-        else:
-            where = ("in the summary section; every message is intact" if data_end_seen
-                     else "in the data section; read up to the last complete record")
-            cause = f" ({type(error).__name__})" if error is not None else ""
-            note = f"the file is incomplete (no footer, {size} bytes), cut {where}{cause}"
+def _take(rec: _Records, r):
+    if isinstance(r, Header):
+        rec.header = r
+    elif isinstance(r, Schema):
+        rec.schemas[r.id] = r
+    elif isinstance(r, Channel):
+        rec.channels[r.id] = r
+    elif isinstance(r, Message):
+        rec.raw.setdefault(r.channel_id, []).append((r.log_time, r.data))
+    elif isinstance(r, Metadata) and r.name == "rosbag2":
+        rec.bag_metadata = r.metadata.get("serialized_metadata", "")
+    elif isinstance(r, Metadata):
+        rec.metadata[r.name] = dict(r.metadata)
+    elif isinstance(r, DataEnd):
+        rec.data_end_seen = True
+    elif isinstance(r, Footer):
+        rec.complete = True
 
+
+def _loss_note(rec: _Records) -> str:
+    """What an incomplete or damaged file lost (empty for a complete one)."""
+    if rec.complete:
+        return ""
+    from mcap.stream_reader import CRCValidationError
+
+    if isinstance(rec.error, CRCValidationError):
+        return (f"the file is damaged (a chunk fails its CRC check, {rec.size} bytes); "
+                f"read up to the last intact chunk before it")
+    where = ("in the summary section; every message is intact" if rec.data_end_seen
+             else "in the data section; read up to the last complete record")
+    cause = f" ({type(rec.error).__name__})" if rec.error is not None else ""
+    return f"the file is incomplete (no footer, {rec.size} bytes), cut {where}{cause}"
+
+
+@dataclass
+class _Channels:
+    """The decoded channels: tracks by type, other topics as messages."""
+
+    topics: Dict[str, TopicInfo] = field(default_factory=dict)
+    by_type: Dict[str, List[tuple]] = field(default_factory=dict)   # type -> [(topic, columns)]
+    other: Dict[str, list] = field(default_factory=dict)
+    message_count: int = 0
+
+
+def _decode_channels(p: Path, rec: _Records) -> _Channels:
+    """Each CDR channel decoded: into columns (the tracks' types) or messages (any other)."""
     decoders = DecoderFactory()
-    topics: Dict[str, TopicInfo] = {}
-    by_type: Dict[str, List[tuple]] = {}              # type -> [(topic, columns)]
-    other: Dict[str, list] = {}
-    n_total = 0
-    for cid, items in raw.items():
-        ch = channels.get(cid)
-        schema = schemas.get(ch.schema_id) if ch is not None else None
+    out = _Channels()
+    for cid, items in rec.raw.items():
+        ch = rec.channels.get(cid)
+        schema = rec.schemas.get(ch.schema_id) if ch is not None else None
         if ch is None or schema is None or ch.message_encoding != "cdr":
             continue
         tname = _canonical(schema.name)
@@ -262,13 +316,7 @@ def read_log(path, required: Sequence[str] = ("needle_state", "injection_force")
             dec = decoders.decoder_for(ch.message_encoding, schema)
             if dec is None:
                 continue
-            msgs = []
-            for data in payloads:
-                try:
-                    msgs.append(dec(data))
-                except Exception as e:                     # noqa: BLE001
-                    raise LogReadError(p, f"a message on {ch.topic} cannot be decoded as "
-                                          f"{schema.name}: {e}") from e
+            msgs = _decode_messages(p, ch, schema, dec, payloads)
             if tname in TRACK_TYPES.values():
                 try:
                     cols = columns_from_messages(tname, msgs)
@@ -276,60 +324,23 @@ def read_log(path, required: Sequence[str] = ("needle_state", "injection_force")
                     raise LogReadError(p, f"{ch.topic} carries {schema.name} without the fields "
                                           f"this package reads ({e})") from e
             else:
-                other[ch.topic] = msgs
-        n_total += len(payloads)
-        topics[ch.topic] = TopicInfo(ch.topic, tname, len(payloads))
+                out.other[ch.topic] = msgs
+        out.message_count += len(payloads)
+        out.topics[ch.topic] = TopicInfo(ch.topic, tname, len(payloads))
         if cols is not None:
-            by_type.setdefault(tname, []).append((ch.topic, cols))
+            out.by_type.setdefault(tname, []).append((ch.topic, cols))
+    return out
 
-    if n_total == 0:
-        raise LogReadError(p, "the log holds no messages" + (f" ({note})" if note else ""))
-    missing = [r for r in required if TRACK_TYPES[r] not in by_type]
-    if missing:
-        present = ", ".join(f"{t.topic} ({t.type_name})" for t in topics.values()) or "none"
-        want = ", ".join(f"{r} ({TRACK_TYPES[r]})" for r in missing)
-        raise LogReadError(p, f"required topic missing: {want}; topics present: {present}"
-                           + (f" ({note})" if note else ""))
 
-    picked = {t: _pick(by_type, TRACK_TYPES[t], t) for t in TRACK_TYPES}
-    stamps = [stamp_ns(cols) for _, cols in picked.values() if cols is not None]
-    t0 = int(min(s.min() for s in stamps if s.size)) if stamps else 0
-
-    return InjectionLog(
-        path=p,
-        metadata=metadata,
-        topics=topics,
-        t0_ns=t0,
-        needle=(
-            _needle(*picked["needle_state"], t0) if picked["needle_state"][1] is not None else None
-        ),
-        force=(
-            _force(*picked["injection_force"], t0)
-            if picked["injection_force"][1] is not None
-            else None
-        ),
-        status=(
-            _status(*picked["supervisor_status"], t0)
-            if picked["supervisor_status"][1] is not None
-            else None
-        ),
-        truth=(
-            _truth(*picked["simulation_truth"], t0)
-            if picked["simulation_truth"][1] is not None
-            else None
-        ),
-        estimate=(
-            _estimate(*picked["puncture_estimate"], t0)
-            if picked["puncture_estimate"][1] is not None
-            else None
-        ),
-        recovered=not complete,
-        note=note,
-        message_count=n_total,
-        library=header.library,
-        other_messages=other,
-        bag_metadata=bag_metadata,
-    )
+def _decode_messages(p, ch, schema, dec, payloads) -> list:
+    msgs = []
+    for data in payloads:
+        try:
+            msgs.append(dec(data))
+        except Exception as e:                     # noqa: BLE001
+            raise LogReadError(p, f"a message on {ch.topic} cannot be decoded as "
+                                  f"{schema.name}: {e}") from e
+    return msgs
 
 
 # --- helpers --------------------------------------------------------------------------------
@@ -350,47 +361,47 @@ def _pick(by_type, type_name, track):
     return max(found, key=lambda tc: len(tc[1]["header.stamp.sec"]))
 
 
-def _times(cols, t0):
-    stamp = stamp_ns(cols)
-    return stamp, (stamp - t0) * 1e-9
-
-
-def _f(cols, name, dtype=float):
+def _column(cols, name, dtype):
+    if dtype is list:
+        return list(cols[name])
     return np.asarray(cols[name], dtype=dtype)
 
 
-def _needle(topic, c, t0) -> NeedleTrack:
-    stamp, t = _times(c, t0)
-    return NeedleTrack(
-        topic, stamp, t, _f(c, "position_m.x"), _f(c, "position_m.y"), _f(c, "position_m.z"),
-        _f(c, "velocity_m_s.z"), _f(c, "acceleration_m_s2.z"), _f(c, "motion", np.uint8),
-        _f(c, "move_id", np.uint32))
+#: each track's type and fields: (track field, message field (its column), dtype); the message
+#: fields are those of cell_injection.messages, the track fields their SI spelling
+_ESTIMATE_NUMBERS = [f.name for f in dataclasses.fields(EstimateTrack)][6:]
+_TRACKS = {
+    "needle_state": (NeedleTrack, [
+        ("x_m", "position_m.x", float), ("y_m", "position_m.y", float),
+        ("z_m", "position_m.z", float), ("velocity_z_m_s", "velocity_m_s.z", float),
+        ("acceleration_z_m_s2", "acceleration_m_s2.z", float), ("motion", "motion", np.uint8),
+        ("move_id", "move_id", np.uint32)]),
+    "injection_force": (ForceTrack, [("force_N", "wrench.force.z", float)]),
+    "simulation_truth": (TruthTrack, [
+        ("true_force_N", "true_force_n", float), ("deformation_m", "deformation_m", float),
+        ("c1_Pa", "c1_pa", float), ("max_stress_Pa", "max_stress_pa", float),
+        ("in_contact", "in_contact", bool), ("punctured", "punctured", bool),
+        ("voltage_V", "voltage_v", float), ("filtered_voltage_V", "filtered_voltage_v", float)]),
+    "supervisor_status": (StatusTrack, [
+        ("phase", "phase", np.uint8), ("phase_name", "phase_name", list),
+        ("reason", "reason", list), ("contact_position_m", "contact_position_m", float),
+        ("puncture_position_m", "puncture_position_m", float),
+        ("puncture_force_N", "puncture_force_n", float),
+        ("peak_force_N", "peak_force_n", float)]),
+    "puncture_estimate": (EstimateTrack, [
+        ("status", "status", list), ("message", "message", list),
+        ("samples", "samples", np.int64),
+        *[(name, name.lower(), float) for name in _ESTIMATE_NUMBERS]]),
+}
+#: track name -> the InjectionLog field holding it
+_TRACK_FIELDS = {"needle_state": "needle", "injection_force": "force",
+                 "supervisor_status": "status", "simulation_truth": "truth",
+                 "puncture_estimate": "estimate"}
 
 
-def _force(topic, c, t0) -> ForceTrack:
-    stamp, t = _times(c, t0)
-    return ForceTrack(topic, stamp, t, _f(c, "wrench.force.z"))
-
-
-def _truth(topic, c, t0) -> TruthTrack:
-    stamp, t = _times(c, t0)
-    return TruthTrack(
-        topic, stamp, t, _f(c, "true_force_n"), _f(c, "deformation_m"), _f(c, "c1_pa"),
-        _f(c, "max_stress_pa"), _f(c, "in_contact", bool), _f(c, "punctured", bool),
-        _f(c, "voltage_v"), _f(c, "filtered_voltage_v"))
-
-
-def _status(topic, c, t0) -> StatusTrack:
-    stamp, t = _times(c, t0)
-    return StatusTrack(
-        topic, stamp, t, _f(c, "phase", np.uint8), list(c["phase_name"]), list(c["reason"]),
-        _f(c, "contact_position_m"), _f(c, "puncture_position_m"), _f(c, "puncture_force_n"),
-        _f(c, "peak_force_n"))
-
-
-def _estimate(topic, c, t0) -> EstimateTrack:
-    stamp, t = _times(c, t0)
-    numbers = [f.name for f in dataclasses.fields(EstimateTrack)][6:]
-    return EstimateTrack(topic, stamp, t, list(c["status"]), list(c["message"]),
-                         _f(c, "samples", np.int64),
-                         **{name: _f(c, name.lower()) for name in numbers})
+def _track(track: str, topic: str, cols, t0: int) -> Track:
+    """The track of a channel's columns, its stamps relative to ``t0``."""
+    cls, fields = _TRACKS[track]
+    stamp = stamp_ns(cols)
+    return cls(topic, stamp, (stamp - t0) * 1e-9,
+               **{name: _column(cols, col, dtype) for name, col, dtype in fields})
