@@ -12,6 +12,8 @@ gone.
 
 import argparse
 
+import pytest
+
 from cell_injection.cli import build_parser
 from cell_injection.motion import parameters as stage_table
 from cell_injection.nodes import model_parameters, sensor_parameters
@@ -113,14 +115,16 @@ def _rows():
     return out
 
 
+_NOT_OPTIONS = (argparse._HelpAction, argparse._VersionAction)
+
+
 def _options(parser, prefix=""):
     """(subcommand path, long flag) of every option of every subcommand."""
     for action in parser._actions:
         if isinstance(action, argparse._SubParsersAction):
             for name, sub in action.choices.items():
                 yield from _options(sub, f"{prefix} {name}".strip())
-        elif action.option_strings and not isinstance(action, (argparse._HelpAction,
-                                                                 argparse._VersionAction)):
+        elif action.option_strings and not isinstance(action, _NOT_OPTIONS):
             yield prefix, [o for o in action.option_strings if o.startswith("--")][0]
 
 
@@ -167,3 +171,48 @@ def test_a_renamed_flag_is_refused_and_the_table_name_taken():
         except SystemExit:
             continue
         raise AssertionError(f"{old} still parses")
+
+
+def test_velocity_tip_radius_and_cutoff_travel_by_one_name(tmp_path):
+    """
+    The issue's three quantities from the edge to the log and back into the analysis: one name
+    each (pierce_velocity_m_s, tip_radius_um, lowpass_cutoff_Hz), one unit conversion at an edge.
+    """
+    import sys
+    from pathlib import Path
+
+    import numpy as np
+
+    from cell_injection.analysis import specs
+    from cell_injection.analysis.cli import options_from_args
+    from cell_injection.analysis.loaders import load_mcap
+    from cell_injection.recording.reader import read_log
+    from cell_injection.sensing import SensorParameters
+    from cell_injection.supervision.simulate import simulate_injection
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from supervision_fakes import fake_cell
+
+    model = {**model_parameters.defaults(), "tip_radius_um": 45.0}       # the model node's row
+    log_path = tmp_path / "run"
+    simulate_injection(cell=fake_cell(), velocity_mm_s=0.8, seed=2, log_path=log_path,
+                       sensor=SensorParameters(lowpass_cutoff_Hz=25.0), model_record=model)
+    log = read_log(log_path)
+    # the log's records carry the table names and units
+    assert log.metadata_value("supervisor", "pierce_velocity_m_s") == 0.8e-3
+    assert log.metadata_value("model", "tip_radius_um") == 45.0
+    assert log.metadata_value("sensor", "lowpass_cutoff_Hz") == 25.0
+    # the analysis reads them by the same names (um -> m its one conversion)
+    assert specs.cell_spec(log.metadata, "run").tip_radius_m == 45e-6
+    assert specs.chain_spec(log.metadata, 1000.0).lowpass_cutoff_Hz == 25.0
+    # and measures the velocity from the logged needle states (m/s), as commanded
+    run = load_mcap(log_path)
+    pierce = run.velocity_m_s[run.time_s > run.phase_time("pierce") + 0.05]
+    pierce = pierce[pierce < 0]
+    assert np.median(pierce) == pytest.approx(-0.8e-3, rel=1e-6)
+    # the command line overrides by the table names (um, Hz at the edge)
+    args = build_parser().parse_args(["analyze", "--tip-radius-um", "40",
+                                      "--lowpass-cutoff-hz", "30", str(log_path)])
+    opts = options_from_args(args)
+    assert opts.cell == {"tip_radius_m": 40e-6} and opts.chain == {"lowpass_cutoff_Hz": 30.0}
+    assert specs.cell_spec(log.metadata, "run", opts.cell).tip_radius_m == 40e-6

@@ -53,7 +53,7 @@ class CommandPump:
         """Nothing queued and no stop waiting for its answer."""
         return not self._queue and not self._stop_pending
 
-    def execute(self, commands, time_s: float = 0.0):
+    def execute(self, commands):
         """Queue ``commands`` behind those waiting and run what can run."""
         self._queue.extend(commands)
         self._pump()
