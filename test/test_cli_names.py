@@ -203,7 +203,7 @@ def test_velocity_tip_radius_and_cutoff_travel_by_one_name(tmp_path):
     assert log.metadata_value("model", "tip_radius_um") == 45.0
     assert log.metadata_value("sensor", "lowpass_cutoff_Hz") == 25.0
     # the analysis reads them by the same names (um -> m its one conversion)
-    assert specs.cell_spec(log.metadata, "run").tip_radius_m == 45e-6
+    assert specs.cell_spec(log.metadata, "run").tip_radius_m == pytest.approx(45e-6, rel=1e-15)
     assert specs.chain_spec(log.metadata, 1000.0).lowpass_cutoff_Hz == 25.0
     # and measures the velocity from the logged needle states (m/s), as commanded
     run = load_mcap(log_path)
@@ -214,5 +214,7 @@ def test_velocity_tip_radius_and_cutoff_travel_by_one_name(tmp_path):
     args = build_parser().parse_args(["analyze", "--tip-radius-um", "40",
                                       "--lowpass-cutoff-hz", "30", str(log_path)])
     opts = options_from_args(args)
-    assert opts.cell == {"tip_radius_m": 40e-6} and opts.chain == {"lowpass_cutoff_Hz": 30.0}
-    assert specs.cell_spec(log.metadata, "run", opts.cell).tip_radius_m == 40e-6
+    assert opts.cell == {"tip_radius_m": pytest.approx(40e-6, rel=1e-15)}
+    assert opts.chain == {"lowpass_cutoff_Hz": 30.0}
+    overridden = specs.cell_spec(log.metadata, "run", opts.cell)
+    assert overridden.tip_radius_m == opts.cell["tip_radius_m"]
