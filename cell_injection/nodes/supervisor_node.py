@@ -322,6 +322,7 @@ class SupervisorNode(Node):
                 return False, (f"refusing to start: {stages} stages answer (needle_state "
                                f"publishers / {self._values['stage_action']} servers); two "
                                f"stages would both execute every move")
+            self._take_inputs()                   # idle: any backlog dropped, the newest kept
             try:
                 self._open_log()
             except (ParameterError, OSError) as exc:
@@ -341,9 +342,23 @@ class SupervisorNode(Node):
 
     # ------------------------------------------------------------------ inputs
     def _take_inputs(self):
-        """Every needle state, force sample and truth sample that arrived, in order per topic."""
+        """
+        Every needle state, force sample and truth sample that arrived, in order per topic.
+        Between runs (idle, no log open) only the newest of each matters (the start
+        conditions): a backlog piled up while the executor was busy is counted, not judged, so
+        a run never starts behind its streams.
+        """
+        idle = self.sm.phase is Phase.IDLE and self._writer is None
         for subscription, kind, handler in self._inputs:
-            for data in take_all(subscription, kind, True, self._max_taken):
+            batch = take_all(subscription, kind, True, self._max_taken)
+            if idle and len(batch) > 1:
+                rate = self._input_rates.get(_TOPIC_OF.get(kind))
+                if rate is not None:
+                    now = self._now_s()
+                    for _ in batch[:-1]:
+                        rate.tick(now)
+                batch = batch[-1:]
+            for data in batch:
                 handler(data)
 
     def _on_needle(self, data: bytes):
@@ -790,6 +805,10 @@ class SupervisorNode(Node):
     def destroy_node(self):
         self.close()
         return super().destroy_node()
+
+
+#: the stream a message type arrives on (its arrival rate is monitored)
+_TOPIC_OF = {NeedleState: topics.NEEDLE_STATE.name, WrenchStamped: topics.INJECTION_FORCE.name}
 
 
 def _stamp_ns(stamp) -> int:
