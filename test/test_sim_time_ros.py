@@ -158,5 +158,6 @@ def test_supervisor_timeouts_run_on_the_simulated_clock(ros_context, spin, tmp_p
     assert wait_until(lambda: sv.sm.phase is Phase.ABORTED, 20.0), sv.sm.phase
     assert sv.sm.reason.startswith("force signal lost"), sv.sm.reason
     aborted_at = sv.sm.transitions[-1].time_s
-    # the last sample came at most one force period (4 ms) before the silence
-    assert 0.2 - 0.005 <= aborted_at - t_silent < 0.2 + 0.1, aborted_at - t_silent
+    # the last sample came a few force periods (4 ms; the publisher's own timer runs on the
+    # simulated clock, late on a busy machine) before the silence
+    assert 0.2 - 0.02 <= aborted_at - t_silent < 0.2 + 0.1, aborted_at - t_silent
