@@ -155,7 +155,7 @@ class SupervisorNode(Node):
         taken = NeverExecuted()
         self._inputs = [
             (self.create_subscription(kind, topic.name, lambda _m: None, qos, raw=True,
-                                      callback_group=taken), kind, handler)
+                                      callback_group=taken), kind, handler, topic.name)
             # needle states first: a force sample looks up the needle state of its stamp
             for topic, kind, handler in ((topics.NEEDLE_STATE, NeedleState, self._on_needle),
                                          (topics.INJECTION_FORCE, WrenchStamped, self._on_force),
@@ -353,10 +353,10 @@ class SupervisorNode(Node):
         a run never starts behind its streams.
         """
         idle = self.sm.phase is Phase.IDLE and self._writer is None
-        for subscription, kind, handler in self._inputs:
+        for subscription, kind, handler, topic in self._inputs:
             batch = take_all(subscription, kind, True, self._max_taken)
             if idle and len(batch) > 1:
-                rate = self._input_rates.get(_TOPIC_OF.get(kind))
+                rate = self._input_rates.get(topic)
                 if rate is not None:
                     now = self._now_s()
                     for _ in batch[:-1]:
@@ -812,10 +812,6 @@ class SupervisorNode(Node):
     def destroy_node(self):
         self.close()
         return super().destroy_node()
-
-
-#: the stream a message type arrives on (its arrival rate is monitored)
-_TOPIC_OF = {NeedleState: topics.NEEDLE_STATE.name, WrenchStamped: topics.INJECTION_FORCE.name}
 
 
 def _stamp_ns(stamp) -> int:
