@@ -41,6 +41,15 @@ def stop(proc, timeout_s: float = 10.0):
     return proc.returncode
 
 
+def use_loopback(domain_id: int, log_prefix: str):
+    """This process and the nodes it starts: loopback discovery on ``domain_id``, a ROS log dir."""
+    import tempfile
+
+    os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain_id))
+    os.environ.pop("ROS_LOCALHOST_ONLY", None)
+    os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix=log_prefix))
+
+
 def run_demo(namespace: str, domain_id: int, log_dir: str, *demo_args) -> dict:
     """One ``cell-injection demo --json`` run in ``namespace``; its summary (or why it failed)."""
     import json

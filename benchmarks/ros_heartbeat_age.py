@@ -24,7 +24,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from node_processes import StatusListener, run_demo
+from node_processes import StatusListener, run_demo, use_loopback
 
 RESULTS = Path(__file__).resolve().parent / "results"
 KEYS = ("heartbeat_age_p50_ms", "heartbeat_age_p99_ms", "heartbeat_age_p99.9_ms",
@@ -40,10 +40,7 @@ def main(argv=None):
     if not 1 <= args.runs <= 1000:
         ap.error(f"--runs = {args.runs} is outside [1, 1000]")
     sources = ["thread (SCHED_FIFO where permitted)"]
-    os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-                      ROS_DOMAIN_ID=str(args.domain_id))
-    os.environ.pop("ROS_LOCALHOST_ONLY", None)
-    os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="heartbeat_age_roslog_"))
+    use_loopback(args.domain_id, "heartbeat_age_roslog_")
     listener = StatusListener(args.domain_id, "stage_node: deadman",
                               "heartbeat_age_benchmark")
     rows, runs = [], []

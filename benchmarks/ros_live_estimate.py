@@ -31,7 +31,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from node_processes import StatusListener, run_demo
+from node_processes import StatusListener, run_demo, use_loopback
 
 import numpy as np
 
@@ -152,10 +152,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if not 1 <= args.runs <= 100:
         ap.error(f"--runs = {args.runs} is outside [1, 100]")
-    os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-                      ROS_DOMAIN_ID=str(args.domain_id))
-    os.environ.pop("ROS_LOCALHOST_ONLY", None)
-    os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="live_estimate_roslog_"))
+    use_loopback(args.domain_id, "live_estimate_roslog_")
     listener = StatusListener(args.domain_id, "live estimate",
                               "live_estimate_benchmark")
     runs = []

@@ -25,7 +25,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from node_processes import run_demo
+from node_processes import run_demo, use_loopback
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -73,10 +73,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if not 1 <= args.runs <= 50:
         ap.error(f"--runs = {args.runs} is outside [1, 50]")
-    os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-                      ROS_DOMAIN_ID=str(args.domain_id))
-    os.environ.pop("ROS_LOCALHOST_ONLY", None)
-    os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="planned_roslog_"))
+    use_loopback(args.domain_id, "planned_roslog_")
     with tempfile.TemporaryDirectory(prefix="planned_") as tmp:
         runs = []
         for k in range(args.runs):
