@@ -6,7 +6,7 @@
     # rate of needle_state messages [Hz]; in [1, 10000] Hz
     publish_rate_Hz: 1000.0
     # what drives the needle_state publisher; one of: thread, timer; start-up only
-    publish_mode: "timer"
+    publish_mode: "thread"
     # rate of MoveStage feedback during a move [Hz]; in [1, 1000] Hz
     feedback_rate_Hz: 50.0
     # lower travel limit of each axis (x, y, z) [m]; each in [-1, 1] m

@@ -184,19 +184,19 @@ def test_the_sensor_node_publishes_the_records_of_a_simulated_run(ros_context):
     from cell_injection.nodes.messages import fill
     from cell_injection.nodes.sensor_node import SensorNode
     from cell_injection.sensing.simulated_sensor import sense
-    from cell_injection_msgs.msg import NeedleState
+    from cell_injection_msgs.msg import NeedleState, SimulationTruth
+    from geometry_msgs.msg import WrenchStamped
 
     node = SensorNode(context=ros_context, model_factory=lambda values: FakeCellModel(),
                       cli_args=["--ros-args", "-p", "seed:=11", "-p", "cell_top_z_m:=0.0"])
     try:
         published = []
 
-        def keep(name):        # a copy: the node reuses its messages
-            return lambda m: published.append((name, deserialize_message(serialize_message(m),
-                                                                         type(m))))
+        def keep(name, kind):        # the node publishes CDR bytes
+            return lambda data: published.append((name, deserialize_message(data, kind)))
 
-        node._pub.publish = keep("injection_force")
-        node._truth_pub.publish = keep("simulation_truth")
+        node._pub.publish = keep("injection_force", WrenchStamped)
+        node._truth_pub.publish = keep("simulation_truth", SimulationTruth)
         twin = sp.build(node._setup.values, lambda values: FakeCellModel())
         stage = StageSimulator(position_m=(0.0, 0.0, 60e-6))
         stage.start_move((0.0, 0.0, -150e-6), velocity_m_s=1e-3, acceleration_m_s2=0.05)
@@ -205,7 +205,9 @@ def test_the_sensor_node_publishes_the_records_of_a_simulated_run(ros_context):
         for k in range(400):
             s = stage.step(1e-3)
             t_ns = simulate.EPOCH_NS + int(round(s.time_s * 1e9))
-            node._on_needle_state(fill(NeedleState(), messages.needle_state(t_ns, s)))
+            # what the node receives: rclpy's bytes of the stage's message
+            node._on_needle_states([serialize_message(
+                fill(NeedleState(), messages.needle_state(t_ns, s)))])
             r, reading = sense(twin.cell, twin.chain, s.position_m[2], s.velocity_m_s[2],
                                s.acceleration_m_s2[2], s.motion,
                                time_s=t_ns // 10**9 + 1e-9 * (t_ns % 10**9))
@@ -218,13 +220,15 @@ def test_the_sensor_node_publishes_the_records_of_a_simulated_run(ros_context):
             assert name == want
             _check_same(msg, _TYPES[name], fields)
     finally:
+        node.close()
         node.destroy_node()
 
 
 def test_the_stage_node_publishes_the_needle_state_record_of_its_sample(ros_context):
-    from rclpy.serialization import deserialize_message, serialize_message
+    from rclpy.serialization import deserialize_message
 
     from cell_injection.nodes.stage_node import StageNode
+    from cell_injection_msgs.msg import NeedleState
 
     from rclpy.parameter import Parameter
 
@@ -233,8 +237,8 @@ def test_the_stage_node_publishes_the_needle_state_record_of_its_sample(ros_cont
                      parameter_overrides=[Parameter("publish_mode", value="timer")])
     try:
         published = []
-        node._state_pub.publish = lambda m: published.append(deserialize_message(
-            serialize_message(m), type(m)))
+        node._state_pub.publish = lambda data: published.append(deserialize_message(
+            data, NeedleState))
         with node._lock:
             node._sim.start_move((1e-3, 2e-3, 3e-3), velocity_m_s=1e-3)
         for _ in range(5):

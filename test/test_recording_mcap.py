@@ -209,7 +209,8 @@ def test_vectorised_columns_equal_the_generic_decoder(tmp_path):
     from mcap.stream_reader import StreamReader
     from mcap_ros2.decoder import DecoderFactory
 
-    from cell_injection.recording.columns import FIELDS, columns_from_messages, decode_columns
+    from cell_injection.recording.columns import (FIELDS, columns_from_messages, decode_columns,
+                                                  sample_decoder)
 
     rng = np.random.default_rng(4)
     path = tmp_path / "mixed.mcap"
@@ -251,6 +252,19 @@ def test_vectorised_columns_equal_the_generic_decoder(tmp_path):
             np.testing.assert_array_equal(
                 np.asarray(fast[name]), np.asarray(slow[name]), err_msg=name
             )
+        # the nodes' per-message decoder: the same values, message by message
+        one = sample_decoder(schema.name)
+        for k, d in enumerate(datas):
+            s = one(d)
+            assert s.stamp_ns == int(slow["header.stamp.sec"][k]) * 10**9 + int(
+                slow["header.stamp.nanosec"][k])
+            assert s.frame_id == slow["header.frame_id"][k]
+            for n, _ in FIELDS[schema.name]:
+                assert getattr(s, n.replace(".", "_")) == np.asarray(slow[n])[k], n
+        # bytes of another layout are refused, not misread
+        assert one(datas[0][:15]) is None
+        assert one(datas[0][:-1]) is None
+        assert one(b"\x00\x00" + bytes(datas[0][2:])) is None       # big-endian CDR
 
 
 def test_foreign_schema_is_read_through_the_generic_decoder(tmp_path):

@@ -19,12 +19,12 @@ DEFAULT_DISH_Z_M = -1e-3
 #: Every parameter of the stage node (defaults: the Section 5 set-up, 30 mm travel per axis).
 STAGE_PARAMETERS: tuple = (
     _P("publish_rate_Hz", 1000.0, "Hz", "rate of needle_state messages", 1.0, 10000.0),
-    # 'thread': a dedicated thread publishing to absolute deadlines (886-961 Hz against 706 Hz for
-    # the timer in benchmarks/ros_sensor_rate.py, with the stage in its own process); beside a busy
-    # executor in the same process the GIL starves it, so 'timer' is the default
+    # 'thread': a dedicated thread publishing to absolute deadlines; 'timer': an rclpy timer, each
+    # tick an executor wake that rebuilds the node's wait set (with the four nodes at 1 kHz the
+    # stage took 63 % of a core with the timer, 30 % with the thread; nodes/input_thread.py)
     _P(
         "publish_mode",
-        "timer",
+        "thread",
         "",
         "what drives the needle_state publisher",
         read_only=True,

@@ -42,14 +42,21 @@ from .. import health, messages, topics
 from ..errors import ParameterError
 from ..sensing.cell_contact import default_critical_stress_Pa, default_strength_reference_c1_Pa
 from ..sensing.simulated_sensor import sense
+from ..recording.cdr import encoder
+from ..recording.columns import sample_decoder
 from . import model_parameters as mp
 from . import sensor_parameters as params
 from .diagnostics import DiagnosticsPublisher
-from .messages import fill
+from .input_thread import InputThread
 from .parameters import declare_table, table_values
 from .qos import qos_profile
 from .rebuild import AsideBuilder, RebuiltAside
-from .runtime import run_node
+from .runtime import NeverExecuted, run_node, take_all
+
+
+_NEEDLE = sample_decoder(topics.NEEDLE_STATE.type_name)
+_ENCODE_FORCE = encoder(topics.INJECTION_FORCE.type_name)
+_ENCODE_TRUTH = encoder(topics.SIMULATION_TRUTH.type_name)
 
 
 class SensorNode(RebuiltAside, Node):
@@ -81,17 +88,26 @@ class SensorNode(RebuiltAside, Node):
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._commit_parameters)
 
-        group = MutuallyExclusiveCallbackGroup()   # samples are processed in order, one at a time
+        group = MutuallyExclusiveCallbackGroup()
         self._pub = self.create_publisher(WrenchStamped, topics.INJECTION_FORCE.name,
                                           qos_profile(topics.INJECTION_FORCE.qos))
         self._truth_pub = self.create_publisher(SimulationTruth, topics.SIMULATION_TRUTH.name,
                                                 qos_profile(topics.SIMULATION_TRUTH.qos))
-        self._force_msg, self._truth_msg = WrenchStamped(), SimulationTruth()
-        # reliable: the chain's filters assume every sample (a lost one is a gap in the signal)
-        self.create_subscription(NeedleState, topics.NEEDLE_STATE.name, self._on_needle_state,
-                                 qos_profile(topics.NEEDLE_STATE.qos), callback_group=group)
+        # reliable: the chain's filters assume every sample (a lost one is a gap in the signal).
+        # Read by a thread of its own, in order (input_thread: the executor's wake per message
+        # was most of this node's CPU); its messages are published as CDR bytes made by the
+        # package's encoder (a third of the cost of filling and publishing an rclpy message)
+        needle_sub = self.create_subscription(NeedleState, topics.NEEDLE_STATE.name,
+                                              lambda _m: None,
+                                              qos_profile(topics.NEEDLE_STATE.qos), raw=True,
+                                              callback_group=NeverExecuted())
         self.create_service(Trigger, "~/reset", self._on_reset, callback_group=group)
         self._diagnostics = DiagnosticsPublisher(self, self._health)
+        self._input = InputThread(
+            self, [needle_sub],
+            lambda: self._on_needle_states(take_all(needle_sub, NeedleState, True, 100)),
+            name="needle_state_in")
+        self._input.start()
         self.get_logger().info(f"sensor ready: {params.describe(self._setup)}")
 
     # --- parameters -------------------------------------------------------------------------
@@ -166,29 +182,51 @@ class SensorNode(RebuiltAside, Node):
         return self._setup.values
 
     # --- data path --------------------------------------------------------------------------
-    def _on_needle_state(self, msg: NeedleState):
-        stamp = msg.header.stamp
-        t_s = stamp.sec + 1e-9 * stamp.nanosec
+    def _on_needle_states(self, batch):
+        for data in batch:
+            msg = _NEEDLE(data)
+            if msg is None:
+                self._drop(f"{len(data)} bytes that are not little-endian CDR of "
+                           f"{topics.NEEDLE_STATE.type_name}")
+                continue
+            self._on_needle_state(msg)
+
+    def _drop(self, why: str):
+        self._dropped += 1
+        self.get_logger().warning(f"needle state dropped ({self._dropped} so far): {why}",
+                                  throttle_duration_sec=1.0)
+
+    def _on_needle_state(self, msg):
+        """One needle state (:func:`~cell_injection.recording.columns.sample_type`)."""
+        t_ns = msg.stamp_ns
+        t_s = t_ns // 1_000_000_000 + 1e-9 * (t_ns % 1_000_000_000)    # as sec + nanosec
         with self._lock:
             setup = self._setup
             try:
-                r, s = sense(setup.cell, setup.chain, msg.position_m.z, msg.velocity_m_s.z,
-                             msg.acceleration_m_s2.z, msg.motion, time_s=t_s)
+                r, s = sense(setup.cell, setup.chain, msg.position_m_z, msg.velocity_m_s_z,
+                             msg.acceleration_m_s2_z, msg.motion, time_s=t_s)
             except ParameterError as exc:
-                self._dropped += 1
-                self.get_logger().warning(f"needle state dropped ({self._dropped} so far): {exc}",
-                                          throttle_duration_sec=1.0)
+                self._drop(str(exc))
                 return
         self._check_rate(t_s, setup.values["sample_rate_Hz"])
         self._rate.tick(t_s)
-        t_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
         frame_id = setup.values["frame_id"]
-        # two messages reused (publish() serialises at once; samples are processed one at a
-        # time): constructing both per sample was two thirds of this callback's message cost
-        out = fill(self._force_msg, messages.injection_force(t_ns, s, frame_id))
-        truth = fill(self._truth_msg, messages.simulation_truth(t_ns, r, s, frame_id))
-        self._pub.publish(out)
-        self._truth_pub.publish(truth)
+        try:
+            self._pub.publish(_ENCODE_FORCE(messages.injection_force(t_ns, s, frame_id)))
+            self._truth_pub.publish(_ENCODE_TRUTH(messages.simulation_truth(t_ns, r, s,
+                                                                            frame_id)))
+        except Exception:
+            if self.context.ok():
+                raise                  # else: shutting down, the publishers are gone
+
+    def close(self):
+        """Stop reading needle states (at shutdown, before the node goes)."""
+        if not self._input.stop():
+            self.get_logger().warning("needle_state input thread did not stop")
+
+    def destroy_node(self):
+        self.close()
+        return super().destroy_node()
 
     def _health(self, now_s):
         """Diagnostics: the needle_state input (rate on its stamps), the model and the cell."""
@@ -199,6 +237,12 @@ class SensorNode(RebuiltAside, Node):
             # under use_sim_time
             inputs = rate.status(f"{topics.NEEDLE_STATE.name} in", now_s)
             inputs.add("dropped_samples", dropped)
+            inputs.add("input_thread", "running" if self._input.running else "stopped")
+            if self._input.failures:
+                inputs.add("failed_batches", self._input.failures)
+                inputs.worsen(health.ERROR, f"needle states not processed: {self._input.error}")
+            elif not self._input.running:
+                inputs.worsen(health.ERROR, "needle_state input thread not running")
             model = health.Status("model")
             model.add("master_curve", getattr(setup.model, "master_curve_state", "n/a"))
             model.add("formulation", getattr(setup.model, "formulation", "n/a"))

@@ -51,12 +51,14 @@ from .. import health, messages, topics
 from ..errors import ParameterError
 from ..motion import StageSimulator
 from ..motion import parameters as params
+from ..recording.cdr import encoder
 from .diagnostics import DiagnosticsPublisher
-from .messages import fill
 from .deadline_loop import DeadlineLoop
 from .parameters import declare_table, table_changes
 from .qos import qos_profile
 from .runtime import NeverExecuted, run_node, take_all
+
+_ENCODE_STATE = encoder(topics.NEEDLE_STATE.type_name)
 
 
 #: most heartbeats read at one needle sample (a 20 Hz heartbeat brings about one)
@@ -94,7 +96,6 @@ class StageNode(Node):
 
         self._state_pub = self.create_publisher(NeedleState, topics.NEEDLE_STATE.name,
                                                 qos_profile(topics.NEEDLE_STATE.qos))
-        self._state_msg = NeedleState()
         self._rejected_pub = self.create_publisher(String, "~/move_rejected", 10)
         # the heartbeat is read where the needle moves (the publisher tick), never by the
         # executor: a stalled executor thread must not look like a silent client
@@ -213,13 +214,12 @@ class StageNode(Node):
         if s.time_s <= self._last_published_s:
             return                   # the node clock has not moved (a paused /clock): no repeat
         self._last_published_s = s.time_s
-        # one message reused (publish() serialises it at once; one publisher at a time): building
-        # a NeedleState per tick is a third of the tick's cost at 1 kHz
-        # stamped with the sample's own time
-        msg = fill(self._state_msg, messages.needle_state(int(round(s.time_s * 1e9)), s,
-                                                          self._values["frame_id"]))
+        # stamped with the sample's own time; published as the CDR bytes of the package's
+        # encoder (a third of the CPU of filling and publishing an rclpy message)
+        t_ns = int(round(s.time_s * 1e9))
         try:
-            self._state_pub.publish(msg)
+            self._state_pub.publish(_ENCODE_STATE(messages.needle_state(
+                t_ns, s, self._values["frame_id"])))
         except Exception:
             if self._closing.is_set() or not self.context.ok():
                 self._closing.set()         # the context went away under us: publish no more
@@ -229,11 +229,11 @@ class StageNode(Node):
         self._ticks += 1
         if self._ticks % self._tf_every == 0:
             tf = self._tf_msg.transforms[0]
-            tf.header.stamp = msg.header.stamp
-            tf.header.frame_id = msg.header.frame_id
+            tf.header.stamp.sec, tf.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
+            tf.header.frame_id = self._values["frame_id"]
             tf.child_frame_id = topics.NEEDLE_FRAME
             t = tf.transform.translation
-            t.x, t.y, t.z = msg.position_m.x, msg.position_m.y, msg.position_m.z
+            t.x, t.y, t.z = (float(c) for c in s.position_m)
             tf.transform.rotation.w = 1.0
             self._tf_pub.publish(self._tf_msg)
 

@@ -65,7 +65,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import ReliabilityPolicy
-from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.serialization import serialize_message
 from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 
@@ -77,6 +77,7 @@ from geometry_msgs.msg import WrenchStamped
 from .. import health, messages, topics
 from ..errors import ParameterError
 from ..recording.bag import BagWriter
+from ..recording.columns import sample_decoder
 from ..supervision import commands, run_log
 from ..supervision.commands import CommandPump
 from ..supervision.live_feed import ESTIMATED_PHASES, LiveFeed, rig_estimator
@@ -84,6 +85,7 @@ from ..supervision.parameters import NODE_TABLE, SUPERVISOR_PARAMETERS, Supervis
 from ..supervision.log_records import cell_disagreement
 from ..supervision.state_machine import InjectionSupervisor, MoveCommand, Phase
 from .deadline_loop import DeadlineLoop
+from .input_thread import InputThread
 from .rebuild import AsideBuilder
 from .diagnostics import DiagnosticsPublisher
 from .messages import fill
@@ -92,6 +94,12 @@ from .qos import offered_profile, qos_profile
 from .runtime import REALTIME_PRIORITY, NeverExecuted, run_node, take_all
 
 _SPECS = NODE_TABLE.specs
+
+
+# the 1 kHz inputs are decoded by struct (a few us) rather than deserialize_message (about 40 us
+# of CPU each: at 2 kHz of inputs that alone was 8 % of a core)
+_NEEDLE = sample_decoder(topics.NEEDLE_STATE.type_name)
+_FORCE = sample_decoder(topics.INJECTION_FORCE.type_name)
 
 
 class _ActionStage:
@@ -131,8 +139,9 @@ class SupervisorNode(Node):
         self._writer = None
         self.log_path = None
         self._end_time = None            # monotonic time the run ended
-        self._last_needle = None         # last NeedleState
-        self._needle_at_stamp = OrderedDict()  # needle-state stamp [ns] -> NeedleState
+        self._last_needle = None         # last needle state (columns.sample_type)
+        self._needle_at_stamp = OrderedDict()  # needle-state stamp [ns] -> needle state
+        self._undecoded = 0              # inputs whose bytes were not the known layout
         self._last_force_t = -math.inf
         self._last_needle_t = -math.inf
         self._last_t = -math.inf          # the node clock, held non-decreasing
@@ -162,8 +171,10 @@ class SupervisorNode(Node):
                                          (topics.SIMULATION_TRUTH, SimulationTruth,
                                           self._on_truth))]
         self._max_taken = max(100, int(4 * qos.depth))
-        self.create_timer(1.0 / self._values["input_rate_Hz"], self._take_inputs,
-                          callback_group=group)
+        # a thread of its own waits on the three and takes them, at most input_rate_Hz times a
+        # second (input_thread: the executor's wakes were most of this node's CPU)
+        self._input = InputThread(self, [sub for sub, *_ in self._inputs], self._take_inputs,
+                                  name="inputs", min_period_s=1.0 / self._values["input_rate_Hz"])
         self._status_pub = self.create_publisher(SupervisorStatus, topics.SUPERVISOR_STATUS.name,
                                                  qos_profile(topics.SUPERVISOR_STATUS.qos))
         self._move = ActionClient(
@@ -207,6 +218,7 @@ class SupervisorNode(Node):
         self._heartbeat_loop.start()
         if self._estimate_loop is not None:
             self._estimate_loop.start()
+        self._input.start()
 
     @property
     def sm(self) -> InjectionSupervisor:
@@ -352,6 +364,10 @@ class SupervisorNode(Node):
         conditions): a backlog piled up while the executor was busy is counted, not judged, so
         a run never starts behind its streams.
         """
+        with self._lock:
+            self._take_inputs_locked()
+
+    def _take_inputs_locked(self):
         idle = self.sm.phase is Phase.IDLE and self._writer is None
         for subscription, kind, handler, topic in self._inputs:
             batch = take_all(subscription, kind, True, self._max_taken)
@@ -366,7 +382,10 @@ class SupervisorNode(Node):
                 handler(data)
 
     def _on_needle(self, data: bytes):
-        msg = deserialize_message(data, NeedleState)
+        msg = _NEEDLE(data)
+        if msg is None:
+            self._undecodable(topics.NEEDLE_STATE, data)
+            return
         self._alive_mono = time.monotonic()
         self._input_rates[topics.NEEDLE_STATE.name].tick(self._now_s())
         with self._lock:
@@ -374,7 +393,7 @@ class SupervisorNode(Node):
             self._last_needle_t = self._now_s()
             # the sensor stamps each force sample with the needle state it came from: remember
             # where the needle was at each stamp, so late samples still place contact right
-            self._needle_at_stamp[_stamp_ns(msg.header.stamp)] = msg
+            self._needle_at_stamp[msg.stamp_ns] = msg
             while len(self._needle_at_stamp) > commands.NEEDLE_HISTORY:
                 self._needle_at_stamp.popitem(last=False)
             self._log(topics.NEEDLE_STATE, data)
@@ -383,10 +402,21 @@ class SupervisorNode(Node):
             self._execute(self._feed_needle(self._now_s(), msg))
             self._after_input()
 
+    def _undecodable(self, topic: topics.Topic, data: bytes):
+        """An input whose bytes are not the layout this node knows: logged as is, not judged."""
+        self._undecoded += 1
+        with self._lock:
+            self._log(topic, data)
+        self.get_logger().warning(
+            f"{topic.name}: a message of {len(data)} bytes is not little-endian CDR of "
+            f"{topic.type_name} ({self._undecoded} so far); logged, not judged",
+            throttle_duration_sec=1.0)
+
     def _feed_needle(self, t, msg):
-        p, v, a = msg.position_m, msg.velocity_m_s, msg.acceleration_m_s2
-        taken = self._judged(_stamp_ns(msg.header.stamp))
-        return self.sm.on_needle_state(t, p.z, v.z, a.z, x_m=p.x, y_m=p.y, motion=msg.motion,
+        taken = self._judged(msg.stamp_ns)
+        return self.sm.on_needle_state(t, msg.position_m_z, msg.velocity_m_s_z,
+                                       msg.acceleration_m_s2_z, x_m=msg.position_m_x,
+                                       y_m=msg.position_m_y, motion=msg.motion,
                                        sample_time_s=taken)
 
     def _judged(self, stamp_ns: int) -> float:
@@ -400,24 +430,27 @@ class SupervisorNode(Node):
         return self._judged_stamp_s
 
     def _on_force(self, data: bytes):
-        msg = deserialize_message(data, WrenchStamped)
+        msg = _FORCE(data)
+        if msg is None:
+            self._undecodable(topics.INJECTION_FORCE, data)
+            return
         self._input_rates[topics.INJECTION_FORCE.name].tick(self._now_s())
         with self._lock:
             self._last_force_t = self._now_s()
             self._log(topics.INJECTION_FORCE, data)
             if self.sm.phase is Phase.IDLE:
                 return
-            stamp = _stamp_ns(msg.header.stamp)
+            stamp = msg.stamp_ns
             needle = self._needle_at_stamp.get(stamp)
-            f = msg.wrench.force.z
+            f = msg.wrench_force_z
             self._execute(self.sm.on_force(self._last_force_t, f,
-                                           z_m=None if needle is None else needle.position_m.z,
+                                           z_m=None if needle is None else needle.position_m_z,
                                            sample_time_s=self._judged(stamp)))
             self._after_input()
             if (self._feed is not None and needle is not None
                     and self.sm.phase in ESTIMATED_PHASES):
-                self._feed.push(stamp, needle.position_m.z, needle.velocity_m_s.z,
-                                needle.acceleration_m_s2.z, f, needle.motion)
+                self._feed.push(stamp, needle.position_m_z, needle.velocity_m_s_z,
+                                needle.acceleration_m_s2_z, f, needle.motion)
             if self._estimates_out:
                 self._take_estimates(self._last_force_t)
 
@@ -591,7 +624,9 @@ class SupervisorNode(Node):
             self._writer = None
 
     def close(self):
-        """Stop the heartbeat and the estimate, close the current log (on shutdown)."""
+        """Stop the inputs, the heartbeat and the estimate, close the current log (shutdown)."""
+        if not self._input.stop():
+            self.get_logger().warning("the input thread did not stop")
         self._heartbeat_loop.stop()
         if self._estimate_loop is not None:
             self._estimate_loop.stop()
@@ -758,6 +793,15 @@ class SupervisorNode(Node):
     def _health(self, now_s):
         """Diagnostics: the input streams, the run, the log writer."""
         out = [m.status(f"{name} in", now_s) for name, m in self._input_rates.items()]
+        if out:
+            inputs = out[0]
+            if self._undecoded:
+                inputs.add("undecodable_messages", self._undecoded)
+                inputs.worsen(health.WARN, f"{self._undecoded} inputs not of the known layout")
+            if self._input.failures:
+                inputs.worsen(health.ERROR, f"inputs not processed: {self._input.error}")
+            elif not self._input.running and self.context.ok():
+                inputs.worsen(health.ERROR, "input thread not running")
         with self._lock:
             phase, runs = self.sm.phase, self.run_count
             writer, path, error = self._writer, self.log_path, self._log_error
@@ -812,10 +856,6 @@ class SupervisorNode(Node):
     def destroy_node(self):
         self.close()
         return super().destroy_node()
-
-
-def _stamp_ns(stamp) -> int:
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 def main(args=None) -> int:

@@ -17,7 +17,9 @@ a string is a uint32 length (including the terminating NUL) and its bytes.
 
 from __future__ import annotations
 
-from typing import Dict, List, Optional, Sequence
+import struct
+from collections import namedtuple
+from typing import Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
@@ -110,6 +112,62 @@ def decode_columns(type_name: str, schema_text: str, payloads: Sequence[bytes]) 
             frame_ids[i] = bytes(payloads[i][16:stop]).decode("utf-8", "replace")
     out["header.frame_id"] = frame_ids
     return out
+
+
+_STRUCT_CODES = {"<f8": "d", "u1": "B", "<u4": "I", "?": "?"}
+_sample_types: Dict[str, type] = {}
+_sample_structs: Dict[tuple, struct.Struct] = {}
+
+
+def sample_type(type_name: str) -> type:
+    """
+    The record one message of a fixed-layout type decodes to (:func:`sample_decoder`): a named
+    tuple of ``stamp_ns``, ``frame_id`` and the fields of :data:`FIELDS` in message order, dots
+    spelled as underscores (NeedleState: ``position_m_z``, ``velocity_m_s_z``, ``motion`` ...).
+    """
+    if type_name not in _FIXED:
+        raise KeyError(f"{type_name} is not a fixed-layout type ({', '.join(_FIXED)})")
+    if type_name not in _sample_types:
+        names = ["stamp_ns", "frame_id"] + [n.replace(".", "_") for n, _ in FIELDS[type_name]]
+        _sample_types[type_name] = namedtuple(type_name.rsplit("/", 1)[-1] + "Sample", names)
+    return _sample_types[type_name]
+
+
+def _sample_struct(type_name: str, frame_len: int) -> struct.Struct:
+    key = (type_name, frame_len)
+    if key not in _sample_structs:
+        offsets, _ = _layout(FIELDS[type_name], frame_len)
+        fmt, pos = ["<"], 4 + 12 + frame_len            # after the header's string bytes
+        for _name, dtype, off in offsets:
+            fmt.append("x" * (4 + off - pos) + _STRUCT_CODES[dtype])
+            pos = 4 + off + np.dtype(dtype).itemsize
+        _sample_structs[key] = struct.Struct("".join(fmt))
+    return _sample_structs[key]
+
+
+def sample_decoder(type_name: str) -> Callable[[bytes], Optional[tuple]]:
+    """
+    A decoder of one message of a fixed-layout type (this package's definitions, as the nodes
+    publish them), for the 1 kHz inputs of a node: CDR bytes -> :func:`sample_type`, or None when
+    the bytes are not little-endian CDR of that layout (too short, another encapsulation).  One
+    precompiled :class:`struct.Struct` per frame_id length; a few microseconds a message against
+    about 40 of rclpy's ``deserialize_message`` (a test checks both give the same values).
+    """
+    make = sample_type(type_name)._make
+    head = struct.Struct("<iII")
+
+    def decode(data: bytes):
+        if len(data) < 16 or data[0:2] != _CDR_LE:
+            return None
+        sec, nanosec, frame_len = head.unpack_from(data, 4)
+        st = _sample_struct(type_name, frame_len)
+        start = 16 + frame_len
+        if len(data) < start + st.size:
+            return None
+        frame_id = bytes(data[16:16 + max(frame_len - 1, 0)]).decode("utf-8", "replace")
+        return make((sec * 1_000_000_000 + nanosec, frame_id) + st.unpack_from(data, start))
+
+    return decode
 
 
 def columns_from_messages(type_name: str, messages) -> dict:
