@@ -455,7 +455,7 @@ def _check_live_estimate(sv, watcher, log):
     assert ok, set(est.status)
     assert float(est.puncture_deformation_m[ok[-1]]) == pytest.approx(d_true, rel=0.1)
     # its cost is in the diagnostics
-    status = sv._estimate_health()
+    status = sv._estimates.health()
     assert float(status.values["update_cpu_ms_median"]) > 0.0, status
     assert int(status.values["estimates"]) >= len(est)
 

@@ -19,21 +19,21 @@ Supervisor node: a thin rclpy adapter over
 - a planned injection (``pierce_mode`` "planned") sends its pierce as a sampled trajectory
   (``MoveStage`` ``PROFILE_TRAJECTORY``);
 - publishes the live estimate of the coming puncture on ``puncture_estimate`` during a run
-  (:mod:`~cell_injection.supervision.live_feed`): the force callback only appends the sample
-  with its needle state; a thread of its own (which never takes the node's lock) feeds them to
-  the estimator in blocks of 1 / ``estimate_rate_Hz`` of the samples' time and publishes one
-  estimate per block (the cost of each is in /diagnostics); the executor thread logs them and
-  gives the latest to the state machine (its early stop).  The cell model, its simulated cell
-  and the sensor chain are those the sensor node's parameters describe (asked for between
-  runs, the model built aside before a run needs it; ``autostart`` waits for it up to
-  ``peer_timeout_s``); until they are there, and before contact, the estimate carries no
-  numbers;
+  (:mod:`~cell_injection.nodes.estimate_thread`): the force callback only appends the sample
+  with its needle state; a thread of its own estimates and publishes them in blocks of
+  1 / ``estimate_rate_Hz`` of the samples' time (the cost of each is in /diagnostics); the
+  executor thread logs them and gives the latest to the state machine (its early stop).  The
+  cell model, its simulated cell and the sensor chain are those the sensor node's parameters
+  describe (asked for between runs, the model built aside before a run needs it;
+  ``autostart`` waits for it up to ``peer_timeout_s``); until they are there, and before
+  contact, the estimate carries no numbers;
 - logs every topic it sees to one rosbag2 bag per run (a folder with ``metadata.yaml`` and the
   MCAP file, :class:`~cell_injection.recording.bag.BagWriter`), each channel with the QoS profiles
   its publishers offered (asked of the graph, as ``ros2 bag record`` does), and every node's
   parameters as metadata: its own, those of the peer nodes fetched through
-  their ``<node>/list_parameters`` and ``<node>/get_parameters`` services, and any records given
-  in ``extra_metadata_json``;
+  their ``<node>/list_parameters`` and ``<node>/get_parameters`` services
+  (:mod:`~cell_injection.nodes.peer_parameters`; a model and a sensor node describing
+  different cells abort the run), and any records given in ``extra_metadata_json``;
 - starts a run on ``~/start`` (std_srvs/Trigger) or by itself with ``autostart``.
 
 The state machine's clock is the node clock (ROS time, so ``use_sim_time`` runs the timeouts on
@@ -49,29 +49,25 @@ from __future__ import annotations
 
 import math
 import sys
-from collections import OrderedDict, deque
+from collections import OrderedDict
 import threading
 import time
 from dataclasses import replace
 from datetime import datetime, timezone
 from pathlib import Path
 
-import numpy as np
 from action_msgs.msg import GoalStatus
 from rcl_interfaces.msg import SetParametersResult
-from rcl_interfaces.srv import GetParameters, ListParameters
 from rclpy.action import ActionClient
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
-from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 
 from cell_injection_msgs.action import MoveStage
-from cell_injection_msgs.msg import (NeedleState, PunctureEstimate, SimulationTruth,
-                                     SupervisorStatus)
+from cell_injection_msgs.msg import NeedleState, SimulationTruth, SupervisorStatus
 from geometry_msgs.msg import WrenchStamped
 
 from .. import health, messages, topics
@@ -79,15 +75,15 @@ from ..errors import ParameterError
 from ..recording.bag import BagWriter
 from ..supervision import commands, run_log
 from ..supervision.commands import CommandPump
-from ..supervision.live_feed import ESTIMATED_PHASES, LiveFeed, rig_estimator
+from ..supervision.live_feed import ESTIMATED_PHASES
 from ..supervision.parameters import NODE_TABLE, SUPERVISOR_PARAMETERS, SupervisorParameters
-from ..supervision.log_records import cell_disagreement
 from ..supervision.state_machine import InjectionSupervisor, MoveCommand, Phase
 from .deadline_loop import DeadlineLoop
-from .rebuild import AsideBuilder
 from .diagnostics import DiagnosticsPublisher
+from .estimate_thread import EstimateThread
 from .messages import fill
 from .parameters import declare_table
+from .peer_parameters import PeerParameters
 from .qos import offered_profile, qos_profile
 from .runtime import REALTIME_PRIORITY, NeverExecuted, run_node, take_all
 
@@ -115,12 +111,10 @@ class SupervisorNode(Node):
         :func:`~cell_injection.nodes.model_parameters.build_model`).
         """
         super().__init__("supervisor_node", **kwargs)
-        self._model_factory = model_factory
         values = declare_table(self, NODE_TABLE)
         self._lock = threading.RLock()
         self._values = NODE_TABLE.validate(values)
         self._pending_values = None       # validated by the on-set callback, not yet committed
-        self._peer_values = {}            # record -> the peer's parameters fetched for this run
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._commit_parameters)
 
@@ -175,43 +169,37 @@ class SupervisorNode(Node):
         # the stage explains a rejected goal on a topic (an action's goal response carries no text)
         self.create_subscription(String, self._values["stage_rejection_topic"],
                                  self._on_stage_rejection, 10, callback_group=group)
-        self._peers = {}
-        for name in [n.strip() for n in self._values["peer_nodes"].split(",") if n.strip()]:
-            self._peers[name] = (
-                self.create_client(ListParameters, f"{name}/list_parameters",
-                                   callback_group=group),
-                self.create_client(GetParameters, f"{name}/get_parameters", callback_group=group))
+        self._peers = PeerParameters(
+            self, [n.strip() for n in self._values["peer_nodes"].split(",") if n.strip()],
+            callback_group=group, lock=self._lock, now_s=self._now_s,
+            current_writer=lambda: self._writer, on_cells_disagree=self._on_cells_disagree,
+            on_sensor_values=lambda values: self._estimates.use_sensor_values(values))
         self._start_heartbeat()
         self.create_timer(1.0 / self._values["tick_rate_Hz"], self._on_tick, callback_group=group)
         self.create_timer(1.0 / self._values["status_rate_Hz"], self._publish_status,
                           callback_group=group)
         # the live estimate: its own thread, so that the 1 kHz callbacks only append samples
-        self._feed = None                # LiveFeed of the current run
-        self._rig = None                 # (sensor values, model, cell, SensorParameters)
-        self._rig_error = ""
-        self._rig_asked_s = -math.inf     # when the sensor's parameters were last asked for
-        self._rig_building = None         # the sensor values of the model being built
-        self._rig_builder = AsideBuilder(self._on_rig_ready, self._on_rig_failed,
-                                         name="estimate_model")
-        self._estimate_costs = deque(maxlen=500)     # per estimate: (wall, cpu) [s]
-        self._estimate_count = 0
-        self._last_estimate = None
-        self._estimates_out = deque()    # (feed, estimate, CDR bytes) for the executor thread
-        self._estimate_pub = self.create_publisher(PunctureEstimate,
-                                                   topics.PUNCTURE_ESTIMATE.name,
-                                                   qos_profile(topics.PUNCTURE_ESTIMATE.qos))
-        rate = self._values["estimate_rate_Hz"]
-        self._estimate_loop = (DeadlineLoop(self._estimate_tick, 0.5 / rate, name="estimate")
-                               if rate > 0 else None)
+        self._estimates = EstimateThread(self, self._values["estimate_rate_Hz"], lock=self._lock,
+                                         model_factory=model_factory,
+                                         supervisor_parameters=self._supervisor_parameters)
         self._diagnostics = DiagnosticsPublisher(self, self._health)
         self._heartbeat_loop.start()
-        if self._estimate_loop is not None:
-            self._estimate_loop.start()
+        self._estimates.start()
 
     @property
     def sm(self) -> InjectionSupervisor:
         """The state machine of the current (or last) run."""
         return self._commands.sm
+
+    @property
+    def _feed(self):
+        """The live feed of the current run (None: no estimate)."""
+        return self._estimates.feed
+
+    @property
+    def _estimates_out(self):
+        """Estimates published by the estimate thread, not yet taken by the executor thread."""
+        return self._estimates.out
 
     # ------------------------------------------------------------------ clock and stage
     def _now_s(self) -> float:
@@ -332,16 +320,14 @@ class SupervisorNode(Node):
             except (ParameterError, OSError) as exc:
                 return False, f"cannot open the log: {exc}"
             self._commands.sm = InjectionSupervisor(self._supervisor_parameters())
-            rate = self._values["estimate_rate_Hz"]
-            self._feed = (LiveFeed(1.0 / rate, self._estimator()) if rate > 0
-                          and self._estimate_loop is not None else None)
+            self._estimates.start_run(self._values["estimate_rate_Hz"])
             self._n_transitions = 0
             self._end_time = None
             self.run_count += 1
             self._feed_needle(now, self._last_needle)
             self._execute(self.sm.start(now))
             self._after_input()
-            self._fetch_peer_parameters()
+            self._peers.fetch_for_run(self._writer, self._values["peer_timeout_s"])
             return True, f"run {self.run_count} started, logging to {self.log_path}"
 
     # ------------------------------------------------------------------ inputs
@@ -432,7 +418,9 @@ class SupervisorNode(Node):
             if self._estimates_out:
                 self._take_estimates(now)
             if self.sm.phase is Phase.IDLE:
-                self._prefetch_sensor(now)
+                if self._estimates.wants_model:
+                    # between runs: the estimate's model built before a run needs it
+                    self._peers.prefetch_sensor(now, self._values["peer_timeout_s"])
                 if (
                     self._values["autostart"]
                     and self.run_count == 0
@@ -593,150 +581,22 @@ class SupervisorNode(Node):
     def close(self):
         """Stop the heartbeat and the estimate, close the current log (on shutdown)."""
         self._heartbeat_loop.stop()
-        if self._estimate_loop is not None:
-            self._estimate_loop.stop()
-        self._rig_builder.close()
+        self._estimates.close()
         self._close_log()
 
-    def _fetch_peer_parameters(self):
-        writer = self._writer
-        self._peer_values = {}
-        deadline = self._now_s() + self._values["peer_timeout_s"]
-        for node_name, (list_cli, get_cli) in self._peers.items():
-            record = node_name[:-5] if node_name.endswith("_node") else node_name
-            if not list_cli.service_is_ready() or not get_cli.service_is_ready():
-                self.get_logger().warning(f"parameters of {node_name} unavailable (no service)")
-                continue
-            fut = list_cli.call_async(ListParameters.Request())
-            fut.add_done_callback(
-                lambda f, g=get_cli, r=record: self._on_param_names(f, g, r, writer, deadline)
-            )
-
-    def _on_param_names(self, fut, get_cli, record, writer, deadline):
-        res = fut.result()
-        if res is None or self._now_s() > deadline:
-            return
-        names = list(res.result.names)
-        fut2 = get_cli.call_async(GetParameters.Request(names=names))
-        fut2.add_done_callback(lambda f: self._on_param_values(f, names, record, writer))
-
-    def _on_param_values(self, fut, names, record, writer):
-        res = fut.result()
-        if res is None:
-            return
-        values = {n: parameter_value_to_python(v) for n, v in zip(names, res.values)}
-        with self._lock:
-            if writer is self._writer and writer is not None and not writer.closed:
-                writer.add_metadata(record, values)
-                self._peer_values[record] = values
-                self._check_one_cell()
-        if record == "sensor":
-            self._use_sensor_values(values)
-
-    def _check_one_cell(self):
-        """Abort a run whose simulated sensor and model node describe different cells."""
-        model, sensor = self._peer_values.get("model"), self._peer_values.get("sensor")
-        if model is None or sensor is None or self.sm.finished:
-            return
-        why = cell_disagreement(model, sensor)
-        if why is not None:
+    # ------------------------------------------------------------------ peers and estimates
+    def _on_cells_disagree(self, why: str):
+        """(Under the lock.)  The sensor and the model node describe different cells: abort."""
+        if not self.sm.finished:
             self._execute(self.sm.abort(self._now_s(), why))
             self._after_input()
 
-    # ------------------------------------------------------------------ the live estimate
-    def _prefetch_sensor(self, now):
-        """
-        Between runs, ask the sensor node for its parameters and build the estimate's model
-        aside before any run needs it (a build during a run shares the GIL with the 1 kHz
-        callbacks); asked again after peer_timeout_s while no model came.
-        """
-        if (self._estimate_loop is None or self._rig is not None
-                or now < self._rig_asked_s + self._values["peer_timeout_s"]):
-            return
-        for node_name, (list_cli, get_cli) in self._peers.items():
-            if node_name.rsplit("/", 1)[-1] == "sensor_node" and list_cli.service_is_ready() \
-                    and get_cli.service_is_ready():
-                self._rig_asked_s = now
-                deadline = now + self._values["peer_timeout_s"]
-                list_cli.call_async(ListParameters.Request()).add_done_callback(
-                    lambda f, g=get_cli: self._on_param_names(f, g, "sensor", None, deadline))
-
     def _rig_pending(self, now) -> bool:
         """The estimate's model was asked for (or is building) and may still come."""
-        if self._rig is not None or self._rig_error:
+        est = self._estimates
+        if est.rig is not None or est.error:
             return False
-        return self._rig_builder.busy or now < self._rig_asked_s + self._values["peer_timeout_s"]
-
-    def _use_sensor_values(self, values):
-        """Build the estimate's model from the sensor's parameters, aside, if they changed."""
-        from . import sensor_parameters as sp
-
-        values = {k: v for k, v in values.items() if k in sp.SPECS}
-        with self._lock:
-            if self._rig is not None and self._rig[0] == values:
-                return
-            if self._rig_builder.busy and self._rig_building == values:
-                return                    # already on its way
-            self._rig_building = values
-        factory = self._model_factory
-
-        def build():
-            setup = sp.build(values, model_factory=factory)
-            return values, setup.model, setup.cell, setup.chain.params
-
-        self._rig_builder.submit(build, "sensor parameters")
-
-    def _on_rig_ready(self, _label, rig):
-        with self._lock:
-            self._rig, self._rig_error = rig, ""
-            feed = self._feed
-            if feed is not None and feed.estimator is None:
-                feed.estimator = self._estimator()
-
-    def _on_rig_failed(self, _label, exc):
-        with self._lock:
-            self._rig_error = f"{type(exc).__name__}: {exc}"
-        self.get_logger().error(f"no live estimate: the sensor's cell model failed: {exc}")
-
-    def _estimator(self):
-        """A fresh estimator for a run (None while the model is not there)."""
-        if self._rig is None:
-            return None
-        _, model, cell, sensor = self._rig
-        try:
-            return rig_estimator(model, cell, sensor, self._supervisor_parameters())
-        except (ParameterError, AttributeError, ValueError) as exc:
-            self._rig_error = f"{type(exc).__name__}: {exc}"
-            return None
-
-    def _estimate_tick(self):
-        """
-        The estimate thread: the blocks completed since the last tick, estimated and published.
-        It never takes the node's lock (the executor thread, busy with 2 kHz of samples, would
-        win it every time): the log and the state machine get the estimates from the executor
-        thread (:meth:`_take_estimates`).
-        """
-        feed = self._feed
-        if feed is None:
-            return
-        t0, c0 = time.perf_counter(), time.thread_time()
-        out = feed.update()
-        wall, cpu = time.perf_counter() - t0, time.thread_time() - c0
-        if not out:
-            return
-        self._estimate_costs.append((wall / len(out), cpu / len(out)))
-        self._estimate_count += len(out)
-        self._last_estimate = out[-1][1]
-        for stamp_ns, estimate in out:
-            data = serialize_message(fill(PunctureEstimate(),
-                                          messages.puncture_estimate(stamp_ns, estimate)))
-            try:
-                self._estimate_pub.publish(data)
-            except Exception:              # the context went away at shutdown
-                if self.context.ok():
-                    raise
-                return
-            self._estimates_out.append((feed, estimate, data))
+        return est.building or self._peers.sensor_may_answer(now, self._values["peer_timeout_s"])
 
     def _take_estimates(self, t):
         """
@@ -744,11 +604,9 @@ class SupervisorNode(Node):
         ``t``, the time of the callback (the state machine's clock never goes back).
         """
         latest = None
-        while self._estimates_out:
-            feed, estimate, data = self._estimates_out.popleft()
-            if feed is self._feed:
-                self._log(topics.PUNCTURE_ESTIMATE, data)
-                latest = estimate if estimate.ok else latest
+        for estimate, data in self._estimates.take():
+            self._log(topics.PUNCTURE_ESTIMATE, data)
+            latest = estimate if estimate.ok else latest
         if latest is not None and self.sm.phase in ESTIMATED_PHASES:
             self._execute(self.sm.on_estimate(t, latest.puncture_position_m,
                                               *latest.puncture_position_ci95_m))
@@ -787,27 +645,7 @@ class SupervisorNode(Node):
         beat.add("stages_hearing", self._heartbeat_pub.get_subscription_count())
         if not loop.running and self.context.ok():
             beat.worsen(health.ERROR, "heartbeat thread not running")
-        return out + [run, log, beat, self._estimate_health()]
-
-    def _estimate_health(self):
-        st = health.Status("live estimate")
-        costs = list(self._estimate_costs)
-        count, last, rig_error = self._estimate_count, self._last_estimate, self._rig_error
-        loaded = self._rig is not None
-        if self._estimate_loop is None:
-            st.message = "off (estimate_rate_Hz 0)"
-            return st
-        st.message = last.status if last is not None else "no run yet"
-        st.add("estimates", count).add("model", "loaded" if loaded else "not loaded")
-        if costs:
-            c = np.asarray(costs) * 1e3
-            st.add("update_ms_median", f"{np.median(c[:, 0]):.3f}")
-            st.add("update_ms_max", f"{c[:, 0].max():.3f}")
-            st.add("update_cpu_ms_median", f"{np.median(c[:, 1]):.3f}")
-            st.add("update_cpu_ms_max", f"{c[:, 1].max():.3f}")
-        if rig_error:
-            st.worsen(health.WARN, f"no estimate: {rig_error}")
-        return st
+        return out + [run, log, beat, self._estimates.health()]
 
     def destroy_node(self):
         self.close()
