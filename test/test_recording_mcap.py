@@ -27,7 +27,7 @@ from cell_injection.recording.writer import McapLogWriter, metadata_record
 
 sys.path.insert(0, str(Path(__file__).parent))
 from recording_samples import (FORCE, NEEDLE, STATUS, T0_NS, TRUTH, force, needle,  # noqa: E402
-                               truth, write_run)
+                               status, truth, write_run)
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -526,3 +526,55 @@ def test_an_ignored_sigint_still_closes_the_log_and_stays_ignored(tmp_path):
     assert rc == 4 and "ParameterError" in out, (rc, out, err)
     log = read_log(path)
     assert not log.recovered and len(log.force) > 100
+
+
+def test_the_status_summary_of_the_live_estimate_is_read_and_older_logs_read_nan(tmp_path):
+    """
+    supervisor_status carries the live estimate's summary (predicted puncture z, probability
+    that the needle passed it): read back as written; a log from before those fields existed
+    (its SupervisorStatus definition lacks them) still reads, with NaN there.
+    """
+    from mcap.writer import Writer
+    from mcap_ros2._dynamic import serialize_dynamic
+
+    path = tmp_path / "new.mcap"
+    with McapLogWriter(path, METADATA) as w:
+        for i in range(6):
+            t = T0_NS + i * 1000
+            s = status(i, t)
+            s.update(predicted_puncture_position_m=-2e-4 - i * 1e-6,
+                     puncture_probability=i / 10)
+            w.write("/supervisor_status", STATUS, s, t)
+            w.write("/needle_state", NEEDLE, needle(i, t), t)
+            w.write("/injection_force", FORCE, force(i, t), t)
+    st = read_log(path).status
+    np.testing.assert_array_equal(st.predicted_puncture_position_m, -2e-4 - np.arange(6) * 1e-6)
+    np.testing.assert_array_equal(st.puncture_probability, np.arange(6) / 10)
+
+    text = ros2msg_schema(STATUS)
+    old = "\n".join(line for line in text.splitlines()
+                    if not line.startswith(("float64 predicted_puncture_position_m",
+                                            "float64 puncture_probability")))
+    assert old != text and "puncture_probability" not in old.split("====")[0]
+    path = tmp_path / "old.mcap"
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="ros2", library="older")
+        chans = {}
+        for topic, name, text_ in (("/supervisor_status", STATUS, old),
+                                   ("/needle_state", NEEDLE, ros2msg_schema(NEEDLE)),
+                                   ("/injection_force", FORCE, ros2msg_schema(FORCE))):
+            sid = w.register_schema(name, "ros2msg", text_.encode())
+            chans[topic] = (w.register_channel(topic, "cdr", sid),
+                            serialize_dynamic(name, text_)[name])
+        for i in range(4):
+            t = T0_NS + i * 1000
+            for topic, msg in (("/supervisor_status", status(i, t)),
+                               ("/needle_state", needle(i, t)), ("/injection_force", force(i, t))):
+                ch, encode = chans[topic]
+                w.add_message(ch, log_time=t, publish_time=t, data=encode(msg))
+        w.finish()
+    st = read_log(path).status
+    assert st.phase.size == 4 and np.all(np.isnan(st.predicted_puncture_position_m))
+    assert np.all(np.isnan(st.puncture_probability))
+    np.testing.assert_array_equal(st.peak_force_N, np.arange(4) * 1e-7)

@@ -44,7 +44,9 @@ FIELDS = {
                        ("voltage_v", "<f8"), ("filtered_voltage_v", "<f8")],
     SUPERVISOR_STATUS: [("phase", "u1"), ("phase_name", "str"), ("reason", "str"),
                         ("contact_position_m", "<f8"), ("puncture_position_m", "<f8"),
-                        ("puncture_force_n", "<f8"), ("peak_force_n", "<f8")],
+                        ("puncture_force_n", "<f8"), ("peak_force_n", "<f8"),
+                        ("predicted_puncture_position_m", "<f8"),
+                        ("puncture_probability", "<f8")],
     PUNCTURE_ESTIMATE: [("status", "str"), ("message", "str"), ("samples", "<u4")] + [
         (f"{q}{end}", "<f8") for q, ends in (
             ("c1", ("_pa", "_low_pa", "_high_pa")),
@@ -54,6 +56,9 @@ FIELDS = {
             ("puncture_position", ("_m", "_low_m", "_high_m")),
             ("puncture_probability", ("",))) for end in ends],
 }
+#: fields a log written before they existed lacks: read as this value there
+ADDED_LATER = {SUPERVISOR_STATUS: {"predicted_puncture_position_m": float("nan"),
+                                   "puncture_probability": float("nan")}}
 _FIXED = (NEEDLE_STATE, INJECTION_FORCE, SIMULATION_TRUTH)
 _CDR_LE = b"\x00\x01"
 _known_schema: Dict[str, str] = {}
@@ -186,8 +191,12 @@ def columns_from_messages(type_name: str, messages) -> dict:
         ),
         "header.frame_id": [get(m, "header.frame_id") for m in messages],
     }
+    later = ADDED_LATER.get(type_name, {})
     for name, dtype in FIELDS[type_name]:
-        values = [get(m, name) for m in messages]
+        if name in later and messages and not hasattr(messages[0], name):
+            values = [later[name]] * len(messages)     # an older log: the field did not exist
+        else:
+            values = [get(m, name) for m in messages]
         out[name] = values if dtype == "str" else np.array(values, dtype=dtype)
     return out
 

@@ -93,6 +93,9 @@ class StatusTrack(Track):
     puncture_position_m: np.ndarray
     puncture_force_N: np.ndarray
     peak_force_N: np.ndarray
+    # the live estimate's summary (NaN before one, and in logs written before it existed)
+    predicted_puncture_position_m: np.ndarray
+    puncture_probability: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -387,7 +390,9 @@ _TRACKS = {
         ("reason", "reason", list), ("contact_position_m", "contact_position_m", float),
         ("puncture_position_m", "puncture_position_m", float),
         ("puncture_force_N", "puncture_force_n", float),
-        ("peak_force_N", "peak_force_n", float)]),
+        ("peak_force_N", "peak_force_n", float),
+        ("predicted_puncture_position_m", "predicted_puncture_position_m", float),
+        ("puncture_probability", "puncture_probability", float)]),
     "puncture_estimate": (EstimateTrack, [
         ("status", "status", list), ("message", "message", list),
         ("samples", "samples", np.int64),
