@@ -194,10 +194,12 @@ def test_two_demos_at_once_on_one_domain_each_report_their_own_run(tmp_path):
     for name, s in summaries.items():
         why = f"{name}: {s['status']} ({s['reason']}), not one of {LOAD_ABORT_REASONS}"
         assert s["status"] == "done" or named_load_abort(s), f"{why}\n{out[name][1]}"
-        log = read_log(s["log_path"])
-        z, t = log.needle.z_m, log.needle.stamp_ns * 1e-9
         # a run aborted for a load reason may end within its first 0.1 s (a deadman lapse in
-        # the approach): its log still holds every sample it counted, in order
+        # the approach), before its first force sample: its log still holds every needle sample
+        # it counted, in order
+        log = read_log(s["log_path"], required=("needle_state",) if s["status"] != "done"
+                       else ("needle_state", "injection_force"))
+        z, t = log.needle.z_m, log.needle.stamp_ns * 1e-9
         floor = 100 if s["status"] == "done" else 1
         assert len(z) == s["needle_samples"] > floor and (t[1:] > t[:-1]).all()
         # no step faster than the stage can move (5 mm/s) plus an encoder count
