@@ -178,10 +178,13 @@ class _Problem:
     # end of the rise into the drop; tau is chosen from a short grid.
     def set_tau(self, tau_samples):
         self.tau = float(tau_samples)
-        i = np.arange(self.n, dtype=float)
-        e = np.exp(-(i + 1.0) / self.tau) if self.tau > 0 else np.zeros(self.n)
-        self._exp = self.chain.lowpass(e)
-        self._exp_raw = e
+        if not hasattr(self, "_taus"):
+            self._taus = {}
+        if self.tau not in self._taus:
+            i = np.arange(self.n, dtype=float)
+            e = np.exp(-(i + 1.0) / self.tau) if self.tau > 0 else np.zeros(self.n)
+            self._taus[self.tau] = (self.chain.lowpass(e), e)
+        self._exp, self._exp_raw = self._taus[self.tau]
 
     def _shifted(self, resp, k_c):
         col = np.zeros(self.n)
@@ -317,6 +320,57 @@ class _Problem:
         q = np.clip(np.einsum("ki,kij,kj->k", a, inv, a), 0.0, None)
         return rss, c1, q
 
+    def _scan_intact(self, z_b, ks):
+        """
+        The low-passed intact columns for every candidate puncture sample at z_B, (m, n) each:
+        independent of the relaxation time, so kept for the next call at the same z_B.
+
+        Cutting the true force at k instead of k + 1 removes g_k times the impulse response
+        shifted to k (the filter is linear): one filter pass for all k.
+        """
+        key = (float(z_b), ks[0], ks[-1], len(ks))
+        if getattr(self, "_intact_key", None) == key:
+            return self._intact
+        n, m = self.n, self.m
+        g_full = self.phi(z_b)[None, :] * self.w
+        if not hasattr(self, "_h"):
+            self._h = self.chain.impulse_response(n)
+        h = self._h
+        g_cut = g_full.copy()
+        g_cut[:, ks[-1]:] = 0.0
+        y = np.stack([self.chain.lowpass(g_cut[j]) for j in range(m)])
+        Y = np.empty((len(ks), m, n))
+        k = ks[-1]
+        for j in range(len(ks) - 1, -1, -1):
+            while k > ks[j]:
+                k -= 1
+                y[:, k:] -= g_full[:, k:k + 1] * h[None, :n - k]
+            Y[j] = y
+        self._intact_key = key
+        self._intact = (g_full, Y, g_full[:, np.asarray(ks) - 1].T)
+        return self._intact
+
+    def _scan_relaxation(self, ks):
+        """
+        For every candidate puncture sample k: the low-passed relaxation after a breakage at k
+        (0 before it) and the post-puncture level's column, (K, n) each, at the current tau
+        (they do not depend on z_B).
+        """
+        key = (self.tau, ks[0], ks[-1], len(ks))
+        cache = self.__dict__.setdefault("_relax", {})
+        if key not in cache:
+            n = self.n
+            if not hasattr(self, "_step"):
+                self._step = self.chain.lowpass(self.ones)
+            first = n - np.asarray(ks)
+            zeros = np.zeros(n)
+            e = np.lib.stride_tricks.sliding_window_view(np.concatenate((zeros, self._exp)),
+                                                         n)[first]
+            step = np.lib.stride_tricks.sliding_window_view(
+                np.concatenate((zeros, self._step)), n)[first]
+            cache[key] = (e, step - e)
+        return cache[key]
+
     def _scan_normal(self, z_b, k_values):
         """
         The batched normal equations of the columns for every candidate puncture sample:
@@ -324,26 +378,14 @@ class _Problem:
         """
         ks = sorted(k_values)
         n, m = self.n, self.m
-        g_full = self.phi(z_b)[None, :] * self.w
-        h = self.chain.impulse_response(n)
-        g_cut = g_full.copy()
-        g_cut[:, ks[-1]:] = 0.0
-        y = np.stack([self.chain.lowpass(g_cut[j]) for j in range(m)])
-        if not hasattr(self, "_step"):
-            self._step = self.chain.lowpass(self.ones)
+        g_full, Y, g_at = self._scan_intact(z_b, ks)
+        e, post = self._scan_relaxation(ks)
         p = m + 2
-        C = np.zeros((len(ks), p, n))
+        C = np.empty((len(ks), p, n))
         C[:, p - 1, :] = 1.0
-        k = ks[-1]
-        for j in range(len(ks) - 1, -1, -1):
-            while k > ks[j]:
-                k -= 1
-                y[:, k:] -= g_full[:, k:k + 1] * h[None, :n - k]
-            kj = ks[j]
-            e = self._exp[:n - kj]
-            C[j, :m] = y
-            C[j, :m, kj:] += g_full[:, kj - 1:kj] * e[None, :]
-            C[j, m, kj:] = self._step[:n - kj] - e
+        # the relaxation after the breakage at each k: continuous with the intact force there
+        C[:, :m] = Y + g_at[:, :, None] * e[:, None, :]
+        C[:, m] = post
         # batched normal equations of the columns for every k
         G = np.einsum("kin,kjn->kij", C, C)
         rhs = np.einsum("kin,n->ki", C, self.f)
@@ -732,10 +774,13 @@ class _RunFitter:
             )
             grid = np.unique(np.concatenate((grid, near[(near > z_lo) & (near < z_hi)])))
         self.active_taus = list(self.taus)
-        prof = [self.profile(zb)[0] for zb in grid]
+        prof, tau_at = [], []
+        for zb in grid:
+            prof.append(self.profile(zb)[0])
+            tau_at.append(prob.tau)
         j = int(np.argmin(prof))
         # the relaxation time hardly trades off with z_B: chosen at the best grid point, then held
-        self.profile(grid[j])
+        prob.set_tau(tau_at[j])
         self.active_taus = [prob.tau]
         self.bracket = (grid[max(j - 1, 0)], grid[min(j + 1, grid.size - 1)])
         return self.refine_contact()
