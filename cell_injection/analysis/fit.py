@@ -352,9 +352,10 @@ class _Problem:
 
     def _scan_relaxation(self, ks):
         """
-        For every candidate puncture sample k: the low-passed relaxation after a breakage at k
-        (0 before it) and the post-puncture level's column, (K, n) each, at the current tau
-        (they do not depend on z_B).
+        For every candidate puncture sample k, at the current tau (none of it depends on z_B):
+        the low-passed relaxation after a breakage at k (0 before it), (K, n); the columns of
+        the post-puncture level and the baseline, (K, 2, n); their block of the normal equations
+        and of the right-hand side.
         """
         key = (self.tau, ks[0], ks[-1], len(ks))
         cache = self.__dict__.setdefault("_relax", {})
@@ -368,7 +369,11 @@ class _Problem:
                                                          n)[first]
             step = np.lib.stride_tricks.sliding_window_view(
                 np.concatenate((zeros, self._step)), n)[first]
-            cache[key] = (e, step - e)
+            tail = np.empty((len(ks), 2, n))
+            tail[:, 0] = step - e
+            tail[:, 1] = 1.0
+            cache[key] = (e, tail, np.einsum("kin,kjn->kij", tail, tail),
+                          np.einsum("kin,n->ki", tail, self.f))
         return cache[key]
 
     def _scan_normal(self, z_b, k_values):
@@ -377,18 +382,20 @@ class _Problem:
         (ks, G, rhs, extra RSS of the ridge, diagonal scale, G scaled to unit diagonal).
         """
         ks = sorted(k_values)
-        n, m = self.n, self.m
+        m = self.m
         g_full, Y, g_at = self._scan_intact(z_b, ks)
-        e, post = self._scan_relaxation(ks)
-        p = m + 2
-        C = np.empty((len(ks), p, n))
-        C[:, p - 1, :] = 1.0
-        # the relaxation after the breakage at each k: continuous with the intact force there
-        C[:, :m] = Y + g_at[:, :, None] * e[:, None, :]
-        C[:, m] = post
-        # batched normal equations of the columns for every k
-        G = np.einsum("kin,kjn->kij", C, C)
-        rhs = np.einsum("kin,n->ki", C, self.f)
+        e, tail, G_tail, rhs_tail = self._scan_relaxation(ks)
+        # the amplitudes' columns: the intact force, and after the breakage at each k the
+        # relaxation, continuous with the intact force there
+        amp = np.multiply(g_at[:, :, None], e[:, None, :])
+        amp += Y
+        # batched normal equations of the columns (amplitudes, post level, baseline) for every k
+        G = np.empty((len(ks), m + 2, m + 2))
+        G[:, :m, :m] = np.einsum("kin,kjn->kij", amp, amp)
+        G[:, :m, m:] = np.einsum("kin,kjn->kij", amp, tail)
+        G[:, m:, :m] = G[:, :m, m:].transpose(0, 2, 1)
+        G[:, m:, m:] = G_tail
+        rhs = np.concatenate((np.einsum("kin,n->ki", amp, self.f), rhs_tail), axis=1)
         extra = 0.0
         if self.ridge is not None:
             jr, t, w = self.ridge
