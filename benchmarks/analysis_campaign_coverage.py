@@ -44,7 +44,7 @@ def one_campaign(index):
     from cell_injection.mechanics import CellModel
 
     model = CellModel.preset("zebrafish")
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     runs, failed = [], 0
     plan = [("v", v) for v in SPEEDS_MM_S for _ in range(PER_SETTING)]
     plan += [("a", a) for a in ACCELERATIONS_MM_S2 for _ in range(PER_SETTING)]
@@ -55,12 +55,13 @@ def one_campaign(index):
             failed += 1
         else:
             runs.append(run)
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     c = analyze([(r.source, (lambda r=r: r)) for r in runs], AnalysisOptions(),
                 curves=CurveCache(), progress=None)
-    t2 = time.perf_counter()
+    t2, c2 = time.perf_counter(), time.process_time()
     out = {"index": index, "n_simulated": len(plan), "n_no_puncture": failed,
-           "n_analysed": len(c.ok_runs), "simulate_s": t1 - t0, "analyse_s": t2 - t1}
+           "n_analysed": len(c.ok_runs), "simulate_s": t1 - t0, "analyse_s": t2 - t1,
+           "simulate_cpu_s": c1 - c0, "analyse_cpu_s": c2 - c1}
     for fit in (c.k, c.g):
         rec = {"status": fit.status, "reason": fit.reason}
         if fit.ok:
@@ -126,6 +127,10 @@ def main(argv=None) -> int:
     ana_s = sum(r["analyse_s"] for r in rows)
     n_sim = sum(r["n_simulated"] for r in rows)
     n_ana = sum(r["n_analysed"] for r in rows)
+    # CPU seconds (the process's own): what a run costs whatever else the machine does; older
+    # rows without them count with their wall time
+    sim_cpu = sum(r.get("simulate_cpu_s", r["simulate_s"]) for r in rows)
+    ana_cpu = sum(r.get("analyse_cpu_s", r["analyse_s"]) for r in rows)
     posed = {s: sum(r[s]["status"] == "ok" for r in rows) for s in ("k", "g")}
     lines = ["# Campaign identification: coverage of the 95 % intervals of k and g", "",
              f"{len(rows)} simulated campaigns of 50 embryos (5 runs at each of "
@@ -150,12 +155,15 @@ def main(argv=None) -> int:
     lines += ["", f"Throughput ({workers} worker(s), the machine shared): simulation "
               f"{n_sim / max(sim_s, 1e-9):.2f} runs/s per worker, analysis "
               f"{n_ana / max(ana_s, 1e-9):.2f} runs/s per worker (with the rate-law refits); "
-              f"{elapsed:.0f} s in all."]
+              f"per CPU second of a worker: simulation {n_sim / max(sim_cpu, 1e-9):.2f} runs/s, "
+              f"analysis {n_ana / max(ana_cpu, 1e-9):.2f} runs/s; {elapsed:.0f} s in all."]
     out.with_suffix(".md").write_text("\n".join(lines) + "\n")
     out.with_suffix(".json").write_text(json.dumps(
         {"benchmark": "analysis_campaign_coverage", "campaigns": len(rows), "workers": workers,
          "elapsed_s": elapsed, "simulate_runs_per_s": n_sim / max(sim_s, 1e-9),
-         "analyse_runs_per_s": n_ana / max(ana_s, 1e-9), "table": table,
+         "analyse_runs_per_s": n_ana / max(ana_s, 1e-9),
+         "simulate_runs_per_cpu_s": n_sim / max(sim_cpu, 1e-9),
+         "analyse_runs_per_cpu_s": n_ana / max(ana_cpu, 1e-9), "table": table,
          "campaign_rows": rows}, indent=2, default=lambda x: None if isinstance(x, float)
         and not math.isfinite(x) else str(x)) + "\n")
     print("\n".join(lines))

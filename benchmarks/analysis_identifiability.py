@@ -126,11 +126,13 @@ def one_setting(args):
     rows = []
     for seed in seeds:
         kw = {"velocity_mm_s": value} if mode == "v" else {"acceleration_mm_s2": value}
+        c0 = time.process_time()
         run, tr = simulate_run(model, seed=seed, prior_sigma_m=prior_sigma_m, **kw)
+        sim_cpu = time.process_time() - c0
         if run is None:
             rows.append({"seed": seed, "status": "no puncture"})
             continue
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             curve = curves(cell_spec(run.metadata, run.source))
             chain = ForwardChain(chain_spec(run.metadata, run.sample_rate_Hz))
@@ -139,7 +141,7 @@ def one_setting(args):
         except Exception as exc:                   # noqa: BLE001 (counted, reported)
             rows.append({"seed": seed, "status": f"{type(exc).__name__}: {exc}"})
             continue
-        dt = time.perf_counter() - t0
+        dt, fit_cpu = time.perf_counter() - t0, time.process_time() - c0
         c = tr["c1_Pa"]
         lo, hi = f.c1_ci95_Pa
         err = f.c1_Pa - c
@@ -152,7 +154,8 @@ def one_setting(args):
                      "bound_reported": f.bound.rel, "bound_truth": tb,
                      "bound_truth_contact_known": tb_known,
                      "d_err_um": 1e6 * (f.puncture_deformation_m - tr["deformation_m"]),
-                     "fit_s": dt, "speed_mm_s": tr["speed_mm_s"]})
+                     "fit_s": dt, "fit_cpu_s": fit_cpu, "simulate_cpu_s": sim_cpu,
+                     "speed_mm_s": tr["speed_mm_s"]})
     return (name, mode, value, prior_sigma_m), rows
 
 
@@ -176,7 +179,19 @@ def summarise(rows):
             "median_ci_width": float(np.median([r["ci_rel"][1] - r["ci_rel"][0] for r in ok])),
             "speed_at_puncture_mm_s": float(np.median([r["speed_mm_s"] for r in ok])),
             "d_median_err_um": float(np.median([r["d_err_um"] for r in ok])),
-            "fit_s_median": float(np.median([r["fit_s"] for r in ok]))}
+            "fit_s_median": float(np.median([r["fit_s"] for r in ok])),
+            "fit_cpu_s_median": _median_of(ok, "fit_cpu_s"),
+            "simulate_cpu_s_median": _median_of(ok, "simulate_cpu_s")}
+
+
+def _median_of(rows, key):
+    """Median of a per-run figure that older rows files may not hold (None then)."""
+    x = [r[key] for r in rows if key in r]
+    return float(np.median(x)) if x else None
+
+
+def _cpu(x):
+    return "-" if x is None else f"{x:.2f}"
 
 
 def main(argv=None) -> int:
@@ -251,12 +266,12 @@ def main(argv=None) -> int:
              "simulation's own force record; `cover` = share of reported 95 % intervals holding "
              "the truth; `tail` = largest error in half-widths of the interval.", "",
              "| rate law | setting | prior | n | median err | scatter | bound | scatter/bound "
-             "| reported bound | cover 95 % | max tail | contact known |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| reported bound | cover 95 % | max tail | contact known | CPU s simulate / fit |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in table:
         if not s.get("n"):
             lines.append(f"| {s['rate_law']} | {s['value']:g} {s['unit']} | - | 0 | "
-                         "| | | | | | | |")
+                         "| | | | | | | | |")
             continue
         pr = "none" if s["prior_sigma_um"] is None else f"{s['prior_sigma_um']:g} um"
         lines.append(
@@ -264,7 +279,8 @@ def main(argv=None) -> int:
             f"{100 * s['median_err']:+.1f} % | {100 * s['robust_scatter']:.1f} % | "
             f"{100 * s['bound_truth']:.1f} % | {s['scatter_over_bound']:.2f} | "
             f"{100 * s['bound_reported_median']:.1f} % | {100 * s['coverage95']:.1f} % | "
-            f"{s['max_tail']:.2f} | {100 * s['bound_contact_known']:.1f} % |")
+            f"{s['max_tail']:.2f} | {100 * s['bound_contact_known']:.1f} % | "
+            f"{_cpu(s.get('simulate_cpu_s_median'))} / {_cpu(s.get('fit_cpu_s_median'))} |")
     lines += ["", f"Total {elapsed:.0f} s with {workers} worker(s)." if math.isfinite(elapsed)
               else f"Summarised from {args.from_rows}."]
     out.with_suffix(".md").write_text("\n".join(lines) + "\n")
