@@ -14,6 +14,7 @@ One source of every recorded message's content (cell_injection.messages), and on
 
 import math
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -239,15 +240,20 @@ def test_the_stage_node_publishes_the_needle_state_record_of_its_sample(ros_cont
         published = []
         node._state_pub.publish = lambda data: published.append(deserialize_message(
             data, NeedleState))
+        samples = []                 # the stage samples the node publishes, in order
+        publish_sample = node._publish_sample
+        node._publish_sample = lambda s, frame_id: (samples.append(s),
+                                                    publish_sample(s, frame_id))
         with node._lock:
             node._sim.start_move((1e-3, 2e-3, 3e-3), velocity_m_s=1e-3)
         for _ in range(5):
             node._publish_state()
-            sample = node._sim.sample()
+            time.sleep(0.003)
+        assert len(published) == len(samples) >= 5
+        for msg, sample in zip(published, samples):
             fields = messages.needle_state(int(round(sample.time_s * 1e9)), sample,
                                            node._values["frame_id"])
-            _check_same(published[-1], _TYPES["needle_state"], fields)
-        assert len(published) >= 2
+            _check_same(msg, _TYPES["needle_state"], fields)
     finally:
         node.close()
         node.destroy_node()

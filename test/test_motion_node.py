@@ -2,6 +2,7 @@
 The stage node over ROS: moves through the MoveStage action, rejections, stop, cancel, parameters.
 """
 
+import math
 import threading
 import time
 
@@ -375,3 +376,46 @@ def test_a_move_without_heartbeats_is_braked_by_the_deadman(ros_context, spin):
     assert node.lease_lapses == 1
     travelled = Z0 - res.result.final_position_m.z
     assert 0 < travelled <= v * 0.05 + v * v / (2 * 5e-2) + RES, travelled
+
+
+def test_a_late_tick_publishes_every_sample_it_missed_each_at_its_own_time(ros_context):
+    """
+    The stage samples its simulated encoders on a fixed grid of the node clock: a tick that
+    comes late (the process was descheduled) publishes every grid sample it passed, each
+    stamped with its grid time and holding the state at that time (positions advance by the
+    trapezoid of the velocities), never one sample stamped late or a repeat.
+    """
+    from rclpy.serialization import deserialize_message
+
+    node = StageNode(context=ros_context, parameter_overrides=[
+        Parameter("publish_mode", value="timer"), Parameter("publish_rate_Hz", value=1000.0)])
+    try:
+        published = []
+        node._state_pub.publish = lambda data: published.append(deserialize_message(
+            data, NeedleState))
+        with node._lock:
+            node._lease_until_s = math.inf          # no deadman here: the test is the client
+            node._sim.start_move((0.0, 0.0, Z0 - 1e-3), velocity_m_s=2e-3,
+                                 acceleration_m_s2=0.05)
+        node._publish_state()
+        first = len(published)
+        time.sleep(0.04)                             # a tick 40 ms late
+        node._publish_state()
+        late = published[first:]
+        assert len(late) >= 35, len(late)
+        t_ns = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in published])
+        # 1 ms apart, up to the resolution of the node clock held in float seconds (0.24 us)
+        tick_ns = 2e9 * np.spacing(t_ns[-1] * 1e-9)
+        assert np.all(np.abs(np.diff(t_ns) - 1_000_000) <= tick_ns), np.diff(t_ns)
+        z = np.array([m.position_m.z for m in published])
+        vz = np.array([m.velocity_m_s.z for m in published])
+        assert vz[-1] < -1e-3 and np.all(np.diff(z) < 0)      # moving down, faster than 1 mm/s
+        # each sample is the state at its own stamp: z advances by the mean of the velocities
+        # (exact for piecewise-constant acceleration, up to the 1 ms sample at a phase change)
+        # the positions are the encoder's, rounded to its resolution
+        step = np.diff(z) - 0.5 * (vz[1:] + vz[:-1]) * np.diff(t_ns) * 1e-9
+        resolution = node._values["encoder_resolution_m"]
+        assert np.sum(np.abs(step) > resolution + 1e-12) <= 1, (step, resolution)
+    finally:
+        node.close()
+        node.destroy_node()

@@ -2,9 +2,11 @@
 ROS 2 adapter of the XYZ stage simulator (:mod:`cell_injection.motion`; no kinematics here).
 
 - publishes ``needle_state`` (cell_injection_msgs/NeedleState) at ``publish_rate_Hz``: the encoder
-  position, velocity, acceleration, motion code and move id. ``publish_mode`` 'thread' (default)
-  publishes from a dedicated thread sleeping to absolute deadlines (an rclpy timer under the
-  executor did not hold 1 kHz: benchmarks/ros_sensor_rate.py); 'timer' uses an rclpy timer;
+  position, velocity, acceleration, motion code and move id, one sample per period of the node
+  clock, each stamped with its own grid time; a tick that comes late publishes every sample it
+  missed (as a stage controller's buffered encoder samples), up to 0.25 s of them.
+  ``publish_mode`` 'thread' (default) publishes from a dedicated thread sleeping to absolute
+  deadlines; 'timer' uses an rclpy timer (an executor wake per tick: about twice the CPU);
 - serves the ``move_stage`` action (cell_injection_msgs/MoveStage) with feedback at
   ``feedback_rate_Hz``: the trapezoid, constant-velocity and constant-acceleration profiles, and
   a sampled trajectory (``PROFILE_TRAJECTORY``: times, path positions and speeds, checked against
@@ -59,6 +61,8 @@ from .qos import qos_profile
 from .runtime import NeverExecuted, run_node, take_all
 
 _ENCODE_STATE = encoder(topics.NEEDLE_STATE.type_name)
+#: the longest stall after which the stage still publishes every sample it missed [s]
+_MAX_CATCH_UP_S = 0.25
 
 
 #: most heartbeats read at one needle sample (a 20 Hz heartbeat brings about one)
@@ -92,7 +96,11 @@ class StageNode(Node):
         self._beat_age = health.AgeHistogram(bin_s=1e-3, max_s=1.0)
         # move id -> [goal handle, future, t_start, canceling]
         self._goals: dict[int, list] = {}
-        self._last_published_s = -math.inf
+        # the sample grid: every 1 / publish_rate_Hz of the node clock one needle state, sampled
+        # at its grid time whoever advances the simulator (see _advance)
+        self._grid = None                 # (t0 [s], index of the next grid time)
+        self._pending = []                # samples of passed grid times, not yet published
+        self._skipped_samples = 0         # grid times given up after a stall (_MAX_CATCH_UP_S)
 
         self._state_pub = self.create_publisher(NeedleState, topics.NEEDLE_STATE.name,
                                                 qos_profile(topics.NEEDLE_STATE.qos))
@@ -174,7 +182,7 @@ class StageNode(Node):
             self._take_heartbeats()
         if plan is not None and plan.profile is not None and t > self._lease_until_s:
             t_lapse = max(self._lease_until_s, self._sim.time_s)
-            self._sim.advance_to(t_lapse)
+            self._advance(t_lapse)
             if self._sim.moving:
                 self._sim.stop()
                 self._lease_lapses += 1
@@ -183,6 +191,32 @@ class StageNode(Node):
                 self._stopped[plan.move_id] = (
                     f"deadman: no heartbeat from the commanding client within lease_s = "
                     f"{self._values['lease_s']:g} s (last one {last})")
+        return self._advance(t)
+
+    def _advance(self, t: float):
+        """
+        Advance the simulator to ``t`` (hold the lock), keeping the sample of every grid time
+        passed on the way for the publisher: a real stage's controller samples its encoders at a
+        fixed rate whenever its host reads them, so a late tick publishes every sample it missed,
+        each stamped with its own time, and the needle_state stream has one sample per period
+        (the sensor's filters and the log assume it).  After a stall longer than
+        ``_MAX_CATCH_UP_S`` the grid restarts at ``t`` and the samples given up are counted.
+        """
+        period = 1.0 / self._values["publish_rate_Hz"]
+        if self._grid is None or self._grid[2] != period:
+            self._grid = [max(t, self._sim.time_s), 0, period]
+        t0, k, _ = self._grid
+        behind = t - (t0 + k * period)
+        if behind > _MAX_CATCH_UP_S:
+            given_up = int(behind / period) - int(_MAX_CATCH_UP_S / period)
+            self._skipped_samples += given_up
+            k += given_up
+        while t0 + k * period <= t:
+            tk = t0 + k * period
+            if tk >= self._sim.time_s:
+                self._pending.append(self._sim.advance_to(tk))
+            k += 1
+        self._grid[1] = k
         return self._sim.advance_to(t)
 
     def _take_heartbeats(self) -> bool:
@@ -206,20 +240,22 @@ class StageNode(Node):
             return
         with self._lock:
             self._take_heartbeats()
-            # the simulator steps by the time elapsed since the last sample: its plans are exact
-            # functions of time, so a late or skipped tick changes no kinematics
-            s = self._now()
-            if self._sim.moving and self._newest_beat_s > -math.inf:
-                self._beat_age.add(s.time_s - self._newest_beat_s)
-        if s.time_s <= self._last_published_s:
-            return                   # the node clock has not moved (a paused /clock): no repeat
-        self._last_published_s = s.time_s
+            # the simulator's plans are exact functions of time, so a late tick changes no
+            # kinematics: it publishes the samples of the grid times it passed (_advance)
+            self._now()
+            samples, self._pending = self._pending, []
+            frame_id = self._values["frame_id"]
+            if self._sim.moving and self._newest_beat_s > -math.inf and samples:
+                self._beat_age.add(samples[-1].time_s - self._newest_beat_s)
+        for s in samples:
+            self._publish_sample(s, frame_id)
+
+    def _publish_sample(self, s, frame_id: str):
         # stamped with the sample's own time; published as the CDR bytes of the package's
         # encoder (a third of the CPU of filling and publishing an rclpy message)
         t_ns = int(round(s.time_s * 1e9))
         try:
-            self._state_pub.publish(_ENCODE_STATE(messages.needle_state(
-                t_ns, s, self._values["frame_id"])))
+            self._state_pub.publish(_ENCODE_STATE(messages.needle_state(t_ns, s, frame_id)))
         except Exception:
             if self._closing.is_set() or not self.context.ok():
                 self._closing.set()         # the context went away under us: publish no more
@@ -230,7 +266,7 @@ class StageNode(Node):
         if self._ticks % self._tf_every == 0:
             tf = self._tf_msg.transforms[0]
             tf.header.stamp.sec, tf.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
-            tf.header.frame_id = self._values["frame_id"]
+            tf.header.frame_id = frame_id
             tf.child_frame_id = topics.NEEDLE_FRAME
             t = tf.transform.translation
             t.x, t.y, t.z = (float(c) for c in s.position_m)
@@ -261,6 +297,10 @@ class StageNode(Node):
             stream.add("publisher_thread_missed_deadlines", self._publisher.missed)
             if not self._publisher.running and not self._closing.is_set():
                 stream.worsen(health.ERROR, "publisher thread not running")
+        stream.add("samples_given_up", self._skipped_samples)
+        if self._skipped_samples:
+            stream.worsen(health.WARN, f"{self._skipped_samples} samples given up after stalls "
+                                       f"longer than {_MAX_CATCH_UP_S:g} s")
         with self._lock:
             s = self._sim.sample()
             moving = self._sim.moving
