@@ -49,7 +49,7 @@ def one_campaign(index):
     plan = [("v", v) for v in SPEEDS_MM_S for _ in range(PER_SETTING)]
     plan += [("a", a) for a in ACCELERATIONS_MM_S2 for _ in range(PER_SETTING)]
     for j, (kind, x) in enumerate(plan):
-        kw = {"velocity_mm_s": x} if kind == "v" else {"acceleration_mm_s2": x}
+        kw = {"pierce_velocity_mm_s": x} if kind == "v" else {"pierce_acceleration_mm_s2": x}
         run, _ = simulate_run(model, seed=100_000 * (index + 1) + j, **kw)
         if run is None:
             failed += 1

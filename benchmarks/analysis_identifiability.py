@@ -125,7 +125,8 @@ def one_setting(args):
     opts = AnalysisOptions()
     rows = []
     for seed in seeds:
-        kw = {"velocity_mm_s": value} if mode == "v" else {"acceleration_mm_s2": value}
+        kw = ({"pierce_velocity_mm_s": value} if mode == "v"
+              else {"pierce_acceleration_mm_s2": value})
         run, tr = simulate_run(model, seed=seed, prior_sigma_m=prior_sigma_m, **kw)
         if run is None:
             rows.append({"seed": seed, "status": "no puncture"})

@@ -44,7 +44,8 @@ def one_run(args):
 
     if "model" not in _MODEL:
         _MODEL["model"] = CellModel.preset("zebrafish")
-    kw = {"velocity_mm_s": value} if kind == "v" else {"acceleration_mm_s2": value}
+    kw = ({"pierce_velocity_m_s": 1e-3 * value} if kind == "v"
+          else {"pierce_acceleration_m_s2": 1e-3 * value})
     out = {}
     for early in (False, True):
         cell = SimulatedCell(_MODEL["model"], cell_top_z_m=0.0)

@@ -69,7 +69,7 @@ def one_run(args):
 
     ctx = _context()
     ctx["cell"].reset()
-    kw = {"velocity_mm_s": value} if kind == "v" else {"acceleration_mm_s2": value}
+    kw = {"pierce_velocity_mm_s": value} if kind == "v" else {"pierce_acceleration_mm_s2": value}
     run, truth = simulate_run(ctx["model"], seed=seed, prior_sigma_m=PRIOR_SIGMA_M,
                               cell=ctx["cell"], **kw)
     if run is None:

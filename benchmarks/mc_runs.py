@@ -18,7 +18,12 @@ from cell_injection.analysis.run import Run
 from cell_injection.supervision.simulate import simulate_injection
 
 
-def simulate_run(model, *, velocity_mm_s=None, acceleration_mm_s2=None, seed=0,
+def _per_1000(x):
+    """mm/s (mm/s^2) to m/s (m/s^2); None stays None."""
+    return None if x is None else 1e-3 * x
+
+
+def simulate_run(model, *, pierce_velocity_mm_s=None, pierce_acceleration_mm_s2=None, seed=0,
                  prior_sigma_m=5e-6, cell_top_z_m=0.0, sensor=None, source=None, **kwargs):
     """
     (Run, truth) of one injection; truth holds C1, deformation, force and the contact
@@ -30,8 +35,9 @@ def simulate_run(model, *, velocity_mm_s=None, acceleration_mm_s2=None, seed=0,
     kw = dict(kwargs)
     if sensor is not None:
         kw["sensor"] = sensor
-    sim = simulate_injection(model=model, velocity_mm_s=velocity_mm_s,
-                             acceleration_mm_s2=acceleration_mm_s2, seed=int(seed),
+    sim = simulate_injection(model=model, pierce_velocity_m_s=_per_1000(pierce_velocity_mm_s),
+                             pierce_acceleration_m_s2=_per_1000(pierce_acceleration_mm_s2),
+                             seed=int(seed),
                              cell_top_z_m=cell_top_z_m,
                              supervisor={"expected_cell_top_z_m": float(top_est),
                                          "cell_top_std_m": float(prior_sigma_m or 0.0)},
@@ -39,7 +45,8 @@ def simulate_run(model, *, velocity_mm_s=None, acceleration_mm_s2=None, seed=0,
     k = sim.true_puncture_index
     if k is None:
         return None, None
-    name = source or (f"v{velocity_mm_s:g}" if velocity_mm_s else f"a{acceleration_mm_s2:g}")
+    name = source or (f"v{pierce_velocity_mm_s:g}" if pierce_velocity_mm_s
+                      else f"a{pierce_acceleration_mm_s2:g}")
     keep = sim.force_delivered
     run = Run(f"{name}_s{seed}", sim.time_s[keep], sim.tip_z_m[keep], sim.velocity_m_s[keep],
               sim.acceleration_m_s2[keep], sim.force_N[keep], metadata=sim.metadata,

@@ -7,7 +7,7 @@ at a random instant during the cruise (what a SIGKILL of the supervisor does). F
 needle states: the delay from the last heartbeat sent to the first braking sample, and the travel
 from the last heartbeat to rest, against the bound v (lease + 5 ms) + v^2 / (2 a_max).
 
-    .venv/bin/python benchmarks/ros_deadman_stop.py [--runs 20] [--speeds-mm-s 1,5]
+    .venv/bin/python benchmarks/ros_deadman_stop.py [--runs 20] [--velocities-mm-s 1,5]
 
 Writes benchmarks/results/ros_deadman_stop.json and .md.
 """
@@ -32,7 +32,7 @@ LEASE_S, A_MAX, Z0 = 0.1, 0.05, 0.002
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument("--runs", type=int, default=20, help="runs per speed")
-    ap.add_argument("--speeds-mm-s", default="1,5")
+    ap.add_argument("--velocities-mm-s", default="1,5")
     ap.add_argument("--domain-id", type=int, default=161)
     ap.add_argument("--out", default=str(RESULTS / "ros_deadman_stop"))
     args = ap.parse_args(argv)
@@ -109,7 +109,7 @@ def _measure(args, stage):
     z = Z0
     with lock:
         states.clear()
-    for v_mm_s in (float(x) for x in args.speeds_mm_s.split(",")):
+    for v_mm_s in (float(x) for x in args.velocities_mm_s.split(",")):
         v = v_mm_s * 1e-3
         for k in range(args.runs):
             beating.set()

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from cell_injection.analysis import identify
-from cell_injection.analysis.design import breakage_speed_mm_s, campaign_precision, recommend
+from cell_injection.analysis.design import breakage_velocity_mm_s, campaign_precision, recommend
 from cell_injection.mechanics.rate_law import RateLaw
 
 LAW = RateLaw(0.0624, 0.0359, 0.0917, 0.6, 2.5, 3.3, name="test")    # g0 + 1/g1 = 1 exactly
@@ -38,7 +38,7 @@ def test_predicted_precision_matches_the_identification_scatter():
     ks, gs = [], []
     v = np.repeat([0.2, 1.1, 2.0], 6)
     a = np.repeat([1.0, 10.0], 8)
-    va = np.array([breakage_speed_mm_s(x) for x in a])
+    va = np.array([breakage_velocity_mm_s(x) for x in a])
     for _ in range(300):
         c = _c1v(v) * (1 + np.array([rel_bound("v", x) for x in v]) * rng.standard_normal(v.size))
         kfit = identify.fit_c1v(v, c, np.array([rel_bound("v", x) for x in v]) * _c1v(v))
@@ -61,7 +61,7 @@ def test_predicted_precision_matches_the_identification_scatter():
 
 
 def test_recommendation_meets_its_target_and_says_when_it_cannot():
-    kw = dict(speeds_mm_s=np.linspace(0.2, 2.0, 10), accelerations_mm_s2=(1, 2, 5, 10))
+    kw = dict(velocities_mm_s=np.linspace(0.2, 2.0, 10), accelerations_mm_s2=(1, 2, 5, 10))
     loose = recommend(LAW, 0.5, rel_bound, **kw, max_runs=1000)
     tight = recommend(LAW, 0.25, rel_bound, **kw, max_runs=5000)
     assert loose.met and tight.met

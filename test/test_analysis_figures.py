@@ -24,7 +24,8 @@ def drawn(tmp_path_factory):
     name = "injection_20261215T101010_123456Z_constant_velocity_run_of_the_long_campaign_at_1mm_s"
     paths = [tmp / f"{name}_{k}" for k in range(2)]
     for k, p in enumerate(paths):
-        simulate_injection(cell=fake_cell(), velocity_mm_s=1.0 + k, seed=3 + k, log_path=p)
+        simulate_injection(cell=fake_cell(), pierce_velocity_m_s=1e-3 * (1.0 + k), seed=3 + k,
+                           log_path=p)
     opts = AnalysisOptions(cell={"tip_radius_m": 50e-6}, initial_law=ZEBRAFISH, max_iterations=1)
     c = analyze([(str(p), (lambda p=p: load_mcap(p))) for p in paths], opts,
                 curves=CurveCache(stand_in_curve), progress=None)

@@ -56,7 +56,7 @@ def feed(est, sim, stop, block=20, start=0):
 @pytest.fixture(scope="module")
 def quiet_run(model):
     """1 mm/s with a tenth of the default noise."""
-    return simulate(model, noise_scale=0.1, velocity_mm_s=1.0)
+    return simulate(model, noise_scale=0.1, pierce_velocity_m_s=1e-3)
 
 
 def test_before_contact_it_says_so_without_numbers(model, quiet_run):
@@ -130,7 +130,7 @@ def test_default_noise_interval_covers_and_prior_narrows(model):
     At the default noise, 90 % of the way: the 95 % intervals cover the truth, and a prior on
     the cell top (the microscope, 5 um, centre off the truth by 3 um) narrows the contact's.
     """
-    cell, sim = simulate(model, velocity_mm_s=0.5, seed=11)
+    cell, sim = simulate(model, pierce_velocity_m_s=0.5e-3, seed=11)
     k = sim.true_puncture_index
     d_true = float(sim.deformation_m[k - 1])
     j = int(np.argmax(sim.deformation_m >= 0.9 * d_true))

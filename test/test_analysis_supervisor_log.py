@@ -30,7 +30,7 @@ def stand_in_curve(spec):
 def logged(tmp_path_factory):
     path = tmp_path_factory.mktemp("sup") / "v1mm_s"
     sim = simulate_injection(
-        cell=supervision_fakes.fake_cell(), velocity_mm_s=1.0, seed=3, log_path=path
+        cell=supervision_fakes.fake_cell(), pierce_velocity_m_s=1e-3, seed=3, log_path=path
     )
     return sim, path
 
@@ -71,11 +71,12 @@ def test_aborted_pierce_is_no_puncture(tmp_path):
     membrane broke.  The analysis says so, naming the file, and analyses the good run beside it.
     """
     bad = tmp_path / "aborted"
-    sim = simulate_injection(velocity_mm_s=1.0, seed=0, supervisor={"max_pierce_depth_m": 30e-6},
+    sim = simulate_injection(pierce_velocity_m_s=1e-3, seed=0,
+                             supervisor={"max_pierce_depth_m": 30e-6},
                              log_path=bad)
     assert sim.true_puncture_index is None and sim.final_phase.label == "aborted"
     good = tmp_path / "good"
-    ok = simulate_injection(velocity_mm_s=1.0, seed=0, log_path=good)
+    ok = simulate_injection(pierce_velocity_m_s=1e-3, seed=0, log_path=good)
     assert ok.true_puncture_index is not None
     c = analyze([(str(p), (lambda p=p: load_mcap(p))) for p in (bad, good)], progress=None)
     a, b = c.runs

@@ -111,7 +111,7 @@ def test_analyze_speaks_one_unit_and_keeps_whole_file_names(tmp_path, capsys):
     from cell_injection.supervision.simulate import simulate_injection
 
     folder = tmp_path / ("a_rather_long_bag_folder_name_for_the_constant_velocity_run_at_1_mm_s")
-    simulate_injection(cell=fake_cell(), velocity_mm_s=1.0, seed=3, log_path=folder)
+    simulate_injection(cell=fake_cell(), pierce_velocity_m_s=1e-3, seed=3, log_path=folder)
     progress = io.StringIO()
     opts = AnalysisOptions(cell={"tip_radius_m": 50e-6}, initial_law=ZEBRAFISH, max_iterations=1)
     c = analyze([(str(folder), lambda: load_mcap(folder))], opts,

@@ -52,7 +52,8 @@ NOT_A_TABLE_ROW = {
     ("analyze", "--json"): "output format",
     ("analyze", "--output"): "output file",
     ("analyze", "--plot-dir"): "output figures",
-    ("analyze", "--accel-threshold-mm-s2"): "AnalysisOptions: which runs count as accelerated",
+    ("analyze", "--acceleration-threshold-mm-s2"):
+        "AnalysisOptions: which runs count as accelerated",
     ("analyze", "--initial-law"): "AnalysisOptions: the fit's starting rate law",
     ("analyze", "--contact-prior-um"): "AnalysisOptions: a prior on the contact point",
     ("analyze", "--contact-prior-file"): "AnalysisOptions: per-run priors",
@@ -195,7 +196,7 @@ def test_velocity_tip_radius_and_cutoff_travel_by_one_name(tmp_path):
 
     model = {**model_parameters.defaults(), "tip_radius_um": 45.0}       # the model node's row
     log_path = tmp_path / "run"
-    simulate_injection(cell=fake_cell(), velocity_mm_s=0.8, seed=2, log_path=log_path,
+    simulate_injection(cell=fake_cell(), pierce_velocity_m_s=0.8e-3, seed=2, log_path=log_path,
                        sensor=SensorParameters(lowpass_cutoff_Hz=25.0), model_record=model)
     log = read_log(log_path)
     # the log's records carry the table names and units

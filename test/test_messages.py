@@ -332,8 +332,9 @@ def _run(monkeypatch, port_class, **kwargs):
     return run, ports[0].sent
 
 
-@pytest.mark.parametrize("case", [dict(velocity_mm_s=1.0), dict(acceleration_mm_s2=5.0),
-                                  dict(velocity_mm_s=1.0, force_dropout_s=1.0)],
+@pytest.mark.parametrize("case", [dict(pierce_velocity_m_s=1e-3),
+                                  dict(pierce_acceleration_m_s2=5e-3),
+                                  dict(pierce_velocity_m_s=1e-3, force_dropout_s=1.0)],
                          ids=["velocity", "acceleration", "force lost"])
 def test_the_pump_gives_the_same_commands_answered_at_once_or_later(monkeypatch, case):
     at_once, sent_at_once = _run(monkeypatch, _AtOnceStage, **case)

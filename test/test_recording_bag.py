@@ -120,7 +120,8 @@ def test_simulated_run_writes_the_bag_the_supervisor_writes(tmp_path):
 
     from cell_injection.supervision.simulate import simulate_injection
 
-    sim = simulate_injection(cell=fake_cell(), velocity_mm_s=1.0, seed=3, log_path=tmp_path / "v1")
+    sim = simulate_injection(cell=fake_cell(), pierce_velocity_m_s=1e-3, seed=3,
+                             log_path=tmp_path / "v1")
     assert sim.log_path == str(tmp_path / "v1")
     conns, msgs = read_folder(tmp_path / "v1")
     assert set(conns) == set(TOPIC_QOS)

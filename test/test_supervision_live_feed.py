@@ -23,7 +23,7 @@ from cell_injection.supervision.simulate import EPOCH_NS, simulate_injection
 def run():
     model = CellModel.preset("zebrafish")
     cell = SimulatedCell(model, cell_top_z_m=0.0)
-    sim = simulate_injection(cell=cell, seed=3, velocity_mm_s=1.0)
+    sim = simulate_injection(cell=cell, seed=3, pierce_velocity_m_s=1e-3)
     assert sim.true_puncture_index is not None
     return model, cell, sim
 
@@ -161,7 +161,7 @@ def test_the_early_stop_reduces_the_overshoot_after_the_breakage(run, seed):
     out = {}
     for early in (False, True):
         cell = SimulatedCell(model, cell_top_z_m=0.0)
-        sim = simulate_injection(cell=cell, seed=seed, velocity_mm_s=1.0,
+        sim = simulate_injection(cell=cell, seed=seed, pierce_velocity_m_s=1e-3,
                                  supervisor={"early_stop": early})
         k = sim.true_puncture_index
         assert k is not None and sim.final_phase.label == "done"

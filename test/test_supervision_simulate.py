@@ -26,12 +26,12 @@ def make_cell():
 
 @pytest.fixture(scope="module")
 def run_1mm_s():
-    return simulate_injection(cell=make_cell(), velocity_mm_s=1.0, seed=1)
+    return simulate_injection(cell=make_cell(), pierce_velocity_m_s=1e-3, seed=1)
 
 
 @pytest.fixture(scope="module")
 def run_2mm_s():
-    return simulate_injection(cell=make_cell(), velocity_mm_s=2.0, seed=1)
+    return simulate_injection(cell=make_cell(), pierce_velocity_m_s=2e-3, seed=1)
 
 
 def contact_bound_m(run, model, v_slow):
@@ -109,8 +109,9 @@ def _contact_interval(r):
     return slice(i, k)
 
 
-@pytest.mark.parametrize("kw", [{"velocity_mm_s": 0.2}, {"velocity_mm_s": 2.0},
-                                {"acceleration_mm_s2": 1.0}, {"acceleration_mm_s2": 10.0}])
+@pytest.mark.parametrize("kw", [{"pierce_velocity_m_s": 0.2e-3}, {"pierce_velocity_m_s": 2e-3},
+                                {"pierce_acceleration_m_s2": 1e-3},
+                                {"pierce_acceleration_m_s2": 10e-3}])
 def test_the_motion_over_the_whole_contact_interval_is_the_label(kw):
     """
     The paper's protocol: one constant velocity (or acceleration) through the contact and the
@@ -119,12 +120,12 @@ def test_the_motion_over_the_whole_contact_interval_is_the_label(kw):
     r = simulate_injection(cell=make_cell(), seed=4, **kw)
     assert r.final_phase is Phase.DONE, r.status.reason
     w = _contact_interval(r)
-    if "velocity_mm_s" in kw:
-        v = 1e-3 * kw["velocity_mm_s"]
+    if "pierce_velocity_m_s" in kw:
+        v = kw["pierce_velocity_m_s"]
         np.testing.assert_allclose(-r.velocity_m_s[w], v, rtol=1e-9)
         assert np.all(r.motion[w] == 1)
     else:
-        a = 1e-3 * kw["acceleration_mm_s2"]
+        a = kw["pierce_acceleration_m_s2"]
         np.testing.assert_allclose(-r.acceleration_m_s2[w], a, rtol=1e-9)
         assert np.all(r.motion[w] == 2)
         # from rest at the standoff: v^2 = 2 a s over the path from the standoff
@@ -137,7 +138,7 @@ def test_the_motion_over_the_whole_contact_interval_is_the_label(kw):
 
 
 def test_a_speed_cap_reached_before_the_puncture_ends_the_run_with_its_reason():
-    r = simulate_injection(cell=make_cell(), acceleration_mm_s2=10.0, seed=1,
+    r = simulate_injection(cell=make_cell(), pierce_acceleration_m_s2=10e-3, seed=1,
                            supervisor={"pierce_max_velocity_m_s": 0.8e-3})
     assert r.final_phase is Phase.ABORTED
     assert "not as labelled" in r.status.reason and "motion code 1" in r.status.reason
@@ -153,7 +154,7 @@ def test_a_faster_pierce_breaks_at_a_smaller_deformation(run_1mm_s, run_2mm_s):
 
 
 def test_constant_acceleration_pierce():
-    r = simulate_injection(cell=make_cell(), acceleration_mm_s2=5.0, seed=2)
+    r = simulate_injection(cell=make_cell(), pierce_acceleration_m_s2=5e-3, seed=2)
     assert r.final_phase is Phase.DONE
     pierce = r.phase == int(Phase.PIERCE)
     a = -r.acceleration_m_s2[pierce]
@@ -163,18 +164,19 @@ def test_constant_acceleration_pierce():
 
 
 def test_same_seed_same_run_other_seed_other_noise():
-    a = simulate_injection(cell=make_cell(), velocity_mm_s=1.0, seed=5, max_duration_s=2.0)
-    b = simulate_injection(cell=make_cell(), velocity_mm_s=1.0, seed=5, max_duration_s=2.0)
-    c = simulate_injection(cell=make_cell(), velocity_mm_s=1.0, seed=6, max_duration_s=2.0)
+    a = simulate_injection(cell=make_cell(), pierce_velocity_m_s=1e-3, seed=5, max_duration_s=2.0)
+    b = simulate_injection(cell=make_cell(), pierce_velocity_m_s=1e-3, seed=5, max_duration_s=2.0)
+    c = simulate_injection(cell=make_cell(), pierce_velocity_m_s=1e-3, seed=6, max_duration_s=2.0)
     assert np.array_equal(a.force_N, b.force_N) and np.array_equal(a.phase, b.phase)
     n = min(len(a.force_N), len(c.force_N))
     assert not np.array_equal(a.force_N[:n], c.force_N[:n])
 
 
 def test_abort_on_force_timeout_retracts():
-    base = simulate_injection(cell=make_cell(), velocity_mm_s=1.0, seed=1)
+    base = simulate_injection(cell=make_cell(), pierce_velocity_m_s=1e-3, seed=1)
     t_drop = base.transition_time_s(Phase.CONTACT) + 0.05     # mid-pierce
-    r = simulate_injection(cell=make_cell(), velocity_mm_s=1.0, seed=1, force_dropout_s=t_drop)
+    r = simulate_injection(cell=make_cell(), pierce_velocity_m_s=1e-3, seed=1,
+                           force_dropout_s=t_drop)
     assert r.final_phase is Phase.ABORTED and "timeout" in r.status.reason
     t_abort = r.transition_time_s(Phase.ABORTED)
     assert t_abort == pytest.approx(t_drop + DEFAULTS.force_timeout_s, abs=2e-3)
@@ -191,7 +193,7 @@ def test_abort_on_force_timeout_retracts():
 def test_abort_on_force_above_the_safety_limit_before_puncture():
     cell = make_cell()
     limit = 0.5 * cell.model.force_N(220e-6, 1e-3)     # half the puncture force at 1 mm/s
-    r = simulate_injection(cell=cell, velocity_mm_s=1.0, seed=1,
+    r = simulate_injection(cell=cell, pierce_velocity_m_s=1e-3, seed=1,
                            supervisor={"max_force_N": limit})
     assert r.final_phase is Phase.ABORTED and "safety limit" in r.status.reason
     # the membrane did not break: the stop came first (a withdrawn needle does not stiffen the
@@ -206,7 +208,7 @@ def test_abort_on_force_above_the_safety_limit_before_puncture():
 
 def test_abort_when_the_stage_rejects_the_pierce():
     # stage max: 5 mm/s (a steep ramp, so that the supervisor's own ramp check passes)
-    r = simulate_injection(cell=make_cell(), velocity_mm_s=10.0, seed=1,
+    r = simulate_injection(cell=make_cell(), pierce_velocity_m_s=10e-3, seed=1,
                            supervisor={"pierce_ramp_acceleration_m_s2": 1.0})
     assert r.final_phase is Phase.ABORTED
     assert "rejected" in r.status.reason and "velocity_m_s" in r.status.reason
@@ -217,10 +219,11 @@ def test_abort_when_the_stage_rejects_the_pierce():
 def test_bad_arguments_are_parameter_errors():
     with pytest.raises(ParameterError, match="start_z_m"):
         simulate_injection(cell=make_cell(), start_z_m=-1e-3)
-    with pytest.raises(ParameterError, match="acceleration_mm_s2"):
-        simulate_injection(cell=make_cell(), velocity_mm_s=1.0, acceleration_mm_s2=1.0)
-    with pytest.raises(ParameterError, match="velocity_mm_s"):
-        simulate_injection(cell=make_cell(), velocity_mm_s=-1.0)
+    with pytest.raises(ParameterError, match="pierce_acceleration_m_s2"):
+        simulate_injection(cell=make_cell(), pierce_velocity_m_s=1e-3,
+                           pierce_acceleration_m_s2=1e-3)
+    with pytest.raises(ParameterError, match="pierce_velocity_m_s"):
+        simulate_injection(cell=make_cell(), pierce_velocity_m_s=-1e-3)
 
 
 def test_mcap_log_matches_the_run(tmp_path):
@@ -228,7 +231,7 @@ def test_mcap_log_matches_the_run(tmp_path):
     from cell_injection.recording.reader import read_log
 
     path = tmp_path / "sim"
-    r = simulate_injection(cell=make_cell(), velocity_mm_s=1.0, seed=3, log_path=path)
+    r = simulate_injection(cell=make_cell(), pierce_velocity_m_s=1e-3, seed=3, log_path=path)
     log = read_log(path)
     assert not log.recovered
     assert len(log.needle) == len(r.time_s) and len(log.force) == len(r.time_s)
@@ -329,7 +332,7 @@ def test_status_carries_the_live_estimate_summary():
     status carries it, and the probability of having passed it follows the tip: about 0 while
     the tip is far above the predicted puncture, about 1 well below it.
     """
-    r = simulate_injection(cell=make_cell(), velocity_mm_s=1.0, seed=1, estimate_rate_Hz=50)
+    r = simulate_injection(cell=make_cell(), pierce_velocity_m_s=1e-3, seed=1, estimate_rate_Hz=50)
     assert r.final_phase is Phase.DONE
     ok = [e for _, e in r.estimates if e.ok]
     assert ok

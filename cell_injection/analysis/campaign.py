@@ -44,7 +44,7 @@ class AnalysisOptions:
     # lowpass_cutoff_Hz, lowpass_order, amplifier_time_constant_s
     chain: dict = field(default_factory=dict)
     #: a run whose median |a| in contact exceeds this is an accelerated run [mm/s^2]
-    accel_threshold_mm_s2: float = 0.05
+    acceleration_threshold_mm_s2: float = 0.05
     anchor_zero: bool = True
     #: refit every run with C1 following the identified rate law over the run, then identify again
     refit_with_rate_law: bool = True
@@ -282,7 +282,8 @@ def _kind(run, fit, options):
         mode = mode.strip('"')
         if mode in ("velocity", "acceleration"):
             return ACCELERATED if mode == "acceleration" else CONSTANT
-    return ACCELERATED if fit.acceleration_mm_s2 > options.accel_threshold_mm_s2 else CONSTANT
+    accelerated = fit.acceleration_mm_s2 > options.acceleration_threshold_mm_s2
+    return ACCELERATED if accelerated else CONSTANT
 
 
 def _fit_k(ok):

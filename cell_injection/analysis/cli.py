@@ -53,7 +53,7 @@ def add_parser(subparsers):
     f.add_argument("--amplifier-time-constant-s", type=float,
                    help="charge-amplifier time constant [s] ('inf' for a DC-coupled amplifier)")
     i = p.add_argument_group("identification")
-    i.add_argument("--accel-threshold-mm-s2", type=float, default=0.05,
+    i.add_argument("--acceleration-threshold-mm-s2", type=float, default=0.05,
                    help="runs with a larger |a| in contact are accelerated runs [mm/s^2]")
     i.add_argument(
         "--initial-law",
@@ -125,8 +125,8 @@ def options_from_args(args) -> AnalysisOptions:
         contact_prior_sigma_m=prior,
         contact_priors=priors,
         use_logged_prior=not args.no_logged_prior,
-        accel_threshold_mm_s2=non_negative(
-            "accel_threshold_mm_s2", args.accel_threshold_mm_s2, "mm/s^2"
+        acceleration_threshold_mm_s2=non_negative(
+            "acceleration_threshold_mm_s2", args.acceleration_threshold_mm_s2, "mm/s^2"
         ),
         anchor_zero=not args.no_anchor,
     )

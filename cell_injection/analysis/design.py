@@ -1,5 +1,5 @@
 """
-Campaign design from the Fisher information: which speeds and accelerations determine k and g.
+Campaign design from the Fisher information: which velocities and accelerations determine k and g.
 
 Per run, the Cramer-Rao bound on C1 (:mod:`.bound`) of the paper's protocol (one constant
 velocity, or one constant acceleration from rest at the standoff, through contact to a puncture
@@ -8,9 +8,9 @@ low-pass does not enter: it is invertible, so the bound on the filtered record i
 the raw force.  Over a campaign, the two steps of :mod:`.identify`:
 
 - step 1, constant-velocity runs: ``C1 = k0 + k1 v + k2 v^2`` (MPa, mm/s), each run with its
-  bound and the population's spread of C1 (``population_sd``, relative): Fisher information
+  bound and the population's spread of C1 (``c1_factor_std``, relative): Fisher information
   ``sum x x^T / var``;
-- step 2, accelerated runs: ``epsilon = C1 / C1v(v_C)`` at the breakage speed
+- step 2, accelerated runs: ``epsilon = C1 / C1v(v_C)`` at the breakage velocity
   ``v_C = sqrt(2 a (standoff + d_C))``, ``epsilon = g0 + 1 / (g1 + g2 a)`` with ``epsilon(0) = 1``
   held (g1 = 1 / (1 - g0); two free parameters), the epsilons correlated through step 1's
   covariance (as :func:`.identify.reduction_coefficients` has it).
@@ -113,8 +113,8 @@ def _c1v(law, v_mm_s):
     return law.k0 + law.k1 * v + law.k2 * v * v
 
 
-def breakage_speed_mm_s(acceleration_mm_s2, protocol: Protocol = Protocol()) -> float:
-    """Speed at the puncture of a constant-acceleration run from rest at the standoff."""
+def breakage_velocity_mm_s(acceleration_mm_s2, protocol: Protocol = Protocol()) -> float:
+    """The velocity at the puncture of a constant-acceleration run from rest at the standoff."""
     a = 1e-3 * float(acceleration_mm_s2)
     return 1e3 * math.sqrt(2.0 * a * (protocol.standoff_m + protocol.deformation_m))
 
@@ -138,12 +138,12 @@ class Precision:
 
 
 def campaign_precision(law, design: Sequence, rel_bound: Callable, *,
-                       population_sd: float = 0.0, protocol: Protocol = Protocol()) -> Precision:
+                       c1_factor_std: float = 0.0, protocol: Protocol = Protocol()) -> Precision:
     """
     Predicted precision of the six parameters for ``design`` = [(kind, value, n), ...].
 
     ``rel_bound(kind, value)``: one run's relative error of C1 (e.g. :func:`run_c1_bound_rel`);
-    ``population_sd``: relative spread of C1 between embryos, added in quadrature.
+    ``c1_factor_std``: relative spread of C1 between embryos, added in quadrature.
     """
     vals = {"k0": law.k0, "k1": law.k1, "k2": law.k2, "g0": law.g0, "g1": law.g1, "g2": law.g2}
     inf = {n: math.inf for n in NAMES}
@@ -153,7 +153,7 @@ def campaign_precision(law, design: Sequence, rel_bound: Callable, *,
     A = np.zeros((3, 3))
     for v, n in rows_v:
         c = _c1v(law, v)
-        var = (c * rel_bound("v", v)) ** 2 + (c * population_sd) ** 2
+        var = (c * rel_bound("v", v)) ** 2 + (c * c1_factor_std) ** 2
         x = np.array([1.0, v, v * v])
         A += n * np.outer(x, x) / var
     cov_k = None
@@ -165,13 +165,13 @@ def campaign_precision(law, design: Sequence, rel_bound: Callable, *,
         g0, g1, g2 = law.g0, 1.0 / (1.0 - law.g0), law.g2      # anchored: epsilon(0) = 1
         a = np.array([x for x, _ in rows_a])
         n = np.array([m for _, m in rows_a], float)
-        v = np.array([breakage_speed_mm_s(x, protocol) for x in a])
+        v = np.array([breakage_velocity_mm_s(x, protocol) for x in a])
         den = g1 + g2 * a
         eps = g0 + 1.0 / den
         base = _c1v(law, v)
         rel = np.array([rel_bound("a", x) for x in a])
         # per setting: the mean of n runs; the step-1 error is shared by all (not averaged)
-        run_var = eps ** 2 * (rel ** 2 + population_sd ** 2) / n
+        run_var = eps ** 2 * (rel ** 2 + c1_factor_std ** 2) / n
         X = np.column_stack((np.ones_like(v), v, v * v))
         G = -(eps / base)[:, None] * X
         C = np.diag(run_var) + G @ cov_k @ G.T
@@ -199,13 +199,13 @@ class Recommendation:
                 "notes": list(self.notes), **self.precision.as_dict()}
 
 
-def recommend(law, target_rel, rel_bound: Callable, *, speeds_mm_s: Sequence[float],
+def recommend(law, target_rel, rel_bound: Callable, *, velocities_mm_s: Sequence[float],
               accelerations_mm_s2: Sequence[float], max_runs: int = 400,
-              population_sd: float = 0.0, protocol: Protocol = Protocol()) -> Recommendation:
+              c1_factor_std: float = 0.0, protocol: Protocol = Protocol()) -> Recommendation:
     """
     The design that reaches ``target_rel`` (relative 95 % half-width, one number for all six
     parameters or a dict per name) with the fewest runs, among designs of the form: the slowest,
-    middle and fastest of ``speeds_mm_s`` (equal shares: the D-optimal support of a quadratic)
+    middle and fastest of ``velocities_mm_s`` (equal shares: the D-optimal support of a quadratic)
     and two of ``accelerations_mm_s2``, with the share of accelerated runs and the split between
     the two accelerations searched on a grid.
 
@@ -221,11 +221,11 @@ def recommend(law, target_rel, rel_bound: Callable, *, speeds_mm_s: Sequence[flo
     for k, t in target.items():
         if not t > 0:
             raise ParameterError(f"precision[{k}]", t, "1", "must be > 0")
-    speeds = sorted({float(x) for x in speeds_mm_s})
+    velocities = sorted({float(x) for x in velocities_mm_s})
     accels = sorted({float(x) for x in accelerations_mm_s2})
-    if len(speeds) < 3 or len(accels) < 2:
-        raise ParameterError("speeds_mm_s", speeds, "mm/s",
-                             "need at least 3 candidate speeds and 2 accelerations")
+    if len(velocities) < 3 or len(accels) < 2:
+        raise ParameterError("velocities_mm_s", velocities, "mm/s",
+                             "need at least 3 candidate velocities and 2 accelerations")
     cache = {}
 
     def rb(kind, value):
@@ -233,7 +233,7 @@ def recommend(law, target_rel, rel_bound: Callable, *, speeds_mm_s: Sequence[flo
             cache[(kind, value)] = rel_bound(kind, value)
         return cache[(kind, value)]
 
-    vs = (speeds[0], speeds[len(speeds) // 2], speeds[-1])
+    vs = (velocities[0], velocities[len(velocities) // 2], velocities[-1])
 
     def design_of(n_total, share_a, split, a_lo, a_hi):
         n_v = n_total * (1.0 - share_a) / 3.0
@@ -241,7 +241,7 @@ def recommend(law, target_rel, rel_bound: Callable, *, speeds_mm_s: Sequence[flo
                                               ("a", a_hi, n_total * share_a * (1.0 - split))]
 
     def need(des):
-        pr = campaign_precision(law, des, rb, population_sd=population_sd, protocol=protocol)
+        pr = campaign_precision(law, des, rb, c1_factor_std=c1_factor_std, protocol=protocol)
         return max((pr.rel_halfwidth[k] / target[k]) ** 2 for k in NAMES), pr
 
     n0 = 100.0
@@ -279,5 +279,6 @@ def recommend(law, target_rel, rel_bound: Callable, *, speeds_mm_s: Sequence[flo
                  for k in NAMES if prec.rel_halfwidth[k] > target[k]]
         notes.append(f"not reached within {max_runs} runs ({'; '.join(short)}); this design "
                      f"would need about {int(math.ceil(n0 * factor))} runs. A better prior on the "
-                     "cell top, less noise, or a wider range of speeds and accelerations helps.")
+                     "cell top, less noise, or a wider range of velocities and accelerations "
+                     "helps.")
     return Recommendation(target, prec, met, runs, notes)

@@ -1,12 +1,12 @@
 """
-``cell-injection design``: the speeds and accelerations that determine k and g.
+``cell-injection design``: the velocities and accelerations that determine k and g.
 
     cell-injection design --precision 20 [--rate-law zebrafish | --k K0,K1,K2 --g G0,G1,G2]
                           [--pilot REPORT.json] [--cell-top-std-um 5] [--json]
 
 From the Fisher information of the paper's protocol (:mod:`cell_injection.analysis.design`):
 each run's Cramer-Rao bound on C1 from the master curve, the noise and the prior on the cell
-top, then the two identification steps.  Prints the recommended design (speeds, accelerations,
+top, then the two identification steps.  Prints the recommended design (velocities, accelerations,
 runs at each) and the predicted 95 % half-width of every parameter, or says which parameter
 cannot reach the precision within the run budget.  A pilot campaign's report (``analyze
 --output``) supplies the rate law to plan around and the puncture deformations it measured.
@@ -25,8 +25,8 @@ from ..validation import non_negative, positive
 
 
 def add_parser(subparsers):
-    p = subparsers.add_parser("design", help="recommend speeds and accelerations that determine "
-                                             "k0..k2 and g0..g2 to a given precision",
+    p = subparsers.add_parser("design", help="recommend velocities and accelerations that "
+                                             "determine k0..k2 and g0..g2 to a given precision",
                               description=__doc__.strip().split("\n\n")[0])
     p.add_argument("--precision", type=float, required=True, metavar="PERCENT",
                    help="relative 95 %% half-width wanted for each of k0, k1, k2, g0, g1, g2 [%%]")
@@ -116,7 +116,7 @@ def _deformation_fn(pts, default_m):
     return fn, {k: len(v) for k, v in pts.items()}
 
 
-def plan(law, protocol, spec, target, *, speeds, accels, max_runs=400, population_sd=0.0,
+def plan(law, protocol, spec, target, *, velocities, accels, max_runs=400, c1_factor_std=0.0,
          pilot_points=None):
     """(recommendation, its JSON dict, rel_bound) for a cell ``spec`` and a ``protocol``."""
     from .curves import CurveCache
@@ -130,8 +130,8 @@ def plan(law, protocol, spec, target, *, speeds, accels, max_runs=400, populatio
         return run_c1_bound_rel(cell, law, protocol=protocol, deformation_m=d_fn(kind, value),
                                 **kw)
 
-    rec = recommend(law, target, rel_bound, speeds_mm_s=speeds, accelerations_mm_s2=accels,
-                    max_runs=max_runs, population_sd=population_sd, protocol=protocol)
+    rec = recommend(law, target, rel_bound, velocities_mm_s=velocities, accelerations_mm_s2=accels,
+                    max_runs=max_runs, c1_factor_std=c1_factor_std, protocol=protocol)
     out = rec.as_dict()
     out["rate_law"] = law.as_dict()
     out["per_run_c1_bound_rel"] = [{"kind": k, "value": x, "bound": rel_bound(k, x),
@@ -159,14 +159,14 @@ def print_plan(rec, out, target, stream=None):
         print(note, file=sys.stderr)
 
 
-def candidates(speeds, accels):
-    """Candidate speeds (two values: a range of 19) and accelerations, checked."""
-    speeds = list(speeds)
-    if len(speeds) == 2:
-        speeds = list(np.linspace(min(speeds), max(speeds), 19))
-    for x in list(speeds) + list(accels):
+def candidates(velocities, accels):
+    """Candidate velocities (two values: a range of 19) and accelerations, checked."""
+    velocities = list(velocities)
+    if len(velocities) == 2:
+        velocities = list(np.linspace(min(velocities), max(velocities), 19))
+    for x in list(velocities) + list(accels):
         positive("velocities_mm_s/accelerations_mm_s2", x, "mm/s or mm/s^2")
-    return speeds, list(accels)
+    return velocities, list(accels)
 
 
 def run(args) -> int:
@@ -191,15 +191,15 @@ def run(args) -> int:
                         standoff_m=1e-6 * positive("standoff_um", args.standoff_um, "um"),
                         noise_white_N=1e-6 * positive("noise_white_un", args.noise_white_un, "uN"),
                         prior_sigma_m=1e-6 * prior if prior > 0 else None)
-    speeds, accels = candidates(_floats("velocities_mm_s", args.velocities_mm_s),
-                                _floats("accelerations_mm_s2", args.accelerations_mm_s2))
+    velocities, accels = candidates(_floats("velocities_mm_s", args.velocities_mm_s),
+                                    _floats("accelerations_mm_s2", args.accelerations_mm_s2))
     spec = CellSpec(1e-6 * positive("cell_radius_um", args.cell_radius_um, "um"),
                     1e-6 * positive("membrane_thickness_um", args.membrane_thickness_um, "um"),
                     1e-6 * positive("tip_radius_um", args.tip_radius_um, "um"),
                     non_negative("alpha", args.alpha, "1"))
-    rec, out = plan(law, protocol, spec, target, speeds=speeds, accels=accels,
+    rec, out = plan(law, protocol, spec, target, velocities=velocities, accels=accels,
                     max_runs=int(positive("max_runs", args.max_runs, "")),
-                    population_sd=non_negative("c1_factor_std", args.c1_factor_std, "1"),
+                    c1_factor_std=non_negative("c1_factor_std", args.c1_factor_std, "1"),
                     pilot_points=pts)
     if args.json:
         print(json.dumps(out, indent=2))

@@ -209,8 +209,7 @@ def simulate_run(spec: CampaignSpec, run: dict, out_dir: str) -> dict:
                              start_z_m=run["expected_cell_top_z_m"] + START_HEIGHT_M,
                              sensor=SensorParameters(noise_std_V=spec.noise_std_V),
                              supervisor=supervisor, seed=run["noise_seed"],
-                             log_path=path, model_record=lab_record,
-                             **{run["setting"]: run["value"]})
+                             log_path=path, model_record=lab_record, **_pierce(run))
     k = sim.true_puncture_index
     truth = {"final_phase": sim.final_phase.label, "reason": sim.status.reason,
              "puncture_deformation_m": _num(sim.true_puncture_deformation_m),
@@ -220,6 +219,13 @@ def simulate_run(spec: CampaignSpec, run: dict, out_dir: str) -> dict:
              "acceleration_at_puncture_mm_s2": _num(-sim.acceleration_m_s2[k - 1] * 1e3)
              if k else None}
     return {**run, **truth, "log_path": str(path), "wall_s": time.perf_counter() - t0}
+
+
+def _pierce(run: dict) -> dict:
+    """The pierce of a run's setting (mm/s or mm/s^2) as the supervisor's parameter (SI)."""
+    if run["setting"] == "velocity_mm_s":
+        return {"pierce_velocity_m_s": 1e-3 * run["value"]}
+    return {"pierce_acceleration_m_s2": 1e-3 * run["value"]}
 
 
 def _num(x):

@@ -10,8 +10,8 @@ Runs in simulated time (no ROS graph); each log has the supervisor's format, so
 ``cell-injection analyze DIR/run*`` reads each bag as it reads a log of the ROS graph.  Progress
 goes
 to stderr; the summary with the simulated truth of every run is written to DIR/campaign.json.
-``--design PERCENT`` simulates nothing and recommends the speeds and accelerations that determine
-k and g to that precision (:mod:`cell_injection.analysis.design`).
+``--design PERCENT`` simulates nothing and recommends the velocities and accelerations that
+determine k and g to that precision (:mod:`cell_injection.analysis.design`).
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ def add_parser(subparsers):
     p.add_argument("--out", metavar="DIR", help="directory of the logs (created; required "
                                                 "unless --design)")
     p.add_argument("--design", type=float, metavar="PERCENT",
-                   help="simulate nothing: recommend the speeds and accelerations (from the "
+                   help="simulate nothing: recommend the velocities and accelerations (from the "
                         "Fisher information, cell-injection design) that determine k0..k2 and "
                         "g0..g2 to this relative 95 %% half-width, for this rate law, noise, "
                         "cell-top uncertainty and population; the given velocities and "
@@ -128,12 +128,12 @@ def design(args, spec) -> int:
                         prior_sigma_m=spec.cell_top_std_m if spec.cell_top_std_m > 0 else None)
     v = spec.velocities_mm_s if len(spec.velocities_mm_s) >= 3 else (0.2, 2.0)
     a = spec.accelerations_mm_s2 if len(spec.accelerations_mm_s2) >= 2 else (1, 2, 3, 5, 7, 10)
-    speeds, accels = candidates(v, a)
+    velocities, accels = candidates(v, a)
     cell = CellSpec(1e-6 * spec.cell_radius_um, 1e-6 * spec.membrane_thickness_um,
                     1e-6 * spec.tip_radius_um,
                     0.2)
-    rec, out = plan(law, protocol, cell, target, speeds=speeds, accels=accels, max_runs=1000,
-                    population_sd=spec.c1_factor_std)
+    rec, out = plan(law, protocol, cell, target, velocities=velocities, accels=accels,
+                    max_runs=1000, c1_factor_std=spec.c1_factor_std)
     print_plan(rec, out, target)
     return 0 if rec.met else 1
 

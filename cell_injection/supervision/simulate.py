@@ -124,8 +124,8 @@ _COLUMNS = ("time_s", "tip_z_m", "true_tip_z_m", "velocity_m_s", "acceleration_m
 _NODE_ESTIMATE_RATE_HZ = NODE_TABLE.defaults()["estimate_rate_Hz"]
 
 
-def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] = None,
-                       acceleration_mm_s2: Optional[float] = None, supervisor=None,
+def simulate_injection(*, model=None, cell=None, pierce_velocity_m_s: Optional[float] = None,
+                       pierce_acceleration_m_s2: Optional[float] = None, supervisor=None,
                        sensor=None, stage_limits=None, cell_top_z_m: float = 0.0,
                        start_z_m: float = 2e-3, critical_stress_Pa: Optional[float] = None,
                        seed: int = 0, rate_Hz: float = 1000.0, max_duration_s: float = 30.0,
@@ -140,8 +140,9 @@ def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] 
     - ``model``: a :class:`cell_injection.mechanics.CellModel` (default: the zebrafish preset);
       ``cell``: a ready ``SimulatedCell`` instead (then ``model`` and ``critical_stress_Pa`` are
       not used).
-    - ``velocity_mm_s`` / ``acceleration_mm_s2``: the pierce (the paper's two modes; give at most
-      one; default: the supervisor parameters' mode).
+    - ``pierce_velocity_m_s`` / ``pierce_acceleration_m_s2``: the pierce (the paper's two modes;
+      give at most one; default: the supervisor parameters' mode), the supervisor's parameters of
+      the same names.
     - ``supervisor``: a SupervisorParameters or a dict of overrides; ``expected_cell_top_z_m``
       defaults to ``cell_top_z_m``.
     - ``sensor``: a SensorParameters (its seed is replaced by ``seed``); ``stage_limits``: a
@@ -177,8 +178,8 @@ def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] 
     if force_dropout_s is not None:
         force_dropout_s = finite("force_dropout_s", force_dropout_s, "s")
 
-    sup_params = _supervisor_parameters(supervisor, cell_top_z_m, velocity_mm_s,
-                                        acceleration_mm_s2)
+    sup_params = _supervisor_parameters(supervisor, cell_top_z_m, pierce_velocity_m_s,
+                                        pierce_acceleration_m_s2)
     if cell is None:
         cell = _simulated_cell(model, cell_top_z_m, critical_stress_Pa)
     sensor, chain = _warm_sensor(sensor, int(seed), dt)
@@ -216,7 +217,8 @@ def simulate_injection(*, model=None, cell=None, velocity_mm_s: Optional[float] 
                               timed_out=timed_out, estimates=tuple(run.estimates))
 
 
-def _supervisor_parameters(supervisor, cell_top_z_m, velocity_mm_s, acceleration_mm_s2):
+def _supervisor_parameters(supervisor, cell_top_z_m, pierce_velocity_m_s,
+                           pierce_acceleration_m_s2):
     """The supervisor's parameters: given, or overrides of the defaults, and the pierce mode."""
     if supervisor is None:
         supervisor = {}
@@ -226,16 +228,15 @@ def _supervisor_parameters(supervisor, cell_top_z_m, velocity_mm_s, acceleration
         overrides = dict(supervisor)
         overrides.setdefault("expected_cell_top_z_m", cell_top_z_m)
         sup_params = SupervisorParameters(**overrides)
-    if velocity_mm_s is not None and acceleration_mm_s2 is not None:
-        raise ParameterError("acceleration_mm_s2", acceleration_mm_s2, "mm/s^2",
-                             "give either velocity_mm_s or acceleration_mm_s2, not both")
-    if velocity_mm_s is not None:
-        sup_params = sup_params.replace(
-            pierce_mode="velocity",
-            pierce_velocity_m_s=positive("velocity_mm_s", velocity_mm_s, "mm/s") * 1e-3,
-        )
-    if acceleration_mm_s2 is not None:
-        a = positive("acceleration_mm_s2", acceleration_mm_s2, "mm/s^2") * 1e-3
+    if pierce_velocity_m_s is not None and pierce_acceleration_m_s2 is not None:
+        raise ParameterError("pierce_acceleration_m_s2", pierce_acceleration_m_s2, "m/s^2",
+                             "give either pierce_velocity_m_s or pierce_acceleration_m_s2, "
+                             "not both")
+    if pierce_velocity_m_s is not None:
+        v = positive("pierce_velocity_m_s", pierce_velocity_m_s, "m/s")
+        sup_params = sup_params.replace(pierce_mode="velocity", pierce_velocity_m_s=v)
+    if pierce_acceleration_m_s2 is not None:
+        a = positive("pierce_acceleration_m_s2", pierce_acceleration_m_s2, "m/s^2")
         sup_params = sup_params.replace(pierce_mode="acceleration", pierce_acceleration_m_s2=a)
     return sup_params
 
@@ -468,8 +469,8 @@ def simulate_campaign(log_dir, velocities_mm_s=(), accelerations_mm_s2=(), *, se
     if not folder.is_dir():
         raise ParameterError("log_dir", str(log_dir), "", "must be an existing directory")
     runs = []
-    plan = [("velocity_mm_s", v, f"v{v:g}mm_s") for v in velocities_mm_s]
-    plan += [("acceleration_mm_s2", a, f"a{a:g}mm_s2") for a in accelerations_mm_s2]
+    plan = [("pierce_velocity_m_s", 1e-3 * v, f"v{v:g}mm_s") for v in velocities_mm_s]
+    plan += [("pierce_acceleration_m_s2", 1e-3 * a, f"a{a:g}mm_s2") for a in accelerations_mm_s2]
     for i, (key, value, name) in enumerate(plan):
         cell = kwargs.get("cell")
         if cell is not None:
