@@ -78,7 +78,7 @@ def truth_bound(model, sim, k, window, prior_sigma_m, tau_s=0.005):
 
     i0, i1 = window
     sl = slice(i0, i1)
-    r0, h = model.geometry.radius_m, model.geometry.thickness_m
+    r0, h = model.geometry.cell_radius_m, model.geometry.membrane_thickness_m
     d = np.clip(sim.deformation_m[sl], 0.0, None)
     c1 = sim.c1_Pa[sl]
     phi = model.master_curve.force

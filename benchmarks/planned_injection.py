@@ -171,7 +171,7 @@ def main(argv=None):
     planner = InjectionPlanner(model, criterion)
     plan = planner.plan()
     g = model.geometry
-    curve = CurveCache()(CellSpec(g.radius_m, g.thickness_m, g.tip_radius_m))
+    curve = CurveCache()(CellSpec(g.cell_radius_m, g.membrane_thickness_m, g.tip_radius_m))
     sp = SensorParameters()
     chain = ChainSpec(sp.sample_rate_Hz, sp.lowpass_cutoff_Hz, sp.lowpass_order,
                       sp.amplifier_time_constant_s)

@@ -98,13 +98,13 @@ class FakeCellModel:
 
     @property
     def max_deformation_m(self):
-        return DELTA_MAX * self.geometry.radius_m
+        return DELTA_MAX * self.geometry.cell_radius_m
 
     def c1_Pa(self, velocity_m_s=0.0, acceleration_m_s2=0.0):
         return self.rate_law.c1_Pa(velocity_m_s * 1e3, acceleration_m_s2 * 1e3)
 
     def _scaled(self, fn, scale, d, v, a):
-        delta = np.asarray(d, float) / self.geometry.radius_m
+        delta = np.asarray(d, float) / self.geometry.cell_radius_m
         if np.any(delta > DELTA_MAX):
             raise ParameterError("deformation_m", d, "m", "beyond the model's reach")
         return fn(delta) * scale(self.c1_Pa(v, a))

@@ -44,5 +44,6 @@ class FakeCellModel:
         return self.master_curve.max_stress(deformation_m / RADIUS_M) * c1
 
     def describe(self):
-        return {"model": "synthetic test curve", "radius_m": RADIUS_M, "thickness_m": THICKNESS_M,
+        return {"model": "synthetic test curve", "cell_radius_m": RADIUS_M,
+                "membrane_thickness_m": THICKNESS_M,
                 **self.rate_law.as_dict()}

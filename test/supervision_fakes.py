@@ -32,7 +32,7 @@ class FakeMasterCurve:
 class FakeModel:
     """F = C1 h r0 Phi(d / r0) and sigma_max = C1 S(d / r0) with smooth monotone Phi and S."""
 
-    radius_m, thickness_m, tip_radius_m = 500e-6, 3e-6, 50e-6
+    cell_radius_m, membrane_thickness_m, tip_radius_m = 500e-6, 3e-6, 50e-6
     max_deformation_m = 400e-6
     # what the live estimate reads of a model
     master_curve = FakeMasterCurve()
@@ -42,16 +42,17 @@ class FakeModel:
         return ZEBRAFISH.c1_Pa(abs(velocity_m_s) * 1e3, max(acceleration_m_s2, 0.0) * 1e3)
 
     def force_N(self, deformation_m, velocity_m_s=0.0, acceleration_m_s2=0.0):
-        delta = max(deformation_m, 0.0) / self.radius_m
-        return (self.c1_Pa(velocity_m_s, acceleration_m_s2) * self.thickness_m * self.radius_m
-                * 6.0 * delta ** 1.5)
+        delta = max(deformation_m, 0.0) / self.cell_radius_m
+        return (self.c1_Pa(velocity_m_s, acceleration_m_s2) * self.membrane_thickness_m
+                * self.cell_radius_m * 6.0 * delta ** 1.5)
 
     def max_stress_Pa(self, deformation_m, velocity_m_s=0.0, acceleration_m_s2=0.0):
-        delta = max(deformation_m, 0.0) / self.radius_m
+        delta = max(deformation_m, 0.0) / self.cell_radius_m
         return self.c1_Pa(velocity_m_s, acceleration_m_s2) * (1.0 + 8.0 * delta)
 
     def describe(self):
-        return {"model": "test fake", "radius_m": self.radius_m, "thickness_m": self.thickness_m,
+        return {"model": "test fake", "cell_radius_m": self.cell_radius_m,
+                "membrane_thickness_m": self.membrane_thickness_m,
                 **ZEBRAFISH.as_dict()}
 
 

@@ -122,7 +122,8 @@ def test_constant_velocity_forecast_is_the_master_curve_root(model, quiet_run):
     c1 = e.c1_Pa
     strength = cell.strength_Pa(c1) if hasattr(cell, "strength_Pa") else cell.critical_stress_Pa
     delta = model.master_curve.deformation_at_stress(strength / c1)
-    assert e.puncture_deformation_m == pytest.approx(delta * model.geometry.radius_m, rel=2e-3)
+    assert e.puncture_deformation_m == pytest.approx(delta * model.geometry.cell_radius_m,
+                                                     rel=2e-3)
 
 
 def test_default_noise_interval_covers_and_prior_narrows(model):

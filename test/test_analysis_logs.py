@@ -200,8 +200,8 @@ def test_the_analysis_reads_the_cell_and_chain_by_their_node_table_names():
             "model": {"cell_radius_um": "500.0", "membrane_thickness_um": "3.0",
                       "tip_radius_um": "50.0"}}
     cell = specs.cell_spec(meta, "test")
-    assert (cell.radius_m, cell.thickness_m, cell.tip_radius_m) == pytest.approx(
+    assert (cell.cell_radius_m, cell.membrane_thickness_m, cell.tip_radius_m) == pytest.approx(
         (500e-6, 3e-6, 50e-6))
     assert specs.chain_spec(meta, 1000.0).lowpass_cutoff_Hz == 25.0
-    with pytest.raises(Exception, match="radius_m"):
+    with pytest.raises(Exception, match="cell_radius_m"):
         specs.cell_spec({"sensor": meta["sensor"]}, "test")

@@ -100,11 +100,11 @@ def test_rate_law_eq27_presets():
     (lambda: ConstantRateLaw(-3.0), "c1_Pa"),
     (lambda: RateLaw(-0.1, 0, 0, 1, 1, 1), "k0"),
     (lambda: MooneyRivlin(-0.1), "alpha"),
-    (lambda: CellGeometry(-1e-4, 3e-6, 4e-5), "radius_m"),
-    (lambda: CellGeometry(0.0, 3e-6, 4e-5), "radius_m"),
-    (lambda: CellGeometry(5e-4, 6e-4, 4e-5), "thickness_m"),
+    (lambda: CellGeometry(-1e-4, 3e-6, 4e-5), "cell_radius_m"),
+    (lambda: CellGeometry(0.0, 3e-6, 4e-5), "cell_radius_m"),
+    (lambda: CellGeometry(5e-4, 6e-4, 4e-5), "membrane_thickness_m"),
     (lambda: CellGeometry(5e-4, 3e-6, 5e-4), "tip_radius_m"),
-    (lambda: CellGeometry(5e-4, float("nan"), 4e-5), "thickness_m"),
+    (lambda: CellGeometry(5e-4, float("nan"), 4e-5), "membrane_thickness_m"),
 ])
 def test_bad_input_names_parameter_and_unit(call, name):
     with pytest.raises(ParameterError) as err:

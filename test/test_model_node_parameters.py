@@ -61,9 +61,9 @@ def test_unknown_parameter_is_refused():
 def test_build_model_defaults_are_the_zebrafish_cell():
     model = mp.build_model({})
     assert isinstance(model, CellModel)
-    assert model.geometry.radius_m == pytest.approx(500e-6)
+    assert model.geometry.cell_radius_m == pytest.approx(500e-6)
     assert model.geometry.tip_radius_m == pytest.approx(50e-6)
-    assert model.geometry.thickness_m == pytest.approx(3e-6)
+    assert model.geometry.membrane_thickness_m == pytest.approx(3e-6)
     assert model.rate_law.name == "zebrafish" and model.law.alpha == 0.2
 
 
@@ -77,7 +77,7 @@ def test_build_model_from_values():
 
 @pytest.mark.parametrize("values,name", [
     ({"tip_radius_um": 500.0}, "tip_radius_m"),
-    ({"membrane_thickness_um": 600.0}, "thickness_m"),
+    ({"membrane_thickness_um": 600.0}, "membrane_thickness_m"),
 ])
 def test_inconsistent_values_are_refused_by_the_geometry(values, name):
     with pytest.raises(ParameterError) as exc:

@@ -32,7 +32,7 @@ from recording_samples import (FORCE, NEEDLE, STATUS, T0_NS, TRUTH, force, needl
 REPO = Path(__file__).resolve().parents[1]
 
 METADATA = {
-    "cell": {"radius_m": 500e-6, "thickness_m": 3e-6},
+    "cell": {"cell_radius_m": 500e-6, "membrane_thickness_m": 3e-6},
     "needle": {"tip_radius_m": 50e-6},
     "rate_law": {"rate_law": "zebrafish", "k0": 0.0624},
     "sensor": {"sensitivity_N_per_V": 0.0102, "amplifier_time_constant_s": math.inf, "seed": None,

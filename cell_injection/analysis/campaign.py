@@ -39,7 +39,7 @@ CONSTANT, ACCELERATED = "constant-velocity", "accelerated"
 
 @dataclass
 class AnalysisOptions:
-    # radius_m, thickness_m, tip_radius_m, alpha, formulation
+    # cell_radius_m, membrane_thickness_m, tip_radius_m, alpha, formulation
     cell: dict = field(default_factory=dict)
     # lowpass_cutoff_Hz, lowpass_order, amplifier_time_constant_s
     chain: dict = field(default_factory=dict)

@@ -89,10 +89,10 @@ def add_parser(subparsers):
 def options_from_args(args) -> AnalysisOptions:
     cell = {}
     if args.cell_radius_um is not None:
-        cell["radius_m"] = 1e-6 * positive("cell_radius_um", args.cell_radius_um, "um")
+        cell["cell_radius_m"] = 1e-6 * positive("cell_radius_um", args.cell_radius_um, "um")
     if args.membrane_thickness_um is not None:
-        cell["thickness_m"] = 1e-6 * positive("membrane_thickness_um",
-                                              args.membrane_thickness_um, "um")
+        cell["membrane_thickness_m"] = 1e-6 * positive("membrane_thickness_um",
+                                                       args.membrane_thickness_um, "um")
     if args.tip_radius_um is not None:
         cell["tip_radius_m"] = 1e-6 * positive("tip_radius_um", args.tip_radius_um, "um")
     if args.alpha is not None:

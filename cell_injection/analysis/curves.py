@@ -25,12 +25,12 @@ def _model_curve(spec: CellSpec):
     from ..mechanics.geometry import CellGeometry
     from ..mechanics.rate_law import ZEBRAFISH
 
-    geometry = CellGeometry(spec.radius_m, spec.thickness_m, spec.tip_radius_m)
+    geometry = CellGeometry(spec.cell_radius_m, spec.membrane_thickness_m, spec.tip_radius_m)
     law = NeoHookean() if spec.law == "neo-hookean" else MooneyRivlin(spec.alpha)
     kwargs = {} if spec.formulation is None else {"formulation": spec.formulation}
     model = CellModel(geometry, law, ZEBRAFISH, **kwargs)
     mc = model.master_curve
-    return mc.force, float(model.max_deformation_m / spec.radius_m), \
+    return mc.force, float(model.max_deformation_m / spec.cell_radius_m), \
         f"CellModel master curve ({getattr(mc, 'formulation', 'default')})"
 
 
@@ -53,5 +53,5 @@ class CurveCache:
             d = np.clip(np.asarray(delta, float), 0.0, _dm)
             return np.asarray(_f(d), float)
 
-        return CellCurve(spec.radius_m, spec.thickness_m, spec.tip_radius_m, spec.alpha, phi,
-                         delta_max, source)
+        return CellCurve(spec.cell_radius_m, spec.membrane_thickness_m, spec.tip_radius_m,
+                         spec.alpha, phi, delta_max, source)

@@ -86,7 +86,7 @@ def run_c1_bound_rel(cell, law, *, velocity_mm_s=None, acceleration_mm_s2=None,
         speed = a * t
         acc = np.full_like(t, a)
     c1 = 1e6 * _c1v(law, 1e3 * speed) * (law.g0 + 1.0 / (law.g1 + law.g2 * 1e3 * acc))
-    r0, h = cell.radius_m, cell.thickness_m
+    r0, h = cell.cell_radius_m, cell.membrane_thickness_m
     delta = d / r0
     eps = 1e-6
     lo = np.clip(delta - eps, 0.0, None)

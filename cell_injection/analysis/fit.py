@@ -55,8 +55,8 @@ _PHI_STEP = 1e-6
 class CellCurve:
     """The cell as the fit needs it: geometry and the dimensionless master curve Phi(d / r0)."""
 
-    radius_m: float
-    thickness_m: float
+    cell_radius_m: float
+    membrane_thickness_m: float
     tip_radius_m: float
     alpha: float
     phi: Callable                    # delta -> F / (C1 h r0), vectorised
@@ -64,9 +64,11 @@ class CellCurve:
     source: str = "CellModel"
 
     def as_dict(self) -> dict:
-        return {"radius_m": self.radius_m, "thickness_m": self.thickness_m,
+        return {"cell_radius_m": self.cell_radius_m,
+                "membrane_thickness_m": self.membrane_thickness_m,
                 "tip_radius_m": self.tip_radius_m, "alpha": self.alpha,
-                "max_deformation_m": self.max_delta * self.radius_m, "master_curve": self.source}
+                "max_deformation_m": self.max_delta * self.cell_radius_m,
+                "master_curve": self.source}
 
 
 @dataclass
@@ -142,18 +144,19 @@ class _Problem:
         return self.weights(k_c)[:, k_c - 1]
 
     def delta(self, z_b):
-        return np.clip((z_b - self.z) / self.cell.radius_m, 0.0, None)
+        return np.clip((z_b - self.z) / self.cell.cell_radius_m, 0.0, None)
 
     def phi(self, z_b):
         c = self.cell
-        return c.thickness_m * c.radius_m * np.asarray(c.phi(self.delta(z_b)), dtype=float)
+        return (c.membrane_thickness_m * c.cell_radius_m
+                * np.asarray(c.phi(self.delta(z_b)), dtype=float))
 
     def dphi(self, z_b):
         c = self.cell
         d = self.delta(z_b)
         lo = np.clip(d - _PHI_STEP, 0, None)
         out = (
-            c.thickness_m
+            c.membrane_thickness_m
             * (np.asarray(c.phi(d + _PHI_STEP)) - np.asarray(c.phi(lo)))
             / (d + _PHI_STEP - lo)
         )
@@ -951,10 +954,10 @@ class _RunFitter:
         acc_mm = 1e3 * float(np.median(acc)) if acc.size else 0.0
         rev = slice(None, None, -1)
         t_b = float(np.interp(z_b, z[:k_c][rev], prob.t[:k_c][rev]))
-        if depth / cell.radius_m > cell.max_delta:
+        if depth / cell.cell_radius_m > cell.max_delta:
             warnings.append(
                 f"deformation at puncture {depth:.4g} m is beyond the master curve's reach "
-                f"{cell.max_delta * cell.radius_m:.4g} m"
+                f"{cell.max_delta * cell.cell_radius_m:.4g} m"
             )
         resid = float(math.sqrt(rss / prob.n))
         if ev.noise_N > 0 and resid > 3.0 * ev.noise_N:

@@ -217,7 +217,7 @@ class LiveEstimator:
         self._prev_v = 0.0
         self._last = None                            # (t, z, speed, accel, motion, W)
         self._z_min = math.inf                       # the lowest tip z fed so far
-        self._scale = cell.thickness_m * cell.radius_m
+        self._scale = cell.membrane_thickness_m * cell.cell_radius_m
         # the stress ratio tabulated for the forecast (monotone on the reach)
         self._d_tab = np.linspace(0.0, criterion.max_delta, 2001)
         self._s_tab = np.maximum.accumulate(np.asarray(criterion.stress_ratio(self._d_tab), float))
@@ -246,7 +246,8 @@ class LiveEstimator:
         self._z_min = min(self._z_min, float(z.min()))
         k = int(np.searchsorted(-self.grid_m, -self._z_min))
         if k > 0:
-            delta = np.clip((self.grid_m[:k, None] - z[None, :]) / self.cell.radius_m, 0.0, None)
+            delta = np.clip((self.grid_m[:k, None] - z[None, :]) / self.cell.cell_radius_m,
+                            0.0, None)
             g = self._scale * np.asarray(self.cell.phi(delta), float) * w[None, :]
             g[delta <= 0.0] = 0.0
             y, self._zi[:k] = signal.lfilter(self._b, self._a, g, axis=1, zi=self._zi[:k])
@@ -368,7 +369,7 @@ class LiveEstimator:
     def _forecast(self, z_b, c1_now):
         """Deformation, force and tip z at the puncture for each (z_B, C1 now) pair."""
         t_now, z_now, v_now, a_now, motion, w_now = self._last
-        r0 = self.cell.radius_m
+        r0 = self.cell.cell_radius_m
         d_now = z_b - z_now
         accelerating = motion == Motion.CONSTANT_ACCELERATION and a_now > 0
         if not accelerating and self.planned_rate is None:

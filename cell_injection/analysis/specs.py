@@ -25,8 +25,8 @@ from .run import RunError
 
 #: quantity -> (its name in the node's parameter table, factor to SI)
 CELL_NAMES = {
-    "radius_m": ("cell_radius_um", 1e-6),
-    "thickness_m": ("membrane_thickness_um", 1e-6),
+    "cell_radius_m": ("cell_radius_um", 1e-6),
+    "membrane_thickness_m": ("membrane_thickness_um", 1e-6),
     "tip_radius_m": ("tip_radius_um", 1e-6),
     "alpha": ("alpha", 1.0),
 }
@@ -41,15 +41,15 @@ CELL_RECORDS, CHAIN_RECORDS = ("model", "csv"), ("sensor", "csv")
 
 @dataclass(frozen=True)
 class CellSpec:
-    radius_m: float
-    thickness_m: float
+    cell_radius_m: float
+    membrane_thickness_m: float
     tip_radius_m: float
     alpha: float = 0.2
     formulation: Optional[str] = None
     law: str = "mooney-rivlin"
 
     def key(self):
-        return (self.tip_radius_m / self.radius_m, self.alpha, self.formulation, self.law)
+        return (self.tip_radius_m / self.cell_radius_m, self.alpha, self.formulation, self.law)
 
 
 def _decode(text):
@@ -95,16 +95,15 @@ def cell_spec(metadata: dict, source: str, overrides: Optional[dict] = None) -> 
         vals["alpha"] = 0.2
     missing = [q for q, v in vals.items() if v is None]
     if missing:
-        opts = {"radius_m": "--radius-um", "thickness_m": "--thickness-um",
-                "tip_radius_m": "--tip-radius-um", "alpha": "--alpha"}
         raise RunError(source, "cell parameters missing from the log and the options: "
-                       + ", ".join(f"{m} (give {opts[m]})" for m in missing))
+                       + ", ".join(f"{m} (give --{CELL_NAMES[m][0].replace('_', '-')})"
+                                   for m in missing))
     law = _text(metadata, CELL_RECORDS, "law") or "mooney-rivlin"
     formulation = overrides.get("formulation")
     if formulation is None:
         formulation = _text(metadata, CELL_RECORDS, "formulation")
-    return CellSpec(vals["radius_m"], vals["thickness_m"], vals["tip_radius_m"], vals["alpha"],
-                    formulation, law)
+    return CellSpec(vals["cell_radius_m"], vals["membrane_thickness_m"], vals["tip_radius_m"],
+                    vals["alpha"], formulation, law)
 
 
 def chain_spec(

@@ -141,7 +141,7 @@ def run_curve(args) -> int:
     print(f"building the master curve ({model.formulation}) ...", file=sys.stderr)
     curve = model.master_curve
     print(f"  {curve.delta.size} states, reach d/r0 <= {curve.delta_max:.4f}", file=sys.stderr)
-    r0 = model.geometry.radius_m
+    r0 = model.geometry.cell_radius_m
     if not curve.extends_to_zero and lo < curve.delta_min * r0:
         print(f"  formulation {model.formulation!r} has no state below d = "
               f"{curve.delta_min * r0 * 1e6:.4g} um: the table starts there", file=sys.stderr)

@@ -24,7 +24,7 @@ def paper_figures(model, path, velocities_mm_s=(0.2, 0.6, 1.0)):
     import matplotlib.pyplot as plt
 
     curve = model.master_curve
-    r0 = model.geometry.radius_m
+    r0 = model.geometry.cell_radius_m
     fig, ax = plt.subplots(2, 3, figsize=(15, 9))
     # (Fig. 5a) deformed shapes at several psi_B, v = 1 mm/s
     for pb in (0.2, 0.3, 0.4, 0.5, 0.6):

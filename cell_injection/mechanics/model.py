@@ -166,16 +166,16 @@ class CellModel:
 
     @property
     def max_deformation_m(self) -> float:
-        return self.master_curve.delta_max * self.geometry.radius_m
+        return self.master_curve.delta_max * self.geometry.cell_radius_m
 
     # --- fast queries (master curve) ----------------------------------------------------
     def _delta(self, deformation_m):
         if np.ndim(deformation_m) == 0:
-            return finite("deformation_m", deformation_m, "m") / self.geometry.radius_m
+            return finite("deformation_m", deformation_m, "m") / self.geometry.cell_radius_m
         arr = np.asarray(deformation_m, float)
         if not np.all(np.isfinite(arr)):
             raise ParameterError("deformation_m", "array with NaN/inf", "m", "must be finite")
-        return arr / self.geometry.radius_m
+        return arr / self.geometry.cell_radius_m
 
     def _scaled(self, fn, scale, deformation_m, velocity_m_s, acceleration_m_s2):
         c1 = self.c1_Pa(velocity_m_s, acceleration_m_s2)
@@ -184,7 +184,7 @@ class CellModel:
         except ParameterError as exc:
             if exc.name != "deformation":
                 raise
-            r0 = self.geometry.radius_m
+            r0 = self.geometry.cell_radius_m
             value = exc.value * r0 if isinstance(exc.value, float) else exc.value
             raise ParameterError(
                 "deformation_m",
@@ -227,15 +227,15 @@ class CellModel:
                 raise ParameterError(
                     "deformation_m", d, "m", "must be > 0 (the needle must press the cell)"
                 )
-            if d >= 2 * self.geometry.radius_m:
+            if d >= 2 * self.geometry.cell_radius_m:
                 raise ParameterError(
                     "deformation_m",
                     d,
                     "m",
-                    f"must be below the cell diameter {2 * self.geometry.radius_m:g} m",
+                    f"must be below the cell diameter {2 * self.geometry.cell_radius_m:g} m",
                 )
             sol = self.backend.solve(
-                d / self.geometry.radius_m, fields=fields, samples=int(samples)
+                d / self.geometry.cell_radius_m, fields=fields, samples=int(samples)
             )
         else:
             pb = finite("psi_b_rad", psi_b_rad, "rad")

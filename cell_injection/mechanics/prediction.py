@@ -205,7 +205,7 @@ class PredictionService:
     def _dimensionless(self, d_m: float) -> float:
         # the LRU key: d / r0 rounded to 12 significant digits, so that the same depth asked
         # for in a slightly different float still hits
-        delta = d_m / self.model.geometry.radius_m
+        delta = d_m / self.model.geometry.cell_radius_m
         return float(f"{delta:.12g}")
 
     def _from_master_curve(self, d, v, a, c1, out):

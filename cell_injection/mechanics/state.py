@@ -199,7 +199,7 @@ class EquilibriumState:
 
     @classmethod
     def from_dimensionless(cls, sol: DimensionlessSolution, geometry, c1_Pa: float):
-        r0 = geometry.radius_m
+        r0 = geometry.cell_radius_m
         t_scale = geometry.tension_scale_N_per_m(c1_Pa)
         f = sol.fields
         if f is not None:

@@ -321,8 +321,8 @@ class InjectionPlanner:
         self.time_step_s = positive("time_step_s", time_step_s, "s")
         self._c1 = rate_law_shape(model.rate_law)
         mc = model.master_curve
-        self._r0 = model.geometry.radius_m
-        self._force_scale = model.geometry.thickness_m * self._r0
+        self._r0 = model.geometry.cell_radius_m
+        self._force_scale = model.geometry.membrane_thickness_m * self._r0
         self._phi = mc.force
         self._reach = float(mc.delta_max)
         c1_grid = np.geomspace(1e2, 1e10, 401)

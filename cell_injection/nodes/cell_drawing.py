@@ -167,7 +167,7 @@ class CellDrawing:
         acceleration) (None: the cell undeformed, the needle above it).
         """
         g = model.geometry
-        r0, frame = g.radius_m, topics.STAGE_FRAME
+        r0, frame = g.cell_radius_m, topics.STAGE_FRAME
         top = values["cell_top_z_m"]
         x = y = 0.0
         tip_z, v, a = top + 0.2 * r0, 0.0, 0.0

@@ -174,8 +174,8 @@ def build_model(values: Mapping):  # -> CellModel
     from ..mechanics.rate_law import RATE_LAW_PRESETS, ConstantRateLaw, RateLaw
 
     v = TABLE.complete(values)
-    geometry = CellGeometry(radius_m=v["cell_radius_um"] * 1e-6,
-                            thickness_m=v["membrane_thickness_um"] * 1e-6,
+    geometry = CellGeometry(cell_radius_m=v["cell_radius_um"] * 1e-6,
+                            membrane_thickness_m=v["membrane_thickness_um"] * 1e-6,
                             tip_radius_m=v["tip_radius_um"] * 1e-6)
     law = NeoHookean() if v["law"] == "neo-hookean" else MooneyRivlin(alpha=v["alpha"])
     if v["rate_law"] == "constant":

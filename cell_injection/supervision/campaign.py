@@ -169,8 +169,8 @@ def _model(spec: CampaignSpec, cell_radius_um: float, law):
     from ..mechanics.constitutive import MooneyRivlin
     from ..mechanics.geometry import CellGeometry
 
-    geometry = CellGeometry(radius_m=cell_radius_um * 1e-6,
-                            thickness_m=spec.membrane_thickness_um * 1e-6,
+    geometry = CellGeometry(cell_radius_m=cell_radius_um * 1e-6,
+                            membrane_thickness_m=spec.membrane_thickness_um * 1e-6,
                             tip_radius_m=spec.tip_radius_um * 1e-6)
     model = CellModel(geometry, MooneyRivlin(0.2), law)
     key = (cell_radius_um, repr(law))

@@ -35,14 +35,14 @@ def cell_curve(model):
     """The fit's :class:`~cell_injection.analysis.fit.CellCurve` of a model (its master curve)."""
     from ..analysis.fit import CellCurve
 
-    g = getattr(model, "geometry", model)    # a stand-in model carries radius_m ... itself
+    g = getattr(model, "geometry", model)    # a stand-in model carries cell_radius_m ... itself
     mc = model.master_curve
     delta_max = float(mc.delta_max)
 
     def phi(delta, _f=mc.force, _dm=delta_max):      # held at its last value beyond the reach
         return np.asarray(_f(np.clip(np.asarray(delta, float), 0.0, _dm)), float)
 
-    return CellCurve(g.radius_m, g.thickness_m, g.tip_radius_m,
+    return CellCurve(g.cell_radius_m, g.membrane_thickness_m, g.tip_radius_m,
                      float(getattr(getattr(model, "law", None), "alpha", math.nan)), phi,
                      delta_max, "CellModel master curve")
 

@@ -67,15 +67,15 @@ def model_values(model) -> dict:
     v = mp.defaults()
     if not hasattr(model, "geometry"):          # a stand-in model: what its describe() says
         d = model.describe() if hasattr(model, "describe") else {}
-        for key, name in (("radius_m", "cell_radius_um"), ("thickness_m", "membrane_thickness_um"),
-                          ("tip_radius_m", "tip_radius_um")):
-            if key in d:
-                v[name] = float(d[key]) * 1e6
+        for stem in ("cell_radius", "membrane_thickness", "tip_radius"):
+            if f"{stem}_m" in d:
+                v[f"{stem}_um"] = float(d[f"{stem}_m"]) * 1e6
         if d.get("rate_law") in mp.RATE_LAW_CHOICES:
             v["rate_law"] = d["rate_law"]
         return v
     g = model.geometry
-    v.update(cell_radius_um=g.radius_m * 1e6, membrane_thickness_um=g.thickness_m * 1e6,
+    v.update(cell_radius_um=g.cell_radius_m * 1e6,
+             membrane_thickness_um=g.membrane_thickness_m * 1e6,
              tip_radius_um=g.tip_radius_m * 1e6, formulation=model.formulation)
     v["law"] = getattr(model.law, "name", "mooney-rivlin")
     if v["law"] != "neo-hookean":
