@@ -21,6 +21,19 @@ sys.path.insert(0, str(Path(__file__).parent))
 from fake_cell_model import fake_model_factory  # noqa: E402
 
 VELOCITY_MM_S, TIP_RADIUS_UM, CUTOFF_HZ = 0.8, 45.0, 25.0
+#: the strength of the stand-in model's cell: it breaks at about d / r0 = 0.2 (the default comes
+#: from the real model's stress, which the stand-in's made-up stress exceeds at contact)
+CRITICAL_STRESS_PA = 3e5
+
+
+def _model_factory(values):
+    """The nodes' stand-in model (no solves), with the law the model record names."""
+    from cell_injection.mechanics.constitutive import MooneyRivlin
+
+    model = fake_model_factory(values)
+    model.law = MooneyRivlin(alpha=values["alpha"])
+    return model
+
 
 PARAMS_FILE = f"""\
 model_node:
@@ -30,6 +43,7 @@ sensor_node:
   ros__parameters:
     tip_radius_um: {TIP_RADIUS_UM}
     lowpass_cutoff_Hz: {CUTOFF_HZ}
+    critical_stress_Pa: {CRITICAL_STRESS_PA}
 supervisor_node:
   ros__parameters:
     pierce_mode: velocity
@@ -51,7 +65,8 @@ def _ros_args(how, tmp_path):
         "demo", "--pierce-velocity-mm-s", str(VELOCITY_MM_S), "--log-dir", str(tmp_path),
         "--node-param", f"model_node:tip_radius_um:={TIP_RADIUS_UM}",
         "--node-param", f"sensor_node:tip_radius_um:={TIP_RADIUS_UM}",
-        "--node-param", f"sensor_node:lowpass_cutoff_Hz:={CUTOFF_HZ}"])
+        "--node-param", f"sensor_node:lowpass_cutoff_Hz:={CUTOFF_HZ}",
+        "--node-param", f"sensor_node:critical_stress_Pa:={CRITICAL_STRESS_PA}"])
     params = _scenario(args)["params"]
     return {name: ["--ros-args"] + [arg for k, v in params[name].items()
                                     for arg in ("-p", f"{k}:={v}")]
@@ -73,9 +88,9 @@ def test_velocity_tip_radius_and_cutoff_from_the_user_to_the_analysis(ros_contex
     from cell_injection.supervision.simulate import simulate_injection
 
     ros_args = _ros_args(how, tmp_path)
-    model_node = spin(ModelNode(model_factory=fake_model_factory, context=ros_context,
+    model_node = spin(ModelNode(model_factory=_model_factory, context=ros_context,
                                 cli_args=ros_args["model_node"]))
-    sensor_node = spin(SensorNode(model_factory=fake_model_factory, context=ros_context,
+    sensor_node = spin(SensorNode(model_factory=_model_factory, context=ros_context,
                                   cli_args=ros_args["sensor_node"]))
     supervisor = spin(SupervisorNode(context=ros_context, cli_args=ros_args["supervisor_node"]))
 
