@@ -41,8 +41,8 @@ from scipy.sparse.linalg import splu
 from . import chebyshev as cheb
 from .ode_equations import flat_rhs
 from .state import DimensionlessSolution, Formulation, MeridianFields, SolveStatus, failure
-from .tension_field_equations import (meridional_tension, relaxed_energy_density, taut_rhs,
-                                      wrinkled_rhs)
+from .tension_field_equations import (meridional_tension, relaxed_energy_density, taut_terms,
+                                      wrinkled_terms)
 
 V0 = 4.0 * np.pi / 3.0
 #: Chebyshev points per region kind at resolution 1 (scaled by ``resolution``)
@@ -52,7 +52,7 @@ TAUT, WRINKLED = "taut", "wrinkled"
 NEWTON_TOL = 1e-10
 MAX_NEWTON = 40
 #: a kept factorisation is refreshed when a Newton step contracts less than this
-REUSE_CONTRACTION = 0.7
+REUSE_CONTRACTION = 0.3
 FD_STEP = 1e-6
 
 
@@ -239,12 +239,14 @@ class CollocationProblem:
     # --- pieces of the residual --------------------------------------------------------------
     def _group_rhs(self, cls, iv, ys, pressure):
         """
-        L f at the nodes of every piece of one kind ('disc', 'taut', 'wrinkled') at once:
-        the right-hand sides are pointwise, so one call serves them all.
+        (L f, s) at the nodes of every piece of one kind ('disc', 'taut', 'wrinkled') at
+        once: the right-hand sides are pointwise, so one call serves them all (see
+        :meth:`_pointwise` for f and the row scale s).
         """
         x, length = self._group_nodes(cls, iv)
         y = np.hstack([ys[r] for r in self.groups[cls]])
-        return length * self._pointwise(cls, x, y, pressure)
+        f, scale = self._pointwise(cls, x, y, pressure)
+        return length * f, scale
 
     def _group_nodes(self, cls, iv):
         """Variable x and piece length at the nodes of every piece of one kind."""
@@ -254,25 +256,33 @@ class CollocationProblem:
         return x, length
 
     def _pointwise(self, cls, x, y, pressure):
-        """f(x, y; P) of one region kind, pointwise (d y / d x = f)."""
+        """
+        (f, s) of one region kind, pointwise: the collocation rows are s (d y / d x) = f.
+        On a disc s is None (s = 1); on a free region s = T_m in the normal balance (phi)
+        and 1 elsewhere, so that row is T_m phi' = lm (P - ...) without the division by
+        T_m, whose pole makes Newton's linear model poor where T_m is small (near B, and
+        on the whole free membrane at small delta).
+        """
         with np.errstate(all="ignore"):
             if cls == "disc":
-                f = flat_rhs(self.law, x, y[0], y[1])
-            elif cls == TAUT:
-                f = taut_rhs(self.law, x, y[0], y[1], y[2], pressure)
-            else:
-                f = wrinkled_rhs(self.law, x, y[0], y[1], y[2], pressure)
-        return np.vstack(f)
+                return np.vstack(flat_rhs(self.law, x, y[0], y[1])), None
+            terms = taut_terms if cls == TAUT else wrinkled_terms
+            drho, normal, dlm, tm = terms(self.law, x, y[0], y[1], y[2], pressure)
+        return np.vstack((drho, normal, dlm)), tm
 
     def _split_group(self, cls, f):
         idx = self.groups[cls]
         cuts = np.cumsum([self.t[r].size for r in idx])[:-1]
-        return dict(zip(idx, np.split(f, cuts, axis=1)))
+        return dict(zip(idx, np.split(f, cuts, axis=-1)))
 
     def rhs_all(self, ys, iv, pressure):
+        """(L f, s) of every piece, in order."""
         out = {}
         for cls in self.groups:
-            out.update(self._split_group(cls, self._group_rhs(cls, iv, ys, pressure)))
+            lf, scale = self._group_rhs(cls, iv, ys, pressure)
+            scales = self._split_group(cls, scale) if scale is not None else {}
+            for r, q in self._split_group(cls, lf).items():
+                out[r] = (q, scales.get(r))
         return [out[r] for r in range(len(ys))]
 
     def integrands(self, r, a, b, y):
@@ -333,8 +343,11 @@ class CollocationProblem:
         ys, p = self.layout.split(z)
         iv = self.layout.intervals(p)
         parts = []
-        for r, (y, f) in enumerate(zip(ys, self.rhs_all(ys, iv, p["P"]))):
-            parts.append((y @ self.d[r].T - f)[:, 1:].ravel())
+        for r, (y, (f, scale)) in enumerate(zip(ys, self.rhs_all(ys, iv, p["P"]))):
+            dy = y @ self.d[r].T
+            if scale is not None:
+                dy[1] = scale * dy[1]
+            parts.append((dy - f)[:, 1:].ravel())
         parts.append(self.boundary(self._ends(ys), p, deformation, self._integrals(ys, iv)))
         return np.concatenate(parts)
 
@@ -376,16 +389,27 @@ class CollocationProblem:
         ends = self._ends(ys)
         integ = self._integrals(ys, iv)
         h = self.step
+        # phi' at the nodes of the free pieces and the row scale T_m there (rows T_m phi' = f)
+        dphi = {r: (y @ self.d[r].T)[1] for r, y in enumerate(ys) if lay.comps[r] == 3}
+        scales = {}
         for cls, idx in self.groups.items():
             m = lay.comps[idx[0]]
             group = [ys[r] for r in idx]
+            if m == 3:
+                scales.update(self._split_group(cls, self._group_rhs(cls, iv, ys, pressure)[1]))
+                dphi_all = np.concatenate([dphi[r] for r in idx])
             for c in range(m):
                 def fun(yy, c=c):
                     trial = list(ys)
                     for r, q in zip(idx, np.split(yy, np.cumsum([g.shape[1] for g in group])[:-1],
                                                   axis=1)):
                         trial[r] = q
-                    return self._group_rhs(cls, iv, trial, pressure)
+                    lf, scale = self._group_rhs(cls, iv, trial, pressure)
+                    if scale is not None:
+                        # the scale's own dependence on the state, phi' held
+                        lf = lf.astype(np.result_type(lf, scale))
+                        lf[1] -= scale * dphi_all
+                    return lf
                 y_all = np.hstack(group)
                 dy = np.zeros_like(y_all)
                 dy[c] = h
@@ -412,7 +436,10 @@ class CollocationProblem:
                 jac[n - 1, off + 2 * k: off + 3 * k] += w * np.pi * rho**2 * sp / V0
             for kk in range(m):
                 rows = row + kk * (k - 1) + np.arange(k - 1)
-                jac[rows, off + kk * k: off + (kk + 1) * k] += self.d[r][1:, :]
+                dm = self.d[r][1:, :]
+                if kk == 1 and r in scales:
+                    dm = scales[r][1:, None] * dm
+                jac[rows, off + kk * k: off + (kk + 1) * k] += dm
             row += m * (k - 1)
         # boundary conditions: derivatives in the end values
         flat_ends = np.concatenate([np.concatenate([ya, yb]) for ya, yb in ends])
@@ -473,6 +500,7 @@ class CollocationProblem:
         pvec = np.array([float(p[k]) for k in names])
         h = self.step
         pieces = len(ys)
+        dphi = {r: (y @ self.d[r].T)[1] for r, y in enumerate(ys) if lay.comps[r] == 3}
 
         def a_and_length(v):
             q = dict(zip(names, v))
@@ -485,27 +513,34 @@ class CollocationProblem:
             dav[j], dlen[j] = self._derivative(a_and_length, pvec, dv)
         j_p = names.index("P")
         cols = lay.n_states + np.arange(npar)
+        def stacked(cls, x, y, pressure):
+            f, scale = self._pointwise(cls, x, y, pressure)
+            return f if scale is None else np.vstack((f, scale))
+
         for cls, idx in self.groups.items():
             x, length = self._group_nodes(cls, iv)
             y = np.hstack([ys[r] for r in idx])
-            f = self._pointwise(cls, x, y, p["P"])
-            fx = self._derivative(lambda xx: self._pointwise(cls, xx, y, p["P"]), x,
+            f = stacked(cls, x, y, p["P"])
+            fx = self._derivative(lambda xx: stacked(cls, xx, y, p["P"]), x,
                                   np.full_like(x, h))
             fp = (None if cls == "disc" else
-                  self._derivative(lambda pp: self._pointwise(cls, x, y, pp[0]),
+                  self._derivative(lambda pp: self._pointwise(cls, x, y, pp[0])[0],
                                    np.array([p["P"]]), np.array([h])))
             fs, fxs = self._split_group(cls, f), self._split_group(cls, fx)
             fps = self._split_group(cls, fp) if fp is not None else None
             for r in idx:
-                k = lay.sizes[r]
+                k, m = lay.sizes[r], lay.comps[r]
                 t = self.t[r]
                 lr = iv[r][1] - iv[r][0]
+                dx = dav[:, r, None] + dlen[:, r, None] * t[None, :]      # (npar, k)
                 # (npar, m, k): d(L f)/dp = dL f + L f_x (da + dL t) (+ L f_P for P)
-                d = (dlen[:, r, None, None] * fs[r][None]
-                     + lr * fxs[r][None] * (dav[:, r, None, None]
-                                            + dlen[:, r, None, None] * t[None, None, :]))
+                d = (dlen[:, r, None, None] * fs[r][None, :m]
+                     + lr * fxs[r][None, :m] * dx[:, None, :])
                 if fps is not None:
                     d[j_p] += lr * fps[r]
+                if m == 3:
+                    # the row T_m phi' - L f: T_m depends on x too
+                    d[:, 1] -= fxs[r][3][None, :] * dphi[r][None, :] * dx
                 rows = self.row0[r] + np.arange(lay.comps[r] * (k - 1))
                 jac[np.ix_(rows, cols)] = -d[:, :, 1:].reshape(npar, -1).T
         ends = self._ends(ys)

@@ -36,18 +36,27 @@ from __future__ import annotations
 import numpy as np
 
 
-def taut_rhs(law, psi, rho, phi, lm, pressure):
-    """d(rho, phi, lm)/dpsi on a taut free region."""
+def taut_terms(law, psi, rho, phi, lm, pressure):
+    """
+    (rho', T_m phi', lm', T_m) on a taut free region: the normal balance times T_m, which
+    stays a smooth function of the state where T_m is small (near B at small delta).
+    """
     s = np.sin(psi)
     lc = rho / s
     tm, tc = law.tensions(lm, lc)
     tm1, tm2, _, _ = law.tension_derivatives(lm, lc)
     drho = lm * np.cos(phi)
-    dphi = lm * (pressure - tc * np.sin(phi) / rho) / tm
+    normal = lm * (pressure - tc * np.sin(phi) / rho)
     dtm = (tc - tm) * drho / rho
     dlc = (drho - lc * np.cos(psi)) / s
     dlm = (dtm - tm2 * dlc) / tm1
-    return drho, dphi, dlm
+    return drho, normal, dlm, tm
+
+
+def taut_rhs(law, psi, rho, phi, lm, pressure):
+    """d(rho, phi, lm)/dpsi on a taut free region."""
+    drho, normal, dlm, tm = taut_terms(law, psi, rho, phi, lm, pressure)
+    return drho, normal / tm, dlm
 
 
 def strip_tension(law, lm):
@@ -58,15 +67,20 @@ def strip_tension(law, lm):
     return g, w11 - w12**2 / w22
 
 
-def wrinkled_rhs(law, psi, rho, phi, lm, pressure):
-    """d(rho, phi, lm)/dpsi on a hoop-wrinkled free region (T_c = 0)."""
+def wrinkled_terms(law, psi, rho, phi, lm, pressure):
+    """(rho', T_m phi', lm', T_m) on a hoop-wrinkled free region (T_c = 0)."""
     s = np.sin(psi)
     g, gp = strip_tension(law, lm)
     tm = g * s / rho
     drho = lm * np.cos(phi)
-    dphi = lm * pressure / tm
     dlm = -np.cos(psi) * g / (s * gp)
-    return drho, dphi, dlm
+    return drho, lm * pressure, dlm, tm
+
+
+def wrinkled_rhs(law, psi, rho, phi, lm, pressure):
+    """d(rho, phi, lm)/dpsi on a hoop-wrinkled free region (T_c = 0)."""
+    drho, normal, dlm, tm = wrinkled_terms(law, psi, rho, phi, lm, pressure)
+    return drho, normal / tm, dlm
 
 
 def meridional_tension(law, kind, psi, rho, lm):
