@@ -50,6 +50,8 @@ BASE_NODES = {"substrate": 10, "taut": 12, "wrinkled": 24, "needle": 10}
 TAUT, WRINKLED = "taut", "wrinkled"
 #: Newton stops when the correction (max norm of the unknowns) falls below this
 NEWTON_TOL = 1e-10
+#: ... or when it stagnates below this (round-off: the corrections stop contracting)
+STALL_TOL = 1e-8
 MAX_NEWTON = 40
 #: a kept factorisation is refreshed when a Newton step contracts less than this
 REUSE_CONTRACTION = 0.3
@@ -600,7 +602,9 @@ class CollocationProblem:
                         # a kept factorisation only has to contract; a fresh one must pass
                         # the natural monotonicity test
                         bound = 1.0 - 0.25 * lam if fresh else 0.95
-                        if theta <= bound or float(np.max(np.abs(dbar))) < tol:
+                        corr = float(np.max(np.abs(dbar)))
+                        if theta <= bound or corr < tol or (fresh and lam == 1.0
+                                                            and norm < STALL_TOL):
                             break
                     if not fresh:              # an old factorisation: refresh it first
                         lu, fresh = self.factor(z, deformation), True
@@ -611,8 +615,7 @@ class CollocationProblem:
                     if lam < 1e-4:
                         return None, f"Newton diverged (correction {norm:.3e})", it, norm, None
                 z, r = zt, rt
-                corr = float(np.max(np.abs(dbar)))
-                if corr < tol:
+                if corr < tol or (norm < STALL_TOL and theta > 0.5):
                     return z + dbar, "converged", it, corr, lu
                 if theta > REUSE_CONTRACTION or lam < 1.0:
                     lu, fresh = self.factor(z, deformation), True
