@@ -515,6 +515,7 @@ class CollocationProblem:
             dav[j], dlen[j] = self._derivative(a_and_length, pvec, dv)
         j_p = names.index("P")
         cols = lay.n_states + np.arange(npar)
+
         def stacked(cls, x, y, pressure):
             f, scale = self._pointwise(cls, x, y, pressure)
             return f if scale is None else np.vstack((f, scale))
