@@ -247,6 +247,15 @@ def shutdown_report(text: str) -> dict:
     return out
 
 
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process so far [s] (Linux /proc), NaN if it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return float("nan")
+
+
 def measure(rec, args, stage_params, sensor_params, log_dir, label):
     """One run: fresh stage_node (and sensor_node) processes, warm-up, record, SIGINT."""
     run = {"label": label, "stage_params": stage_params, "uptime_before": uptime(),
@@ -261,7 +270,12 @@ def measure(rec, args, stage_params, sensor_params, log_dir, label):
                                          log_dir, f"sensor_node_{label}")
             topics += ["simulation_truth", "injection_force"]
         run["startup_s"] = rec.wait_first(topics[-1], procs, log_dir, args.ready_timeout_s)
+        cpu0, t0 = {name: cpu_seconds(p.pid) for name, (p, _) in procs.items()}, time.monotonic()
         run["topics"] = rec.record(topics, args.warmup_s, args.duration_s)
+        span = time.monotonic() - t0
+        # each node's share of one core over the warm-up and the measurement
+        run["cpu_percent"] = {name: 100.0 * (cpu_seconds(p.pid) - cpu0[name]) / span
+                              for name, (p, _) in procs.items()}
         run["load_average_after"] = os.getloadavg()
         run["uptime_after"] = uptime()
         run["exit_codes"] = {name: stop(p) for name, (p, _) in procs.items()}
@@ -404,10 +418,12 @@ def main(argv=None) -> int:
                   f"{stage_sd['published'] + stage_sd['missed_deadlines']} deadlines"
                   if "missed_deadlines" in stage_sd else "")
         clean = all(r["clean"] for r in run["shutdown"].values())
+        cpu = ", ".join(f"{n} {c:.0f} %" for n, c in run.get("cpu_percent", {}).items())
         print_rows(
             f"{run['label']}: load {run['load_average_before'][0]:.2f} -> "
             f"{run['load_average_after'][0]:.2f}{missed}; SIGINT "
-            f"{'clean' if clean else 'PRINTED ERRORS'} (exit {run['exit_codes']})",
+            f"{'clean' if clean else 'PRINTED ERRORS'} (exit {run['exit_codes']}); CPU of a "
+            f"core: {cpu}",
             run["topics"],
         )
     if result["reference"]:
