@@ -144,6 +144,21 @@ def test_abort_when_the_force_signal_stops(graph):
     assert log.metadata_value("supervisor", "force_timeout_s") is not None
 
 
+def test_a_peer_that_comes_up_during_the_run_still_gets_its_parameters_into_the_log(
+        graph, ros_context, spin):
+    # a peer node still starting when the run starts (the model node, building its master
+    # curve): its parameters are asked for once its services are up, while the log is open
+    st, force, sv, watcher = graph(peer_nodes="stage_node,late_node")
+    start_run(watcher)
+    time.sleep(0.3)
+    assert "late" not in sv._peers.run_values
+    spin(Node("late_node", context=ros_context)).declare_parameter("tip_radius_um", 37.5)
+    assert wait_until(lambda: "late" in sv._peers.run_values, 5.0), "late peer never asked"
+    force.force_N = None                     # end the run (force signal lost)
+    log = finish(sv, watcher, ["force signal lost"])
+    assert float(log.metadata_value("late", "tip_radius_um")) == 37.5
+
+
 def test_a_supervisor_judging_old_samples_aborts(graph):
     # samples taken long before they are judged (a supervisor behind its streams): abort
     st, force, sv, watcher = graph(force_timeout_s=2.0)

@@ -3,7 +3,9 @@ The parameters of the supervisor's peer nodes, asked through their ``<node>/list
 and ``<node>/get_parameters`` services.
 
 - for a run's log: every peer's parameters go into the run's metadata as a record named for the
-  node (its name without the ``_node`` suffix), while that log is still the run's open log; once
+  node (its name without the ``_node`` suffix), while that log is still the run's open log (a
+  peer whose services are not up yet when the run starts, a node still starting, is asked as
+  soon as they are, :meth:`PeerParameters.ask_late_peers`, as long as the log is open); once
   the model's and the sensor's records are both there, a disagreement between their cells is
   reported (:func:`~cell_injection.supervision.log_records.cell_disagreement`);
 - between runs: the sensor node's parameters alone, so that the live estimate's model is built
@@ -48,6 +50,7 @@ class PeerParameters:
         self._on_cells_disagree = on_cells_disagree
         self._on_sensor_values = on_sensor_values
         self.run_values = {}              # record -> the peer's parameters fetched for this run
+        self._late = {}                   # node name -> (writer, timeout) still to be asked
         self._sensor_asked_s = -math.inf   # when the sensor's parameters were last asked for
         self._clients = {
             name: (node.create_client(ListParameters, f"{name}/list_parameters",
@@ -59,12 +62,32 @@ class PeerParameters:
     def fetch_for_run(self, writer, timeout_s: float):
         """Ask every peer for its parameters, for the metadata of the run logged by ``writer``."""
         self.run_values = {}
+        self._late = {}
         deadline = self._now_s() + timeout_s
         for node_name, (list_cli, get_cli) in self._clients.items():
             if not list_cli.service_is_ready() or not get_cli.service_is_ready():
-                self._logger.warning(f"parameters of {node_name} unavailable (no service)")
+                self._logger.info(f"parameters of {node_name}: no service yet; asked when it "
+                                  f"comes up during the run")
+                self._late[node_name] = (writer, timeout_s)
                 continue
             self._ask(list_cli, get_cli, record_name(node_name), writer, deadline)
+
+    def ask_late_peers(self):
+        """
+        Ask the peers that had no service when the run started, once theirs are up (call it
+        periodically; the run's log must still be open for their answer to go in).
+        """
+        for node_name, (writer, timeout_s) in list(self._late.items()):
+            if writer is not self._current_writer() or writer is None or writer.closed:
+                self._logger.warning(f"parameters of {node_name} are not in the run's log: its "
+                                     f"services did not come up while the log was open")
+                del self._late[node_name]
+                continue
+            list_cli, get_cli = self._clients[node_name]
+            if list_cli.service_is_ready() and get_cli.service_is_ready():
+                del self._late[node_name]
+                self._ask(list_cli, get_cli, record_name(node_name), writer,
+                          self._now_s() + timeout_s)
 
     def prefetch_sensor(self, now: float, timeout_s: float):
         """Between runs: ask the sensor node (no log), unless it was asked within timeout_s."""

@@ -450,6 +450,7 @@ class SupervisorNode(Node):
             now = self._now_s()
             if self._estimates_out:
                 self._take_estimates(now)
+            self._peers.ask_late_peers()
             if self.sm.phase is Phase.IDLE:
                 if self._estimates.wants_model:
                     # between runs: the estimate's model built before a run needs it
