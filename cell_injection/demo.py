@@ -358,6 +358,8 @@ def run(args) -> int:
             _add_model_answer(observer, summary)
         if scenario["plan"] is not None:
             summary["plan"] = _plan_against_run(scenario["plan"], summary)
+        if log_path.is_dir() and summary["status"] == "done":
+            summary["analysis"] = _analysis_of(log_path)
     except KeyboardInterrupt:
         summary.update(status="interrupted", reason="interrupted by the user")
     finally:
@@ -511,6 +513,33 @@ def _from_log(path: Path) -> dict:
     return out
 
 
+def _analysis_of(path: Path) -> dict:
+    """
+    What ``cell-injection analyze`` finds in the run's log from the force record alone (the
+    same code as for a lab's logs; it never reads the simulation's truth): contact B and
+    puncture C located after the fact, the lag-free force and deformation at C, C1 with its 95 %
+    interval and the run's Cramer-Rao bound.
+    """
+    from .analysis.campaign import analyze
+    from .analysis.loaders import load_mcap
+
+    _progress("analysing the log (cell-injection analyze)")
+    try:
+        entry = analyze([(str(path), lambda: load_mcap(path))], progress=None).runs[0]
+    except Exception as exc:                  # the demo still reports the run
+        return {"error": f"{type(exc).__name__}: {exc}"}
+    if entry.fit is None:
+        return {"error": entry.error or entry.status}
+    f = entry.fit
+    return {"kind": entry.kind, "contact_position_m": _nan_to_none(f.contact_position_m),
+            "contact_position_stderr_m": _nan_to_none(f.contact_position_stderr_m),
+            "puncture_force_N": _nan_to_none(f.puncture_force_N),
+            "puncture_deformation_m": _nan_to_none(f.puncture_deformation_m),
+            "c1_Pa": _nan_to_none(f.c1_Pa),
+            "c1_ci95_Pa": [_nan_to_none(x) for x in f.c1_ci95_Pa],
+            "c1_bound_Pa": None if f.bound is None else _nan_to_none(f.bound.bound_Pa)}
+
+
 def _plan_against_run(plan, summary: dict) -> dict:
     """The plan's prediction at puncture beside the simulated cell's (relative differences)."""
     out = {"profile": plan.as_dict(), "predicted_deformation_m": plan.puncture_deformation_m,
@@ -584,22 +613,33 @@ def _print_summary(summary: dict, as_json: bool):
         return
 
     detected = summary.get("detected") or {}
+    analysis = summary.get("analysis") or {}
 
     def fmt(value, scale=1.0, unit="", digits=4):
         return "n/a" if value is None else f"{value * scale:.{digits}g} {unit}".rstrip()
 
     def row(label, key, scale, unit, digits=4):
         return (f"  {label:24s} {fmt(summary.get(key), scale, unit, digits):>16s}   "
-                f"{fmt(detected.get(key), scale, unit, digits):>16s}")
+                f"{fmt(detected.get(key), scale, unit, digits):>16s}   "
+                f"{fmt(analysis.get(key), scale, unit, digits):>16s}")
 
+    c1 = fmt(analysis.get("c1_Pa"), 1e-3, "kPa")
+    if analysis.get("c1_Pa") is not None and None not in analysis["c1_ci95_Pa"]:
+        lo, hi = analysis["c1_ci95_Pa"]
+        c1 += f"   (95 % {1e-3 * lo:.1f}-{1e-3 * hi:.1f} kPa"
+        if analysis.get("c1_bound_Pa") is not None:
+            c1 += f"; the run's bound +-{1e-3 * analysis['c1_bound_Pa']:.1f} kPa"
+        c1 += ")"
     lines = [
         f"injection {summary['status']}" + (f": {summary['reason']}" if summary["reason"] else ""),
-        f"  {'':24s} {'simulated cell':>16s}   {'detected':>16s}",
-        row("contact point (z)", "contact_position_m", 1e3, "mm", 6),
+        f"  {'':24s} {'simulated cell':>16s}   {'detected online':>16s}   "
+        f"{'log analysis':>16s}",
+        row("contact point (z)", "contact_position_m", 1e6, "um"),
         row("puncture force", "puncture_force_N", 1e3, "mN"),
         row("puncture deformation", "puncture_deformation_m", 1e6, "um"),
         f"  {'peak pressure (model)':24s} {fmt(summary.get('peak_pressure_Pa'), 1.0, 'Pa'):>16s}",
-        f"  {'C1 at puncture':24s} {fmt(summary.get('c1_Pa'), 1e-3, 'kPa'):>16s}",
+        f"  {'C1 at puncture':24s} {fmt(summary.get('c1_Pa'), 1e-3, 'kPa'):>16s}   "
+        f"{'':>16s}   {c1}",
         f"  {'velocity at puncture':24s} {fmt(summary.get('velocity_mm_s'), 1.0, 'mm/s'):>16s}",
         f"  {'acceleration at puncture':24s} "
         f"{fmt(summary.get('acceleration_mm_s2'), 1.0, 'mm/s^2'):>16s}",
@@ -623,5 +663,7 @@ def _print_summary(summary: dict, as_json: bool):
             lines.append(f"  the membrane broke between {1e6 * lo:.2f} and {1e6 * hi:.2f} um "
                          f"(sensor samples {1e3 * summary['puncture_sample_gap_s']:.1f} ms "
                          f"apart)")
+    if analysis.get("error"):
+        lines.append(f"  log analysis: {analysis['error']}")
     lines.append(f"  log {summary['log_path'] or 'none'}")
     print("\n".join(lines))

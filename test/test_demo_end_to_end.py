@@ -117,6 +117,25 @@ def test_planned_injection_breaks_the_cell_where_the_plan_predicts(demo_run):
         assert abs(s["plan"]["deformation_rel"]) <= 0.05
 
 
+def test_the_log_analysis_recovers_the_simulated_cell(demo_run):
+    """
+    The demo analyses its own log as ``cell-injection analyze`` does, from the force record
+    alone: the contact point within 4 of its standard errors (and an encoder count) of the true
+    cell top, where the online detection comes 100 um and more late; at constant velocity (C1
+    constant in contact) C1 within 4 of the run's Cramer-Rao bounds of the simulated cell's
+    (each a miss by chance in about 1 of 16 000 runs).
+    """
+    s, _, mode = demo_run
+    a = s["analysis"]
+    assert "error" not in a, a
+    assert abs(a["contact_position_m"] - s["contact_position_m"]) <= \
+        4 * a["contact_position_stderr_m"] + 0.5e-6, a
+    if mode == "velocity":
+        assert abs(a["c1_Pa"] - s["c1_Pa"]) <= 4 * a["c1_bound_Pa"], a
+        lo, hi = a["c1_ci95_Pa"]
+        assert lo < a["c1_Pa"] < hi
+
+
 def test_supervisor_detection_is_consistent_with_the_truth(demo_run):
     d = demo_run[0]["detected"]
     # contact cannot be detected before the needle touches the cell (z decreases into it)
