@@ -72,6 +72,11 @@ class PeerParameters:
                 continue
             self._ask(list_cli, get_cli, record_name(node_name), writer, deadline)
 
+    def all_ready(self) -> bool:
+        """Every peer's parameter services are up (a run started now logs all of them)."""
+        return all(list_cli.service_is_ready() and get_cli.service_is_ready()
+                   for list_cli, get_cli in self._clients.values())
+
     def ask_late_peers(self):
         """
         Ask the peers that had no service when the run started, once theirs are up (call it

@@ -94,6 +94,8 @@ _SPECS = NODE_TABLE.specs
 
 # the 1 kHz inputs are decoded by struct (a few us) rather than deserialize_message (about 40 us
 # of CPU each: at 2 kHz of inputs that alone was 8 % of a core)
+#: the longest autostart waits for the peers' parameter services [s]
+_AUTOSTART_PEER_WAIT_S = 15.0
 _NEEDLE = sample_decoder(topics.NEEDLE_STATE.type_name)
 _FORCE = sample_decoder(topics.INJECTION_FORCE.type_name)
 
@@ -136,6 +138,7 @@ class SupervisorNode(Node):
         self._last_needle = None         # last needle state (columns.sample_type)
         self._needle_at_stamp = OrderedDict()  # needle-state stamp [ns] -> needle state
         self._undecoded = 0              # inputs whose bytes were not the known layout
+        self._autostart_wait_since = None  # when autostart began waiting for the peers
         self._last_force_t = -math.inf
         self._last_needle_t = -math.inf
         self._last_t = -math.inf          # the node clock, held non-decreasing
@@ -463,6 +466,7 @@ class SupervisorNode(Node):
                     and self._move.server_is_ready()
                     and self._heartbeat_pub.get_subscription_count() > 0
                     and not self._rig_pending(now)
+                    and self._peers_up_or_waited(now)
                 ):
                     ok, message = self.start_run()
                     if ok:
@@ -626,6 +630,23 @@ class SupervisorNode(Node):
         if not self.sm.finished:
             self._execute(self.sm.abort(self._now_s(), why))
             self._after_input()
+
+    def _peers_up_or_waited(self, now) -> bool:
+        """
+        Autostart waits for the peers' parameter services (a node still starting, as the model
+        node loading its master curve, would otherwise be missing from the run's log and the
+        log's analysis would not know the cell), at most ``_AUTOSTART_PEER_WAIT_S``.
+        """
+        if self._peers.all_ready():
+            return True
+        if self._autostart_wait_since is None:
+            self._autostart_wait_since = now
+        if now - self._autostart_wait_since < _AUTOSTART_PEER_WAIT_S:
+            return False
+        self.get_logger().warning(
+            f"starting without every peer's parameters: not all of {self._values['peer_nodes']} "
+            f"answer after {_AUTOSTART_PEER_WAIT_S:g} s", throttle_duration_sec=5.0)
+        return True
 
     def _rig_pending(self, now) -> bool:
         """The estimate's model was asked for (or is building) and may still come."""
