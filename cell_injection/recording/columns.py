@@ -17,7 +17,9 @@ a string is a uint32 length (including the terminating NUL) and its bytes.
 
 from __future__ import annotations
 
-from typing import Dict, List, Optional, Sequence
+import struct
+from collections import namedtuple
+from typing import Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
@@ -42,7 +44,9 @@ FIELDS = {
                        ("voltage_v", "<f8"), ("filtered_voltage_v", "<f8")],
     SUPERVISOR_STATUS: [("phase", "u1"), ("phase_name", "str"), ("reason", "str"),
                         ("contact_position_m", "<f8"), ("puncture_position_m", "<f8"),
-                        ("puncture_force_n", "<f8"), ("peak_force_n", "<f8")],
+                        ("puncture_force_n", "<f8"), ("peak_force_n", "<f8"),
+                        ("predicted_puncture_position_m", "<f8"),
+                        ("puncture_probability", "<f8")],
     PUNCTURE_ESTIMATE: [("status", "str"), ("message", "str"), ("samples", "<u4")] + [
         (f"{q}{end}", "<f8") for q, ends in (
             ("c1", ("_pa", "_low_pa", "_high_pa")),
@@ -52,6 +56,9 @@ FIELDS = {
             ("puncture_position", ("_m", "_low_m", "_high_m")),
             ("puncture_probability", ("",))) for end in ends],
 }
+#: fields a log written before they existed lacks: read as this value there
+ADDED_LATER = {SUPERVISOR_STATUS: {"predicted_puncture_position_m": float("nan"),
+                                   "puncture_probability": float("nan")}}
 _FIXED = (NEEDLE_STATE, INJECTION_FORCE, SIMULATION_TRUTH)
 _CDR_LE = b"\x00\x01"
 _known_schema: Dict[str, str] = {}
@@ -112,6 +119,62 @@ def decode_columns(type_name: str, schema_text: str, payloads: Sequence[bytes]) 
     return out
 
 
+_STRUCT_CODES = {"<f8": "d", "u1": "B", "<u4": "I", "?": "?"}
+_sample_types: Dict[str, type] = {}
+_sample_structs: Dict[tuple, struct.Struct] = {}
+
+
+def sample_type(type_name: str) -> type:
+    """
+    The record one message of a fixed-layout type decodes to (:func:`sample_decoder`): a named
+    tuple of ``stamp_ns``, ``frame_id`` and the fields of :data:`FIELDS` in message order, dots
+    spelled as underscores (NeedleState: ``position_m_z``, ``velocity_m_s_z``, ``motion`` ...).
+    """
+    if type_name not in _FIXED:
+        raise KeyError(f"{type_name} is not a fixed-layout type ({', '.join(_FIXED)})")
+    if type_name not in _sample_types:
+        names = ["stamp_ns", "frame_id"] + [n.replace(".", "_") for n, _ in FIELDS[type_name]]
+        _sample_types[type_name] = namedtuple(type_name.rsplit("/", 1)[-1] + "Sample", names)
+    return _sample_types[type_name]
+
+
+def _sample_struct(type_name: str, frame_len: int) -> struct.Struct:
+    key = (type_name, frame_len)
+    if key not in _sample_structs:
+        offsets, _ = _layout(FIELDS[type_name], frame_len)
+        fmt, pos = ["<"], 4 + 12 + frame_len            # after the header's string bytes
+        for _name, dtype, off in offsets:
+            fmt.append("x" * (4 + off - pos) + _STRUCT_CODES[dtype])
+            pos = 4 + off + np.dtype(dtype).itemsize
+        _sample_structs[key] = struct.Struct("".join(fmt))
+    return _sample_structs[key]
+
+
+def sample_decoder(type_name: str) -> Callable[[bytes], Optional[tuple]]:
+    """
+    A decoder of one message of a fixed-layout type (this package's definitions, as the nodes
+    publish them), for the 1 kHz inputs of a node: CDR bytes -> :func:`sample_type`, or None when
+    the bytes are not little-endian CDR of that layout (too short, another encapsulation).  One
+    precompiled :class:`struct.Struct` per frame_id length; a few microseconds a message against
+    about 40 of rclpy's ``deserialize_message`` (a test checks both give the same values).
+    """
+    make = sample_type(type_name)._make
+    head = struct.Struct("<iII")
+
+    def decode(data: bytes):
+        if len(data) < 16 or data[0:2] != _CDR_LE:
+            return None
+        sec, nanosec, frame_len = head.unpack_from(data, 4)
+        st = _sample_struct(type_name, frame_len)
+        start = 16 + frame_len
+        if len(data) < start + st.size:
+            return None
+        frame_id = bytes(data[16:16 + max(frame_len - 1, 0)]).decode("utf-8", "replace")
+        return make((sec * 1_000_000_000 + nanosec, frame_id) + st.unpack_from(data, start))
+
+    return decode
+
+
 def columns_from_messages(type_name: str, messages) -> dict:
     """The same columns from decoded messages (any schema mcap_ros2 can parse)."""
     def get(m, path):
@@ -128,8 +191,12 @@ def columns_from_messages(type_name: str, messages) -> dict:
         ),
         "header.frame_id": [get(m, "header.frame_id") for m in messages],
     }
+    later = ADDED_LATER.get(type_name, {})
     for name, dtype in FIELDS[type_name]:
-        values = [get(m, name) for m in messages]
+        if name in later and messages and not hasattr(messages[0], name):
+            values = [later[name]] * len(messages)     # an older log: the field did not exist
+        else:
+            values = [get(m, name) for m in messages]
         out[name] = values if dtype == "str" else np.array(values, dtype=dtype)
     return out
 
