@@ -146,11 +146,6 @@ def test_bad_input_names_the_parameter(kwargs, name):
 
 
 def test_states_the_model_cannot_reach_are_typed_failures():
-    # plain membrane below the contact-edge transition: no stable state (needs tension field)
-    low = solve_energy(TIP, MR, 0.1, n_elements=60)
-    assert not low.converged
-    assert low.status in (SolveStatus.OUT_OF_REACH, SolveStatus.MAX_ITERATIONS)
-    assert "delta" in low.message and low.force is None
     # far beyond the reach: the crest folds onto the needle's side
     high = solve_energy(TIP, MR, 1.4, n_elements=60)
     assert not high.converged

@@ -16,8 +16,9 @@ delta* (about 0.31 for rho0/r0 = 0.08 and alpha = 0.2) the plain membrane leaves
 with T_m(B) > 0, and its minimum is the paper's state (the ODE solver agrees to 1e-7); as delta
 falls to delta*, T_m(B) -> 0 and the departure turns into a kink, sin(phi_B) = P rho_B / T_c(B);
 somewhat below delta* (about 0.285) Newton with the moving edge B stalls for the plain membrane
-(its contact disc is in meridional compression up to B); an independent node-wise active-set
-minimisation finds plain minima there, so this is a limit of the method.  The tension-field
+(its contact disc is in meridional compression up to B); below that the solver continues with
+node-wise substrate contact (:mod:`variational_active_set`), which has plain minima down to
+delta = 0.012.  The tension-field
 option (``tension_field=True``) has states down to delta = 0.012.
 The membrane always wraps the needle edge, with a crest above the face and a kink at E, and the
 model reaches delta of about 1.03 (rho0/r0 = 0.08) to 1.2 (wide tips) before the crest folds
@@ -39,6 +40,7 @@ from ..errors import ParameterError
 from ..validation import in_range, positive
 from .constitutive import MembraneLaw
 from .state import Formulation, SolveStatus, failure
+from . import variational_active_set as active_set
 from .variational_mesh import assemble, contact_mesh, free_sphere_mesh, transfer
 from .variational_newton import kkt_residual, newton, newton_step
 from .variational_results import build_solution, contact_problems
@@ -311,6 +313,7 @@ def _march(problem, start, targets):
                 step *= 0.5
                 if step < MIN_STEP:
                     out.stopped_at = last.deformation
+                    out.last_state = last
                     out.message = (f"continuation stopped at delta = {last.deformation:g} "
                                    f"({out.message})")
                     break
@@ -363,6 +366,15 @@ def _curve(problem, targets):
     out = {t: (pinned, o) for t, o in res.items()}
     reached = [t for t in targets if res[t] is not None and res[t].converged]
     need = [t for t in targets if not reached or t < min(reached)]
+    if need and not problem.tension_field:
+        # the plain membrane below the moving edge's reach: node-wise substrate contact
+        for t, got in _active_set_curve(pinned, res, reached, need).items():
+            if got[1].converged:
+                out[t] = got
+            elif res[t] is not None:
+                res[t].message = f"{res[t].message}; with node-wise substrate contact: " \
+                                 f"{got[1].message}"
+        need = [t for t in need if not out[t][1] or not out[t][1].converged]
     if not need:
         return out
     free = _variant(problem, free_edge=True)
@@ -387,6 +399,34 @@ def _curve(problem, targets):
             why = o.message if o is not None else "continuation did not start"
             res[t].message = f"{res[t].message}; with partial contact on the needle face: {why}"
     return out
+
+
+def _active_set_curve(pinned, res, reached, need):
+    """
+    States below the moving edge's reach by continuation with node-wise substrate contact
+    (:mod:`variational_active_set`), from the lowest state the moving edge reached (or the last
+    one its continuation converged before it stopped).  Returns {target: (problem, outcome)}.
+    """
+    if reached:
+        o, d0 = res[min(reached)], min(reached)
+        y, s, pressure = o.y, o.s, o.pressure
+    else:
+        last = next((o.last_state for o in res.values()
+                     if o is not None and o.last_state is not None), None)
+        if last is None:
+            return {}
+        y, s, pressure, d0 = last.y, last.s, last.pressure, last.deformation
+    start = active_set.from_moving_mesh(pinned.mesh, y, s, pressure, d0,
+                                        pinned.mesh.n_elements, pinned.tip_ratio)
+    prob, first, state = active_set.solve_active_set(pinned, start, d0)
+    if state is None:
+        return {t: (prob, first) for t in need}
+    got = {}
+    for t, prob, o, _ in active_set.march(pinned, state, sorted(need, reverse=True)):
+        got[t] = (prob, o)
+    for t in need:
+        got.setdefault(t, got[min(got)] if got else (prob, first))
+    return got
 
 
 def _tangent_guess(problem, start, deformation):
@@ -449,9 +489,25 @@ def _check_deformation(deformation):
 
 
 # --- public API -------------------------------------------------------------------------------
+SUBSTRATE_CONTACTS = ("edge", "nodes")
+
+
+def _node_wise(problem, delta):
+    """
+    (problem, outcome) at ``delta`` with node-wise substrate contact: the moving edge's state
+    at the cold-start deformation, carried onto the active-set grid and continued in delta.
+    """
+    pinned = _variant(problem, free_edge=False)
+    d0 = COLD_START_DEFORMATION
+    res = _one_curve(pinned, [d0], [d0] + list(COLD_START_FALLBACKS))
+    if res[d0] is None or not res[d0].converged:
+        return pinned, res[d0]
+    return _active_set_curve(pinned, res, [d0], [delta])[delta]
+
+
 def solve_energy(tip_ratio, law, deformation, *, n_elements=DEFAULT_ELEMENTS, tension_field=False,
                  initial=None, tol=DEFAULT_TOL, slack_stiffness=1e-6, max_iter=60, fields=True,
-                 volume_target="reference"):
+                 volume_target="reference", substrate_contact="edge"):
     """
     Energy minimum at the dimensionless deformation ``delta = d / r0``.
 
@@ -459,15 +515,33 @@ def solve_energy(tip_ratio, law, deformation, *, n_elements=DEFAULT_ELEMENTS, te
     start); without it the state is reached by a prestressed cold start and continuation.
     ``volume_target`` "reference" holds the volume of the undeformed discrete sphere (no
     discretisation prestress; the default), "sphere" holds exactly 4 pi / 3.
+    ``substrate_contact`` "edge": B a moving edge of the mesh, and for the plain membrane
+    below that method's reach node-wise contact (:mod:`variational_active_set`); "nodes":
+    node-wise contact whatever the deformation (the independent check of the moving edge).
     Returns a :class:`DimensionlessSolution` (``formulation`` "energy" or "tension-field").
     """
     t0 = time.perf_counter()
     delta = _check_deformation(deformation)
+    if substrate_contact not in SUBSTRATE_CONTACTS:
+        raise ParameterError("substrate_contact", substrate_contact, "",
+                             f"must be one of {SUBSTRATE_CONTACTS}")
     problem = _problem(tip_ratio, law, n_elements, tension_field, tol, slack_stiffness, max_iter,
                        volume_target=volume_target)
     ws = getattr(initial, "diagnostics", {}).get("warm_start") if initial is not None else None
     if ws and ws.get("free_edge"):
         problem = _variant(problem, free_edge=True)
+    if (ws and ws.get("active_b") is not None
+            and bool(ws.get("tension_field")) == problem.tension_field
+            and ws.get("n_elements") == problem.mesh.n_elements):
+        out = None
+        start = active_set.warm_state(ws, problem.tip_ratio)
+        for _, prob, out, _ in active_set.march(problem, start, [delta]):
+            pass
+        if out is not None and out.converged:
+            return _finish(prob, delta, out, t0, fields)
+    if substrate_contact == "nodes":
+        prob, out = _node_wise(problem, delta)
+        return _finish(prob, delta, out, t0, fields)
     start = _warm_state(problem, initial)
     out = None
     if start is not None:

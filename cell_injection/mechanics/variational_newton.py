@@ -38,6 +38,7 @@ class NewtonOutcome:
     singular: bool
     message: str
     stopped_at: float = float("nan")      # set when a continuation gave up before its target
+    last_state: object = None             # and the last state it had converged (its _State)
 
 
 def kkt_residual(asm, pressure):
@@ -97,17 +98,35 @@ def newton_step(mesh, asm, pressure, tau=0.0, rhs=None):
     return dy, dw[:ns], dw[ns], good
 
 
+def augmented_lagrangian(asm, pressure, penalty):
+    """U - P (V - V_T) + penalty / 2 (V - V_T)^2: the merit of the ``lagrangian`` search."""
+    gap = asm.volume - asm.v_target
+    return asm.energy - pressure * gap + 0.5 * penalty * gap**2
+
+
+def _lagrangian_slope(asm, pressure, penalty, dy, ds, dp):
+    """Derivative of :func:`augmented_lagrangian` along the step (dy, ds, dP)."""
+    r_y, r_s, r_v = kkt_residual(asm, pressure)
+    g_y = r_y - penalty * r_v * asm.grad_v_y
+    g_s = r_s + penalty * r_v * asm.grad_vt_s
+    return float(g_y @ dy + g_s @ ds + r_v * dp)
+
+
 def newton(mesh, law, y, s, pressure, eta_needle, *, admissible, tension_field=False,
            slack_stiffness=1e-6, tol=1e-10, max_iter=60, volume_ratio=1.0,
-           reference_volume_target=True, debug=None):
+           reference_volume_target=True, merit="residual", debug=None):
     """
     Newton iteration from (y, s, P) until the KKT residual is below ``tol``.
 
-    Globalised by backtracking on the squared KKT residual; trial points must pass
-    ``admissible(y, s)`` (positive stretches, no penetration).  ``tol`` bounds the nodal force
-    residual (absolute, in units of C1 h r0) and the relative volume error.  Whether the result
-    is a minimum (not a saddle) is checked afterwards (``positive_definite_band`` and the
-    inertia returned by :func:`newton_step`).
+    Globalised by backtracking on the squared KKT residual (``merit="residual"``) or, with
+    ``merit="lagrangian"``, on the augmented Lagrangian U - P (V - V_T) + c/2 (V - V_T)^2 (an
+    energy: where the meridional tension is near zero the gradient is far from linear over a
+    Newton step while the energy still falls; c is raised until the step descends, and a step
+    that lowers either merit is taken).  Trial points must pass ``admissible(y, s)`` (positive
+    stretches, no penetration).  ``tol`` bounds the nodal force residual (absolute, in units of
+    C1 h r0) and the relative volume error.  Whether the result is a minimum (not a saddle) is
+    checked afterwards (``positive_definite_band`` and the inertia returned by
+    :func:`newton_step`).
     """
     y = np.array(y, dtype=float)
     s = np.array(s, dtype=float)
@@ -121,6 +140,8 @@ def newton(mesh, law, y, s, pressure, eta_needle, *, admissible, tension_field=F
 
     phi = res2(asm, pressure)
     history = []
+    # the energy search may raise the residual on its way down: judge progress over longer
+    window = STALL_WINDOW if merit == "residual" else 3 * STALL_WINDOW
     for it in range(max_iter + 1):
         f_res, v_res = residual_norms(asm, pressure)
         if f_res <= tol and v_res <= tol:
@@ -135,18 +156,38 @@ def newton(mesh, law, y, s, pressure, eta_needle, *, admissible, tension_field=F
             # reached the round-off floor of the assembled gradient (it grows with the mesh)
             return NewtonOutcome(y, s, pressure, asm, it, max(f_res, v_res), True, False,
                                  "converged to round-off")
-        if it >= STALL_WINDOW and phi > STALL_FACTOR * history[it - STALL_WINDOW]:
+        if it >= window and phi > STALL_FACTOR * history[it - window]:
             # the damped iteration has stopped making progress (no nearby stationary state)
             res = max(f_res, v_res)
             return NewtonOutcome(y, s, pressure, asm, it, res, False, False,
                                  f"Newton stalled at iteration {it} (residual {res:.3e})")
+        tau = 0.0
+        if merit == "lagrangian":
+            # a minimisation: where the Hessian is not positive definite (a node next to an
+            # element without meridional tension), shift it until it is, so that the step
+            # goes downhill in energy
+            scale = float(np.max(np.abs(asm.band[mesh.bw])))
+            for _ in range(40):
+                band = _band_add_diagonal(mesh, asm.band, tau) if tau > 0.0 else asm.band
+                if positive_definite_band(mesh, band):
+                    break
+                tau = max(4.0 * tau, 1e-10 * scale)
         try:
-            dy, ds, dp, _ = newton_step(mesh, asm, pressure)
+            dy, ds, dp, _ = newton_step(mesh, asm, pressure, tau=tau)
         except (LinAlgError, ValueError) as exc:
             return NewtonOutcome(y, s, pressure, asm, it, max(f_res, v_res), False, True,
                                  f"singular KKT matrix: {exc}")
         alpha = 1.0
         accepted = False
+        if merit == "lagrangian":
+            penalty = 1.0
+            slope = _lagrangian_slope(asm, pressure, penalty, dy, ds, dp)
+            for _ in range(12):
+                if slope < 0.0:
+                    break
+                penalty *= 10.0
+                slope = _lagrangian_slope(asm, pressure, penalty, dy, ds, dp)
+            m0 = augmented_lagrangian(asm, pressure, penalty)
         for _ in range(30):
             yt, st, pt = y + alpha * dy, s + alpha * ds, pressure + alpha * dp
             if admissible(yt, st):
@@ -154,6 +195,10 @@ def newton(mesh, law, y, s, pressure, eta_needle, *, admissible, tension_field=F
                 at = assemble(mesh, law, yt, st, pt, eta_needle, hessian=alpha == 1.0, **kw)
                 phit = res2(at, pt)
                 if np.isfinite(phit) and phit <= (1.0 - 1e-4 * alpha) * phi:
+                    accepted = True
+                    break
+                if (merit == "lagrangian" and slope < 0.0 and np.isfinite(phit)
+                        and augmented_lagrangian(at, pt, penalty) <= m0 + 1e-4 * alpha * slope):
                     accepted = True
                     break
             alpha *= 0.5

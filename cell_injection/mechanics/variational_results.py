@@ -92,6 +92,28 @@ def tension_field_regions(law, fields, state):
     return tuple(out)
 
 
+#: node-wise substrate contact: a disc node is pulled when its reaction is below
+#: -REACTION_TOL times the largest disc reaction; a free node penetrates when eta < -GEOMETRY_TOL
+REACTION_TOL = 1e-9
+GEOMETRY_TOL = 1e-12
+
+
+def node_contact_kkt(mesh, asm, pressure, eta):
+    """
+    The discrete contact conditions of node-wise substrate contact (nodes 0..i_b held on it):
+    the substrate pushes on every disc node (reaction >= 0) and no free node lies below it.
+    Returns (pulled disc nodes, penetrating free nodes, the smallest disc reaction over the
+    largest, the lowest free node's eta).
+    """
+    _, f_eta = contact_reactions(mesh, asm, pressure)
+    disc = f_eta[: mesh.i_b + 1]
+    scale = max(float(np.max(np.abs(disc))), 1e-300)
+    pulled = np.flatnonzero(disc < -REACTION_TOL * scale)
+    free = np.arange(mesh.i_b + 1, mesh.i_e)
+    penetrating = free[eta[free] < -GEOMETRY_TOL]
+    return pulled, penetrating, float(np.min(disc) / scale), float(np.min(eta[free]))
+
+
 def contact_problems(mesh, asm, pressure, rho, eta, rho0, eta_n):
     """
     KKT at the contacts of a converged discrete state: obstacles push, never pull, and
@@ -157,6 +179,13 @@ def build_solution(problem, outcome, deformation, *, formulation, fields=True):
     balance = abs(needle_force - substrate_force) / scale
 
     problems = contact_problems(mesh, asm, pressure, rho, eta, rho0, eta_n)
+    node_wise = getattr(mesh, "substrate_contact", "") == "active set"
+    if node_wise:
+        pulled, pen, min_reaction, min_eta = node_contact_kkt(mesh, asm, pressure, eta)
+        if pulled.size:
+            problems.append(f"substrate pulls on disc node {pulled[-1]}")
+        if pen.size:
+            problems.append(f"free node {pen[0]} below the substrate")
 
     fl = fields_from(mesh, law, asm, psi, rho, eta, problem.tension_field, problem.slack_stiffness)
     if problem.tension_field:
@@ -227,6 +256,11 @@ def build_solution(problem, outcome, deformation, *, formulation, fields=True):
                        "free_edge": mesh.free_edge,
                        "law": repr(law)},
     }
+    diag["substrate_contact"] = "node-wise (active set)" if node_wise else "moving edge B"
+    if node_wise:
+        diag["kkt"] = {"contact_nodes": ib + 1, "min_reaction_ratio": min_reaction,
+                       "min_free_eta": min_eta}
+        diag["warm_start"]["active_b"] = ib
     common = dict(deformation=deformation, force=force, pressure=float(pressure),
                   psi_b=float(psi[ib]), psi_c=psi_c, psi_d=psi_d, psi_e=float(psi[ie]),
                   contact_radius=rho_b, energy=asm.energy, residual=outcome.residual,
