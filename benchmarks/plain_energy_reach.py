@@ -103,7 +103,8 @@ def write(rows, timing, elements, load):
             f"| {r['delta']:g} | " + " | ".join(_fmt(r[f'force_{n}'], '.7g') for n in elements)
             + f" | {str(r[f'contact_{mid}'])[:40]} | {_fmt(kkt.get('min_reaction_ratio'), '.2e')}"
             f" | {_fmt(kkt.get('min_free_eta'), '.2e')} | {r.get('second_order_minimum', '-')}"
-            f" | {_fmt(r.get('force_balance_error'), '.1e')} | {_fmt(r.get('envelope_error'), '.1e')}"
+            f" | {_fmt(r.get('force_balance_error'), '.1e')}"
+            f" | {_fmt(r.get('envelope_error'), '.1e')}"
             f" | {_fmt(r['force_relaxed'], '.7g')} | {_fmt(ratio, '.4f')}"
             f" | {_fmt(r.get('relaxed_node_wise_vs_collocation'), '.1e')} |")
     with open(os.path.join(out, "plain_energy_reach.md"), "w") as f:

@@ -114,6 +114,20 @@ def test_outside_its_domain_the_answer_names_the_boundary_without_a_solve(solver
     assert solver.solve(deformation=1.5).status is SolveStatus.OUT_OF_REACH
 
 
+def test_inside_its_domain_the_answer_is_a_direct_solve(solver, states):
+    dom = solver.domain()
+    # a fresh solver (the domain known, but its own first state and continuation from it)
+    # gives the state the mapping solver gives
+    fresh = PaperSolver(0.08, MooneyRivlin(0.2))
+    s = fresh.solve(0.5, fields=False)
+    assert s.converged and len(fresh._states) < len(solver._states)
+    assert s.force == pytest.approx(states[1].force, rel=1e-5)
+    # the domain's own ends are states
+    for d in (dom.delta_min, dom.delta_max):
+        end = solver.solve(d, fields=False)
+        assert end.converged and end.deformation == pytest.approx(d, abs=1e-9)
+
+
 def test_a_cell_without_any_state_is_mapped_once(monkeypatch):
     monkeypatch.setenv("CELL_INJECTION_CACHE", "")
     s = PaperSolver(0.08, MooneyRivlin(0.31))              # a law no other test maps

@@ -369,9 +369,9 @@ def _curve(problem, targets):
     if need and not problem.tension_field:
         # the plain membrane below the moving edge's reach: node-wise substrate contact
         for t, got in _active_set_curve(pinned, res, reached, need).items():
-            if got[1].converged:
+            if got[1].converged or res[t] is None:
                 out[t] = got
-            elif res[t] is not None:
+            else:
                 res[t].message = f"{res[t].message}; with node-wise substrate contact: " \
                                  f"{got[1].message}"
         need = [t for t in need if not out[t][1] or not out[t][1].converged]

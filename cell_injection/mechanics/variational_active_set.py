@@ -29,7 +29,7 @@ import numpy as np
 from .variational_mesh import (REGION_FREE, REGION_NEEDLE, REGION_SUBSTRATE, Mesh,
                                graded_fractions)
 from .variational_newton import newton
-from .variational_results import node_contact_kkt
+from .variational_results import contact_problems, edge_pull_ratio, node_contact_kkt
 
 #: material angle below which the grid is fixed (candidates for the substrate contact)
 SPLIT_PSI = 1.0
@@ -133,6 +133,9 @@ def _admissible(mesh, eta_n):
         rho, eta = mesh.positions(y, eta_n)
         if np.any(rho[interior] <= 0.0):
             return False
+        # the contact discs do not fold over themselves (the energy search may try)
+        if np.any(np.diff(rho[: mesh.i_b + 1]) <= 0.0) or np.any(np.diff(rho[mesh.i_e:]) >= 0.0):
+            return False
         return bool(np.all(np.hypot(np.diff(rho), np.diff(eta)) > 0.0))
 
     return ok
@@ -148,7 +151,7 @@ def solve_active_set(problem, state, deformation):
     eta_n = 2.0 - deformation
     rho, eta, s = state.rho.copy(), state.eta.copy(), state.s.copy()
     p, i_b = state.pressure, state.i_b
-    seen = set()
+    seen = {}
     out = None
     for _ in range(MAX_SET_CHANGES):
         mesh = active_set_mesh(n, problem.tip_ratio, i_b)
@@ -158,15 +161,31 @@ def solve_active_set(problem, state, deformation):
         out = newton(mesh, problem.law, mesh.pack(rho, eta_guess), s, p, eta_n,
                      admissible=_admissible(mesh, eta_n), tol=problem.tol,
                      max_iter=max(problem.max_iter, NEWTON_ITERATIONS),
-                     tension_field=problem.tension_field, slack_stiffness=problem.slack_stiffness, volume_ratio=problem.volume_ratio,
+                     tension_field=problem.tension_field,
+                     slack_stiffness=problem.slack_stiffness, volume_ratio=problem.volume_ratio,
                      reference_volume_target=problem.reference_volume, merit="lagrangian")
         if not out.converged:
+            # a released edge node with no meridional tension next to it can leave Newton
+            # without a nearby stationary point: keep the held set if its pull is within the
+            # edge's resolution (see below)
+            best = min(seen.values(), key=lambda v: v[3], default=None)
+            if best is not None and best[3] < 1.0:
+                return best[0], best[1], best[2]
             out.message = f"active set with B at node {i_b}: {out.message}"
             return prob, out, None
         rho, eta = mesh.positions(out.y, eta_n)
         s, p = out.s.copy(), float(out.pressure)
-        seen.add(i_b)
-        pulled, pen, min_reaction, min_eta = node_contact_kkt(mesh, out.assembly, p, eta)
+        needle = [w for w in contact_problems(mesh, out.assembly, p, rho, eta,
+                                              problem.tip_ratio, eta_n)
+                  if "needle" in w or "folds" in w]
+        if needle:
+            out.converged = False
+            out.message = f"active set with B at node {i_b}: {'; '.join(needle)}"
+            return prob, out, None
+        pulled, pen, _, _ = node_contact_kkt(mesh, out.assembly, p, eta)
+        state = ActiveState(rho.copy(), eta.copy(), s.copy(), p, deformation, i_b)
+        seen[i_b] = (prob, out, state, edge_pull_ratio(mesh, out.assembly, p, rho)
+                     if pulled.size and list(pulled) == [i_b] and not pen.size else np.inf)
         new = i_b
         if pen.size:
             if pen[0] != i_b + 1:
@@ -185,11 +204,22 @@ def solve_active_set(problem, state, deformation):
             run = np.flatnonzero(np.diff(pulled) != 1)
             new = int(pulled[run[-1] + 1] if run.size else pulled[0]) - 1
         if new == i_b:
-            return prob, out, ActiveState(rho, eta, s, p, deformation, i_b)
-        if new in seen or not 1 <= new < mesh.n_low:
+            return prob, out, state
+        if new in seen:
+            # the sets cycle where T_m(B) ~ 0: a node at B neither wants the substrate nor
+            # stays above it.  Take the visited set whose only violation is a pull on the edge
+            # node within the pressure load of the elements next to it (the mesh's resolution
+            # of the edge, the tolerance the moving edge B has too)
+            best = min(seen.values(), key=lambda v: v[3])
+            if best[3] < 1.0:
+                return best[0], best[1], best[2]
             out.converged = False
             out.message = (f"the active set does not settle: B at node {i_b} -> {new} "
                            f"(visited {sorted(seen)})")
+            return prob, out, None
+        if not 1 <= new < mesh.n_low:
+            out.converged = False
+            out.message = f"the contact edge leaves the fixed grid (node {new})"
             return prob, out, None
         i_b = new
     out.converged = False
@@ -198,10 +228,17 @@ def solve_active_set(problem, state, deformation):
 
 
 def _predict(prev, last, deformation):
-    """Linear predictor in delta through two states on the same grid (or the last one)."""
+    """
+    Linear predictor in delta through two states on the same grid (or the last one alone,
+    when the new step is more than twice the last).
+    """
     if prev is None or prev.deformation == last.deformation:
         return replace(last, deformation=deformation)
     t = (deformation - last.deformation) / (last.deformation - prev.deformation)
+    if abs(t) > 2.0:
+        # the last step was short (it landed on a target): a line through two close states
+        # extrapolated far is no guess
+        return replace(last, deformation=deformation)
     return ActiveState(last.rho + t * (last.rho - prev.rho), last.eta + t * (last.eta - prev.eta),
                        last.s + t * (last.s - prev.s),
                        last.pressure + t * (last.pressure - prev.pressure), deformation,

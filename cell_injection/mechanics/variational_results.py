@@ -114,6 +114,21 @@ def node_contact_kkt(mesh, asm, pressure, eta):
     return pulled, penetrating, float(np.min(disc) / scale), float(np.min(eta[free]))
 
 
+def edge_load(mesh, pressure, rho):
+    """
+    The pressure load of the two elements next to B: the resolution of the edge's reaction
+    (it mixes the pull of the first free element with the pressure on the half elements).
+    """
+    ib = mesh.i_b
+    return pressure * np.pi * (rho[ib + 1] ** 2 - rho[ib - 1] ** 2)
+
+
+def edge_pull_ratio(mesh, asm, pressure, rho):
+    """The substrate's pull on the edge node B over :func:`edge_load` (0 if it pushes)."""
+    _, f_eta = contact_reactions(mesh, asm, pressure)
+    return max(0.0, -float(f_eta[mesh.i_b])) / max(edge_load(mesh, pressure, rho), 1e-300)
+
+
 def contact_problems(mesh, asm, pressure, rho, eta, rho0, eta_n):
     """
     KKT at the contacts of a converged discrete state: obstacles push, never pull, and
@@ -132,10 +147,10 @@ def contact_problems(mesh, asm, pressure, rho, eta, rho0, eta_n):
     # pressure on the adjacent half elements; where the membrane leaves tangentially its sign
     # is a first-order discretisation effect.  It is a violation only beyond the pressure load
     # of the two elements next to B (the resolution of the mesh there).
-    edge_load = pressure * np.pi * (rho[ib + 1] ** 2 - rho[ib - 1] ** 2)
-    if sub[-1] < -max(edge_load, react_tol):
+    load = edge_load(mesh, pressure, rho)
+    if sub[-1] < -max(load, react_tol):
         problems.append(f"the contact edge B is pulled off the substrate (reaction {sub[-1]:.3e}, "
-                        f"mesh resolution {edge_load:.3e})")
+                        f"mesh resolution {load:.3e})")
     face = -f_eta[ie:]
     # with partial face contact E is a contact edge like B, with the same resolution limit
     first = 1 if mesh.free_edge else 0
@@ -182,8 +197,9 @@ def build_solution(problem, outcome, deformation, *, formulation, fields=True):
     node_wise = getattr(mesh, "substrate_contact", "") == "active set"
     if node_wise:
         pulled, pen, min_reaction, min_eta = node_contact_kkt(mesh, asm, pressure, eta)
-        if pulled.size:
-            problems.append(f"substrate pulls on disc node {pulled[-1]}")
+        inner = pulled[pulled != ib]
+        if inner.size:           # a pull on B itself is judged by contact_problems' resolution
+            problems.append(f"substrate pulls on disc node {inner[-1]}")
         if pen.size:
             problems.append(f"free node {pen[0]} below the substrate")
 
@@ -259,7 +275,8 @@ def build_solution(problem, outcome, deformation, *, formulation, fields=True):
     diag["substrate_contact"] = "node-wise (active set)" if node_wise else "moving edge B"
     if node_wise:
         diag["kkt"] = {"contact_nodes": ib + 1, "min_reaction_ratio": min_reaction,
-                       "min_free_eta": min_eta}
+                       "min_free_eta": min_eta,
+                       "edge_pull_over_load": edge_pull_ratio(mesh, asm, pressure, rho)}
         diag["warm_start"]["active_b"] = ib
     common = dict(deformation=deformation, force=force, pressure=float(pressure),
                   psi_b=float(psi[ib]), psi_c=psi_c, psi_d=psi_d, psi_e=float(psi[ie]),
