@@ -31,9 +31,32 @@ from cell_injection.mechanics.formulations import FORMULATIONS, backend  # noqa:
 OUT = Path(__file__).resolve().parent / "results"
 
 
-STATUS_STYLE = {"converged": ("tab:green", "o"), "out_of_reach": ("tab:red", "x"),
-                "no_solution": ("black", "s"), "max_iterations": ("tab:orange", "^"),
-                "contact_violated": ("tab:purple", "v"), "singular": ("tab:brown", "D")}
+CLASS_STYLE = {"converged": ("tab:green", "o"), "no state shown": ("tab:gray", "s"),
+               "failed": ("tab:red", "x")}
+#: failure messages that show why no state exists (not a stall): above the reach the crest
+#: meets the needle's side (the model has no contact on the side); below the paper
+#: formulation's domain T_m(B), which its tangential departure needs positive, has fallen to 0
+SHOWN_ABOVE = "penetrates the needle"
+SHOWN_BELOW = "T_m at B has fallen"
+
+
+def state_class(cell, delta, status):
+    """'converged', 'no state shown' (the reason is a proof) or 'failed' (a stall)."""
+    if status == "converged":
+        return "converged"
+    d = float(delta)
+    if d > cell["reach_delta"] and SHOWN_ABOVE in cell["stop_reason"]:
+        return "no state shown"
+    if d < cell["smallest_delta"] and SHOWN_BELOW in cell["low_reason"]:
+        return "no state shown"
+    return "failed"
+
+
+def class_counts(cell):
+    out = dict.fromkeys(CLASS_STYLE, 0)
+    for d, st in cell["status"].items():
+        out[state_class(cell, d, st)] += 1
+    return out
 
 
 def sweep(formulation, alphas, tips, deltas):
@@ -92,11 +115,13 @@ def coverage_map(results, alphas, path):
             for c in res["cells"]:
                 if c["alpha"] == alpha:
                     for d, st in c["status"].items():
-                        points.setdefault(st, []).append((float(d), c["tip_ratio"]))
-            for st, xy in sorted(points.items()):
-                color, marker = STATUS_STYLE.get(st, ("gray", "."))
-                x, y = np.array(xy).T
-                ax.scatter(x, y, c=color, marker=marker, s=14, label=st)
+                        points.setdefault(state_class(c, d, st), []).append(
+                            (float(d), c["tip_ratio"]))
+            for cls, (color, marker) in CLASS_STYLE.items():
+                if cls not in points:
+                    continue
+                x, y = np.array(points[cls]).T
+                ax.scatter(x, y, c=color, marker=marker, s=14, label=cls)
             tips = np.linspace(0.09, 0.5, 42)
             ax.plot(tips**2, tips, "k:", lw=0.8, label="d/r0 = (rho0/r0)^2")
             ax.set_title(f"{res['formulation']}, alpha = {alpha}", fontsize=9)
@@ -107,7 +132,8 @@ def coverage_map(results, alphas, path):
             ax.legend(fontsize=6, loc="upper left")
     for ax in axes[-1]:
         ax.set_xlabel("d / r0")
-    fig.suptitle("coverage: status of every requested state (green: converged)")
+    fig.suptitle("coverage of every requested state: converged, no state shown (the crest "
+                 "meets the needle's side; paper: T_m(B) = 0), failed")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
@@ -192,11 +218,21 @@ def report(out):
              "E'); the cell then touches only a central disc of the face.  The solver tries "
              "that partial contact (E a free boundary on the face) state by state, each from "
              "its own cold start; where that cold start fails too, the map shows no state.",
-             "- `energy` below d/r0 of about 0.25-0.3: Newton with the moving edge B stalls "
-             "(a limit of the method: an independent active-set minimisation finds plain "
-             "minima there).",
+             "- `energy` below d/r0 of about 0.25-0.3 Newton with the moving edge B stalls; "
+             "the solver then continues with node-wise (active-set) substrate contact, so a "
+             "failure there is one of that continuation (its message says which).",
+             "- Classes: 'no state shown' where the failure's reason is a proof (above the "
+             "reach: the crest meets the needle's side, and the model has no contact on the "
+             "side; `paper` below its domain: T_m(B) has fallen to 0), 'failed' where it is "
+             "a stall of a method or a start that was not found.",
              "- Above the reach: the crest folds onto the needle's side ('free membrane "
              "penetrates the needle').", ""]
+    lines += ["| formulation | converged | no state shown | failed |", "|---|---|---|---|"]
+    for res in results:
+        k = {cls: sum(class_counts(c)[cls] for c in res["cells"]) for cls in CLASS_STYLE}
+        lines.append(f"| {res['formulation']} | {k['converged']} | {k['no state shown']} | "
+                     f"{k['failed']} |")
+    lines.append("")
     for res in results:
         w = res["worst"]
         n = res["states"]
@@ -206,10 +242,13 @@ def report(out):
                   f"{w['volume_error']:.1e}, worst force-balance error "
                   f"{w['force_balance_error']:.1e}, worst residual {w['residual']:.1e}; "
                   f"untyped failures: {res['untyped_failures']}", "",
-                  "| alpha | rho0/r0 | converged | d/r0 range | gaps | below | below because | "
-                  "stops because |", "|---|---|---|---|---|---|---|---|"]
+                  "| alpha | rho0/r0 | converged / no state shown / failed | d/r0 range | gaps "
+                  "| below | below because | stops because |",
+                  "|---|---|---|---|---|---|---|---|"]
         for c in res["cells"]:
-            lines.append(f"| {c['alpha']} | {c['tip_ratio']} | {c['converged']}/{c['of']} | "
+            k = class_counts(c)
+            lines.append(f"| {c['alpha']} | {c['tip_ratio']} | {k['converged']} / "
+                         f"{k['no state shown']} / {k['failed']} of {c['of']} | "
                          f"{c['smallest_delta']:.3f} .. {c['reach_delta']:.3f} | "
                          f"{c['failed_inside']} | {c['failed_below_smallest']} | "
                          f"{short(c['low_reason'])} | {short(c['stop_reason'], upper=True)} |")

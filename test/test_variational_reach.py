@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from cell_injection.mechanics.constitutive import MooneyRivlin
+from cell_injection.mechanics.formulations import backend
 from cell_injection.mechanics.state import SolveStatus
 from cell_injection.mechanics.variational import solve_energy
 
@@ -25,6 +26,17 @@ def test_wide_tip_states_agree_with_the_independent_minimisation(alpha, tip, del
     assert d["second_order_minimum"] and s.force_balance_error < 1e-9
     # the membrane leaves the needle edge steeply but the crest stays clear of its side
     assert 0.8 < d["kink_angle_e_rad"] < 1.5 and d["crest_height"] > 0.0
+
+
+@pytest.mark.parametrize("alpha, tip, delta, phi", REFERENCE)
+def test_the_default_solver_has_the_wide_tip_states_too(alpha, tip, delta, phi):
+    # the default formulation's own (collocation) solver, from its cold start, not the
+    # element solver: the states it once called out of reach
+    s = backend("tension-field", tip, MooneyRivlin(alpha)).solve(delta, fields=False)
+    assert s.converged, s.message
+    assert s.diagnostics["method"] == "collocation"
+    assert s.force == pytest.approx(phi, rel=1e-3)
+    assert s.force_balance_error < 1e-6
 
 
 def test_the_reach_is_where_the_crest_meets_the_needle_side():
