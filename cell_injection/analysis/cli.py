@@ -53,7 +53,7 @@ def add_parser(subparsers):
     f.add_argument("--amplifier-time-constant-s", type=float,
                    help="charge-amplifier time constant [s] ('inf' for a DC-coupled amplifier)")
     i = p.add_argument_group("identification")
-    i.add_argument("--accel-threshold-mm-s2", type=float, default=0.05,
+    i.add_argument("--acceleration-threshold-mm-s2", type=float, default=0.05,
                    help="runs with a larger |a| in contact are accelerated runs [mm/s^2]")
     i.add_argument(
         "--initial-law",
@@ -89,10 +89,10 @@ def add_parser(subparsers):
 def options_from_args(args) -> AnalysisOptions:
     cell = {}
     if args.cell_radius_um is not None:
-        cell["radius_m"] = 1e-6 * positive("cell_radius_um", args.cell_radius_um, "um")
+        cell["cell_radius_m"] = 1e-6 * positive("cell_radius_um", args.cell_radius_um, "um")
     if args.membrane_thickness_um is not None:
-        cell["thickness_m"] = 1e-6 * positive("membrane_thickness_um",
-                                              args.membrane_thickness_um, "um")
+        cell["membrane_thickness_m"] = 1e-6 * positive("membrane_thickness_um",
+                                                       args.membrane_thickness_um, "um")
     if args.tip_radius_um is not None:
         cell["tip_radius_m"] = 1e-6 * positive("tip_radius_um", args.tip_radius_um, "um")
     if args.alpha is not None:
@@ -125,8 +125,8 @@ def options_from_args(args) -> AnalysisOptions:
         contact_prior_sigma_m=prior,
         contact_priors=priors,
         use_logged_prior=not args.no_logged_prior,
-        accel_threshold_mm_s2=non_negative(
-            "accel_threshold_mm_s2", args.accel_threshold_mm_s2, "mm/s^2"
+        acceleration_threshold_mm_s2=non_negative(
+            "acceleration_threshold_mm_s2", args.acceleration_threshold_mm_s2, "mm/s^2"
         ),
         anchor_zero=not args.no_anchor,
     )
