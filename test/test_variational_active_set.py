@@ -69,13 +69,14 @@ def test_the_relaxed_minimum_is_below_the_plain_one(plain, relaxed):
         assert tf.converged and tf.energy < s.energy and tf.force < s.force
 
 
-def test_node_wise_contact_reproduces_the_collocation_solution_of_the_relaxed_membrane(relaxed):
+def test_node_wise_contact_reproduces_the_collocation_solution_of_the_relaxed_membrane():
     # the same contact treatment with the relaxed energy against the default's independent
     # collocation solver (region boundaries as unknowns): 400 elements resolve B to 2e-3
     a = solve_energy(TIP, MR, 0.1, n_elements=400, tension_field=True, substrate_contact="nodes",
                      fields=False)
     assert a.converged and a.diagnostics["substrate_contact"] == "node-wise (active set)"
-    ref = relaxed.solve(0.1, fields=False)
+    ref = backend("tension-field", TIP, MR).solve(0.1, fields=False)
+    assert ref.diagnostics["method"] == "collocation"
     assert a.force == pytest.approx(ref.force, rel=2e-3)
     assert a.energy == pytest.approx(ref.energy, rel=1e-3)
 
