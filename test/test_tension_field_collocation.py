@@ -173,3 +173,26 @@ def test_cell_model_default_is_the_collocation_solver():
     state = model.solve(deformation_m=150e-6)
     assert state.converged and state.formulation == "tension-field"
     assert state.force_balance_error < 1e-6
+
+
+def test_newton_converges_from_far_at_small_deformation():
+    """
+    At small d the free membrane is barely tensed (T_m 1e-5 to 1e-3 C1 h at d/r0 0.03): with
+    the normal balance collocated as T_m phi' = lm (P - ...) Newton converges from the state
+    at d/r0 0.0376 straight to 0.027 and 0.02 (the parameters change by up to 0.02 rad), to
+    the states a continuation in short steps reaches (forces within 1e-9).
+    """
+    from dataclasses import replace
+
+    solver = tc.CollocationSolver(TIP, LAW)
+    for d in (0.1, 0.07, 0.05, 0.044):
+        assert solver.solve(d, fields=False).converged
+    start = solver.solve(0.0376, fields=False).diagnostics["warm_start"]["collocation"]
+    stepped = tc.CollocationSolver(TIP, LAW)
+    stepped.solve(0.0376, fields=False, initial=None)
+    for d in (0.027, 0.02):
+        raw, why = solver.newton(replace(start, deformation=d, extra={}), d)
+        assert raw is not None, why
+        far = tc.to_solution(solver.problem(raw.layout), raw, fields=False)
+        near = stepped.solve(d, fields=False)
+        assert abs(far.force / near.force - 1.0) < 1e-9

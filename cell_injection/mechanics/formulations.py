@@ -70,6 +70,12 @@ class EnergyBackend:
 SWITCH_KNOTS = tuple(3e-4 * 2.0 ** k for k in range(11))
 
 
+#: knots of a master curve on the far side of a core's or band's appearance: BREAK_KNOTS of
+#: them at (distance to the next table state) / BREAK_KNOT_RATIO^k from the break
+BREAK_KNOTS = 3
+BREAK_KNOT_RATIO = 3.0
+
+
 class TensionFieldBackend:
     """Collocation where it converges and is admissible, the element solver elsewhere."""
 
@@ -126,26 +132,63 @@ class TensionFieldBackend:
 
     def master_states(self, deformations):
         """
-        The states of a master curve: those of :meth:`curve`, and where the needle contact
-        switches between a disc of the face and the edge inside the range, the switch state
-        (its ``diagnostics["face_contact_limit"]`` is True: the curve is split there) and
-        knots just above it (:data:`SWITCH_KNOTS`).
+        The states of a master curve: those of :meth:`curve`, and at every change of the
+        solution's topology between two neighbouring states, the state at the change
+        (``diagnostics["curve_break"]`` is True: the curve is split there): where the needle
+        contact switches between a disc of the face and the edge
+        (``diagnostics["face_contact_limit"]``, with knots just above it,
+        :data:`SWITCH_KNOTS`), where a slack core appears at a pole and where a wrinkled band
+        appears in a taut region (:meth:`CollocationSolver.topology_limit`).
         """
         sols = self.curve(deformations)
         ok = sorted((s for s in sols if s.converged and s.diagnostics.get("method")
                      == "collocation"), key=lambda s: s.deformation)
+        return sols + self._switch_states(ok) + self._topology_breaks(ok)
+
+    def _topology_breaks(self, ok):
+        from .tension_field_collocation import to_solution
+
+        solver = self.collocation
+        out = []
+        for a, b in zip(ok, ok[1:]):
+            ra, rb = (s.diagnostics["warm_start"]["collocation"] for s in (a, b))
+            ta, tb = ra.layout.topology, rb.layout.topology
+            if ta == tb or ta.face_contact != tb.face_contact:
+                continue
+            # from the side without the core or the band (its equations hold across)
+            simple, other, toward = (ra, rb, tb) if _fewer_regions(ta, tb) else (rb, ra, ta)
+            lim = solver.topology_limit(simple, toward, other.deformation)
+            if lim is None or not a.deformation < lim.deformation < b.deformation:
+                continue
+            sol = to_solution(solver.problem(lim.layout), lim)
+            sol.diagnostics["curve_break"] = True
+            out.append(sol)
+            # knots on the side of the new region, graded towards the break (the region
+            # grows like sqrt(delta - delta*) there)
+            far = other.deformation
+            start = other
+            for k in range(1, BREAK_KNOTS + 1):
+                x = lim.deformation + (far - lim.deformation) * BREAK_KNOT_RATIO ** -k
+                knot = solver.solve(x, initial=start)
+                if knot.converged and knot.diagnostics.get("topology") == toward.describe():
+                    out.append(knot)
+                    start = knot
+        return out
+
+    def _switch_states(self, ok):
         below = [s for s in ok if s.diagnostics.get("needle_contact") == "partial"]
         above = [s for s in ok if s.diagnostics.get("needle_contact") == "edge"]
         if not below or not above:
-            return sols
+            return []
         from .tension_field_collocation import to_solution
 
         solver = self.collocation
         lim = solver.face_contact_limit(below[-1].diagnostics["warm_start"]["collocation"])
         if lim is None or not below[-1].deformation < lim.deformation < above[0].deformation:
-            return sols
+            return []
         switch = to_solution(solver.problem(lim.layout), lim)
         switch.diagnostics["face_contact_limit"] = True
+        switch.diagnostics["curve_break"] = True
         extra = [switch]
         table = np.array([s.deformation for s in above])
         for f in sorted(SWITCH_KNOTS, reverse=True):
@@ -156,7 +199,14 @@ class TensionFieldBackend:
             sol = solver.solve(x, initial=start)
             if sol.converged and sol.diagnostics.get("needle_contact") == "edge":
                 extra.append(sol)
-        return sols + extra
+        return extra
+
+
+def _fewer_regions(a, b):
+    """Whether topology ``a`` has fewer regions than ``b`` (a core or a band less)."""
+    def count(t):
+        return len(t.free) + t.substrate_core + t.needle_core
+    return count(a) < count(b)
 
 
 def backend(formulation: str, tip_ratio: float, law, **options):

@@ -5,8 +5,11 @@ The dimensionless solution depends only on delta = d / r0, rho0 / r0 and the con
 C1 (and so the injection speed, through the rate law) only rescales force, pressure, tensions and
 stresses.  One table per cell geometry therefore answers every (d, v, a) query without a solve.
 
-The table is interpolated by a cubic spline in (log delta, log value), which is exact for a
-power law and keeps the relative error uniform from small to large deformation.  Below the
+The table is interpolated by a spline in (log delta, log value), which is exact for a power
+law and keeps the relative error uniform from small to large deformation: quintic where the
+spline through every other knot says it beats the cubic (a smooth piece: its error falls as
+h^6 instead of h^4), cubic where not (a piece whose knots crowd towards a break, where F is
+less smooth and a quintic oscillates).  Below the
 smallest tabulated deformation the curve continues as the power law of its first two points
 (the small-deformation limit F -> 0 as delta -> 0); above the largest one the model has no
 state, and a query there is an error.  A curve may be split at breaks (tabulated deformations
@@ -21,15 +24,39 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
+from scipy.interpolate import CubicSpline, PPoly, make_interp_spline
 
 from ..errors import ParameterError
 
 
+#: a piece of at least this many knots may be interpolated by a quintic spline
+QUINTIC_MIN_KNOTS = 11
+
+
+def _spline(x, y, degree):
+    """Not-a-knot interpolating spline of degree 3 or 5 as (breakpoints, coefficients)."""
+    if degree == 3:
+        sp = CubicSpline(x, y, bc_type="not-a-knot")
+        return sp.x, sp.c
+    pp = PPoly.from_spline(make_interp_spline(x, y, k=degree))
+    # the end knots are repeated degree + 1 times: drop their empty intervals
+    n = len(pp.x)
+    return pp.x[degree: n - degree], pp.c[:, degree: n - degree - 1]
+
+
+def _alternate_knot_error(x, y, degree):
+    """Max error at the left-out knots of the spline through every other knot (ends kept)."""
+    keep = np.zeros(x.size, dtype=bool)
+    keep[::2] = True
+    keep[-1] = True
+    bx, c = _spline(x[keep], y[keep], degree)
+    return float(np.max(np.abs(PPoly(c, bx)(x[~keep]) - y[~keep])))
+
+
 @dataclass(frozen=True)
 class _LogSpline:
-    x: np.ndarray          # log delta knots
-    c: np.ndarray          # (4, n-1) polynomial coefficients per interval (scipy layout)
+    x: np.ndarray          # log delta breakpoints
+    c: np.ndarray          # (degree + 1, n-1) polynomial coefficients per interval (scipy layout)
     slope0: float          # d log y / d log delta at the first knot (power-law extension)
     y0: float              # log y at the first knot
 
@@ -37,9 +64,13 @@ class _LogSpline:
     def fit(cls, delta, values):
         x = np.log(np.asarray(delta, float))
         y = np.log(np.asarray(values, float))
-        spline = CubicSpline(x, y, bc_type="not-a-knot")
+        degree = 3
+        if x.size >= QUINTIC_MIN_KNOTS and (_alternate_knot_error(x, y, 5)
+                                            < _alternate_knot_error(x, y, 3)):
+            degree = 5
+        bx, c = _spline(x, y, degree)
         slope0 = float((y[1] - y[0]) / (x[1] - x[0]))
-        return cls(x, np.ascontiguousarray(spline.c), slope0, float(y[0]))
+        return cls(np.asarray(bx, float), np.ascontiguousarray(c), slope0, float(y[0]))
 
     def scalar(self, delta: float) -> float:
         if delta <= 0.0:
@@ -51,7 +82,10 @@ class _LogSpline:
         i = min(bisect.bisect_right(x, lx) - 1, len(x) - 2)
         t = lx - x[i]
         c = self.c
-        return math.exp(((c[0, i] * t + c[1, i]) * t + c[2, i]) * t + c[3, i])
+        val = c[0, i]
+        for k in range(1, c.shape[0]):
+            val = val * t + c[k, i]
+        return math.exp(val)
 
     def vector(self, delta: np.ndarray) -> np.ndarray:
         delta = np.asarray(delta, float)
@@ -61,7 +95,9 @@ class _LogSpline:
         x, c = self.x, self.c
         i = np.clip(np.searchsorted(x, lx, side="right") - 1, 0, len(x) - 2)
         t = lx - x[i]
-        val = ((c[0, i] * t + c[1, i]) * t + c[2, i]) * t + c[3, i]
+        val = c[0, i]
+        for k in range(1, c.shape[0]):
+            val = val * t + c[k, i]
         below = lx < x[0]
         val[below] = self.y0 + self.slope0 * (lx[below] - x[0])
         out[pos] = np.exp(val)
@@ -241,7 +277,7 @@ class MasterCurve:
         peak = [max(float(np.max(s.fields.stress_m)), float(np.max(s.fields.stress_c)))
                 if s.fields is not None else float("nan") for s in ok]
         # a state where the solution changes its kind splits the curve
-        breaks = [s.deformation for s in ok if s.diagnostics.get("face_contact_limit")]
+        breaks = [s.deformation for s in ok if s.diagnostics.get("curve_break")]
         return cls([s.deformation for s in ok], [s.force for s in ok], [s.pressure for s in ok],
                    peak, psi_b=[s.psi_b for s in ok], formulation=ok[0].formulation,
                    tip_ratio=ok[0].tip_ratio, law=ok[0].law, breaks=breaks, **kw)

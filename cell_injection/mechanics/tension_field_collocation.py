@@ -101,6 +101,14 @@ def b_layer_cuts(width_fraction):
     return tuple(cuts) + (B_LAYER_CUTS[-1],)
 
 
+def _bound_indices(layout):
+    """Indices among the parameters of psi_B, the wrinkle boundaries and psi_E, in order."""
+    names = layout.param_names
+    nfree = len(layout.topology.free)
+    return ([names.index("psi_B")] + [names.index(f"psi_w{i}") for i in range(nfree - 1)]
+            + [names.index("psi_E")])
+
+
 def _mirrored(cuts):
     """Cuts at the far end of a region: 1 - c, increasing."""
     return tuple(1.0 - c for c in reversed(cuts))
@@ -1029,6 +1037,12 @@ MAX_SWITCHES = 4
 SMALL_DEFORMATION = 0.15
 SMALL_DEFORMATION_RESOLUTION = 1.3
 RELATIVE_STEP = 0.3
+#: a free region narrower than this fraction of the free membrane may vanish at a topology
+#: change; a new band is put in this wide (half-width, same fraction)
+BAND_FRACTION = 0.02
+BAND_SEED = 1e-4
+#: ... at this fraction of the way from the state where it appears to the target
+BAND_START = 0.1
 
 
 class CollocationSolver:
@@ -1122,13 +1136,16 @@ class CollocationSolver:
     def cold_start(self, deformation):
         """
         A first state: Newton from the nearest stored states of other cells
-        (:mod:`tension_field_seeds`), else from an element solution (:meth:`seed`).
+        (:mod:`tension_field_seeds`); where none converges at delta (a topology the seed does
+        not have, e.g. at small delta), the nearest one at its own deformation (only the cell
+        differs there) and continuation from it; else from an element solution (:meth:`seed`).
         """
         if self.stored_seeds:
             from .tension_field_seeds import nearest
 
             pulled = []
-            for name, g in nearest(self.law, self.tip_ratio, deformation):
+            seeds = nearest(self.law, self.tip_ratio, deformation)
+            for name, g in seeds:
                 raw, why = self.newton(g, deformation)
                 if raw is None and "needle edge would pull" in why:
                     pulled.append((name, g))
@@ -1142,6 +1159,21 @@ class CollocationSolver:
                 if raw is not None:
                     raw.extra["seed"] = f"{name}, with face contact"
                     self.states.append(raw)
+                    return raw, "converged"
+            tried = set()
+            for name, g in seeds:
+                d_s = g.extra.get("stored_deformation")
+                if d_s is None or d_s == deformation or d_s in tried:
+                    continue
+                tried.add(d_s)
+                anchor, _ = self.newton(replace(g, deformation=d_s, extra={}), d_s)
+                if anchor is None:
+                    continue
+                anchor.extra["seed"] = name
+                self.states.append(anchor)
+                raw, _ = self.continue_to(deformation, anchor)
+                if raw is not None:
+                    raw.extra["seed"] = f"{name} at its own d/r0, continued"
                     return raw, "converged"
         raw, why = self.seed(deformation)
         if raw is not None:
@@ -1177,6 +1209,157 @@ class CollocationSolver:
                 return raw, "converged"
         return None, why2
 
+    def _band_switch(self, cur, deformation, why, only=None):
+        """
+        A region of the free membrane vanishes or appears between two of its neighbours: a
+        narrow band (at most BAND_FRACTION of the free membrane) is removed, its neighbours
+        merged; where a taut region would need hoop compression ("a wrinkle is missing") a
+        wrinkled band is put in at its least hoop tension, and a taut band into a wrinkled
+        region where it would need hoop tension.  Each candidate starts from the current
+        fields; the first that converges to an admissible state is taken.  ``only``: the
+        index of the one free region to remove.
+        """
+        lay = cur.layout
+        topo = lay.topology
+        _, p = lay.split(cur.z)
+        q = {k: float(v) for k, v in p.items()}
+        free = list(topo.free)
+        bounds = [q["psi_B"]] + [q[f"psi_w{i}"] for i in range(len(free) - 1)] + [q["psi_E"]]
+        widths = np.diff(bounds)
+        span = bounds[-1] - bounds[0]
+        candidates = []
+        # removals, narrowest first: an interior band merges its two neighbours (of one kind)
+        for i in np.argsort(widths):
+            if widths[i] > BAND_FRACTION * span:
+                break
+            if only is not None and i != only:
+                continue
+            if 0 < i < len(free) - 1 and free[i - 1] == free[i + 1]:
+                kinds = free[: i - 1] + [free[i - 1]] + free[i + 2:]
+                inner = bounds[1: i] + bounds[i + 2: -1]
+            elif i in (0, len(free) - 1) and len(free) > 1:
+                kinds = free[1:] if i == 0 else free[:-1]
+                inner = bounds[2:-1] if i == 0 else bounds[1:-2]
+            else:
+                continue
+            candidates.append((kinds, inner))
+        if "wrinkle is missing" in why:
+            raw = self._band_from_limit(cur, deformation)
+            if raw is not None:
+                return raw, "converged"
+        if "wrinkle is missing" in why or "should be taut" in why:
+            kind = TAUT if "wrinkle is missing" in why else WRINKLED
+            new = WRINKLED if kind == TAUT else TAUT
+            at = self._least_hoop_tension(cur, kind)
+            if at is not None:
+                i, x0 = at
+                half = min(BAND_SEED * span, 0.25 * (bounds[i + 1] - bounds[i]),
+                           x0 - bounds[i], bounds[i + 1] - x0) * 0.999
+                if half > 0.0:
+                    kinds = free[:i] + [kind, new, kind] + free[i + 1:]
+                    inner = bounds[1: i + 1] + [x0 - half, x0 + half] + bounds[i + 1: -1]
+                    candidates.insert(0, (kinds, inner))
+        if not candidates:
+            return None, ""
+        fields = collocation_fields(self.problem(lay), cur)
+        why2 = "no band to remove or insert"
+        for kinds, inner in candidates:
+            new_topo = replace(topo, free=tuple(kinds))
+            qq = {k: v for k, v in q.items() if not k.startswith("psi_w")}
+            qq.update({f"psi_w{j}": float(b) for j, b in enumerate(inner)})
+            g = guess(new_topo, qq, fields, deformation, lay.resolution, lay.cuts)
+            raw, why2 = self.newton(g, deformation)
+            if raw is not None:
+                return raw, "converged"
+        return None, why2
+
+    @staticmethod
+    def _band_closing(path, deformation):
+        """
+        Where a narrow free region of the path's last state closes, if before
+        ``deformation``: its width squared (a band vanishes like sqrt(delta - delta*))
+        extrapolated linearly from the last two states of the path falls to zero within the
+        step: (that delta, the region's index), or None if no band closes there.
+        """
+        if len(path) < 2 or path[-1].layout.topology != path[-2].layout.topology:
+            return None
+        (a, b) = path[-2:]
+        wa, wb = (np.diff([s.z[s.layout.n_states + i] for i in _bound_indices(s.layout)])
+                  for s in (a, b))
+        span = wb.sum()
+        out = None
+        for i, (w0, w1) in enumerate(zip(wa, wb)):
+            if w1 > BAND_FRACTION * span or w1 >= w0:
+                continue
+            slope = (w1**2 - w0**2) / (b.deformation - a.deformation)
+            if w1**2 + slope * (deformation - b.deformation) <= 0.0:
+                at = b.deformation - w1**2 / slope
+                if out is None or abs(at - b.deformation) < abs(out[0] - b.deformation):
+                    out = (float(at), i)
+        return out
+
+    def _band_from_limit(self, cur, deformation):
+        """
+        A wrinkled band put into a taut region where it appears: the state where the least
+        hoop tension inside the region reaches zero (:meth:`topology_limit`), then a narrow
+        band around that point a little beyond it (continuation goes on from there).
+        """
+        at = self._least_hoop_tension(cur, TAUT)
+        if at is None:
+            return None
+        i = at[0]
+        topo = cur.layout.topology
+        free = topo.free
+        toward = replace(topo, free=free[:i] + (TAUT, WRINKLED, TAUT) + free[i + 1:])
+        lim = self.topology_limit(cur, toward, deformation)
+        if lim is None:
+            return None
+        least = self._interior_least_hoop_tension(lim.layout, lim.z, i + 1)
+        if least is None:
+            return None
+        x0 = least[1]
+        _, p = lim.layout.split(lim.z)
+        q = {k: float(v) for k, v in p.items()}
+        bounds = ([q["psi_B"]] + [q[f"psi_w{j}"] for j in range(len(free) - 1)]
+                  + [q["psi_E"]])
+        half = min(BAND_SEED * (bounds[-1] - bounds[0]), 0.25 * (x0 - bounds[i]),
+                   0.25 * (bounds[i + 1] - x0))
+        inner = bounds[1: i + 1] + [x0 - half, x0 + half] + bounds[i + 1: -1]
+        qq = {k: v for k, v in q.items() if not k.startswith("psi_w")}
+        qq.update({f"psi_w{j}": float(b) for j, b in enumerate(inner)})
+        fields = collocation_fields(self.problem(lim.layout), lim)
+        d1 = lim.deformation + BAND_START * (deformation - lim.deformation)
+        g = guess(toward, qq, fields, d1, lim.layout.resolution, lim.layout.cuts)
+        raw, _ = self.newton(g, d1)
+        return raw
+
+    def _least_hoop_tension(self, cur, kind):
+        """
+        (free region index, psi) where a free region of the given kind is nearest to the other
+        kind: the least plain hoop tension of a taut region, the largest of a wrinkled one
+        (by its hoop stretch above the natural width), inside the region; None if none.
+        """
+        lay = cur.layout
+        ys, p = lay.split(cur.z)
+        iv = lay.intervals(p)
+        fine = np.linspace(0.0, 1.0, 41)[1:-1]
+        best = None
+        for r, y in enumerate(ys):
+            if lay.kinds[r] != kind:
+                continue
+            a, b = iv[r]
+            x = a + (b - a) * fine
+            yf = cheb.interpolate(y, fine)
+            lc = yf[0] / np.sin(x)
+            if kind == TAUT:
+                score = self.law.tensions(yf[2], lc)[1]
+            else:
+                score = self.law.natural_width(yf[2]) - lc
+            j = int(np.argmin(score))
+            if best is None or score[j] < best[0]:
+                best = (float(score[j]), lay.region[r] - 1, float(x[j]))
+        return None if best is None else best[1:]
+
     def _contact_switch(self, cur, deformation, why):
         """
         The needle contact changes between the edge and a disc of the face: where the
@@ -1210,15 +1393,85 @@ class CollocationSolver:
         """
         if not raw.layout.topology.face_contact:
             raise ValueError("face_contact_limit needs a face-contact state")
-        prob = self.problem(raw.layout)
         rho0 = self.tip_ratio
 
-        def rho_e(z):
-            return float(raw.layout.split(z)[0][-2][0, -1])
+        def gap(z):
+            return float(raw.layout.split(z)[0][-2][0, -1]) - rho0
 
-        pts = [(raw.deformation, rho_e(raw.z) - rho0, raw.z)]
         # first step: the contact radius grows about as sqrt(delta)
-        d = raw.deformation * (rho0 / (rho0 + pts[0][1])) ** 2
+        first = raw.deformation * (rho0 / (rho0 + gap(raw.z))) ** 2
+        return self._secant_limit(raw, gap, first, tol, max_iter, "face contact limit")
+
+    def topology_limit(self, raw: RawState, toward: Topology, other: float, tol=1e-11,
+                       max_iter=16):
+        """
+        The state of ``raw``'s topology where it turns into ``toward`` (a slack core appears
+        at a pole, or a wrinkled band in a taut region), found from ``raw``'s side by the
+        secant method in delta on a quantity that crosses zero there: the hoop stretch at the
+        pole minus 1, or the least hoop tension inside the taut region.  Each state by Newton
+        on ``raw``'s layout (its equations hold across the event; only admissibility ends).
+        ``other`` is a deformation on the far side.  Returns the state, or None.
+        """
+        topo = raw.layout.topology
+        lay = raw.layout
+        if toward == replace(topo, needle_core=True) or toward == replace(topo,
+                                                                          substrate_core=True):
+            piece = -1 if toward.needle_core != topo.needle_core else 0
+
+            def crossing(z):
+                return float(lay.split(z)[0][piece][0, 0]) - 1.0
+        else:
+            free = topo.free
+            split = [i for i in range(len(free)) if free[i] == TAUT and toward == replace(
+                topo, free=free[:i] + (TAUT, WRINKLED, TAUT) + free[i + 1:])]
+            if not split:
+                return None
+            region = split[0] + 1
+
+            def crossing(z):
+                least = self._interior_least_hoop_tension(lay, z, region)
+                return None if least is None else least[0]
+            if crossing(raw.z) is None:
+                return None
+        first = raw.deformation + 0.5 * (other - raw.deformation)
+        return self._secant_limit(raw, crossing, first, tol, max_iter,
+                                  f"limit of {topo.describe()}")
+
+    def _interior_least_hoop_tension(self, lay, z, region):
+        """
+        (T_c, psi) of the least plain hoop tension inside free region ``region`` (a local
+        minimum, refined by a parabola through the finest samples), or None if it lies at
+        the region's end.
+        """
+        ys, p = lay.split(z)
+        iv = lay.intervals(p)
+        xs, tcs = [], []
+        fine = np.linspace(0.0, 1.0, 101)
+        for r, y in enumerate(ys):
+            if lay.region[r] != region:
+                continue
+            a, b = iv[r]
+            x = a + (b - a) * fine
+            yf = cheb.interpolate(y, fine)
+            xs.append(x)
+            tcs.append(self.law.tensions(yf[2], yf[0] / np.sin(x))[1])
+        x, tc = np.concatenate(xs), np.concatenate(tcs)
+        j = int(np.argmin(tc))
+        if j == 0 or j == tc.size - 1:
+            return None
+        y0, y1, y2 = tc[j - 1: j + 2]
+        curv = y0 - 2.0 * y1 + y2
+        if not curv > 0.0:
+            return float(y1), float(x[j])
+        shift = (y0 - y2) / (2.0 * curv)            # in samples, |shift| <= 1/2
+        return (float(y1 - (y2 - y0) ** 2 / (8.0 * curv)),
+                float(x[j] + shift * (x[j + 1] - x[j])))
+
+    def _secant_limit(self, raw, crossing, first, tol, max_iter, name):
+        """The state of ``raw``'s layout where crossing(z) = 0, by the secant method in delta."""
+        prob = self.problem(raw.layout)
+        pts = [(raw.deformation, crossing(raw.z), raw.z)]
+        d = first
         for _ in range(max_iter):
             zg = pts[-1][2]
             if len(pts) > 1:
@@ -1227,11 +1480,15 @@ class CollocationSolver:
             z, why, it, _, _ = prob.newton(zg, d)
             if z is None:
                 return None
-            g = rho_e(z) - rho0
+            g = crossing(z)
+            if g is None:
+                return None
             pts.append((d, g, z))
             if abs(g) < tol:
-                return RawState(raw.layout, z, d, it, extra={"seed": "face contact limit"})
+                return RawState(raw.layout, z, d, it, extra={"seed": name})
             (d0, g0, _), (d1, g1, _) = pts[-2], pts[-1]
+            if g1 == g0:
+                return None
             d = d1 - g1 * (d1 - d0) / (g1 - g0)
         return None
 
@@ -1278,6 +1535,22 @@ class CollocationSolver:
             # steps relative to delta: the state changes on the scale of delta itself
             step = min(step, max_step, RELATIVE_STEP * cur.deformation)
             d = deformation if abs(gap) <= step else cur.deformation + np.sign(gap) * step
+            closing = self._band_closing(path, d)
+            if closing is not None:
+                at, band = closing
+                if abs(at - cur.deformation) > 0.1 * abs(d - cur.deformation):
+                    # a narrow band closes within the step: up to just before it first
+                    d = cur.deformation + 0.9 * (at - cur.deformation)
+                else:
+                    # just before it: the state without the band, as far beyond it
+                    beyond = at + (at - cur.deformation)
+                    d_sw = (beyond if abs(beyond - cur.deformation) < abs(d - cur.deformation)
+                            else d)
+                    raw, _ = self._band_switch(cur, d_sw, "", only=band)
+                    if raw is not None:
+                        cur = raw
+                        path = [cur]
+                        continue
             raw, why = self.newton(self._predict(path, d), d)
             if raw is not None:
                 cur = raw
@@ -1296,6 +1569,8 @@ class CollocationSolver:
             raw, why2 = self._core_switch(cur, d, why)
             if raw is None:
                 raw, why2 = self._contact_switch(cur, d, why)
+            if raw is None:
+                raw, why2 = self._band_switch(cur, d, why)
             if raw is None:
                 raw, why2 = self.seed(d, near=cur)
             if raw is None:

@@ -78,7 +78,8 @@ def nearest(law, tip_ratio, deformation, count=TRIES):
     for i in np.argsort(dist, kind="stable")[:count]:
         a, t, d, lay, z = entries[i]
         out.append((f"stored state alpha {a:g}, rho0/r0 {t:g}, d/r0 {d:g}",
-                    RawState(lay, z.copy(), float(deformation))))
+                    RawState(lay, z.copy(), float(deformation),
+                             extra={"stored_deformation": float(d)})))
     return out
 
 
