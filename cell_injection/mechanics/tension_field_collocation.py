@@ -84,6 +84,8 @@ B_LAYER_NODES = 14
 B_LAYER_RATIO = 4.0
 #: ... and towards its far end (the crest bends over towards the needle; sharply at small delta)
 END_CUTS = (0.75, 0.9, 0.97, 0.99)
+#: nodes of its last piece: at d/r0 0.012 its 14 (x 1.3) left a force error of 2.4e-5
+CREST_NODES = 28
 #: ... unless the layer at E (width T_m(E) / (P lm)) is thinner than this fraction: then it is
 #: cut like the one at B
 E_LAYER_WIDTH = 0.02
@@ -160,6 +162,8 @@ class Layout:
                     inner = _mirrored(e_cuts)
                 cuts = (0.0,) + inner + (1.0,)
                 nodes = [B_LAYER_NODES] * (len(cuts) - 1)
+                if i == 1 and (e_cuts is None or nfree > 1):
+                    nodes[-1] = CREST_NODES
             else:
                 cuts, nodes = (0.0, 1.0), [BASE_NODES[k]]
             for j in range(len(cuts) - 1):
