@@ -321,7 +321,7 @@ def main(argv=None):
         if "build_time_s" in r:
             t = (f"build {r['build_time_s']:.3g} s (CPU {r['build_cpu_s']:.3g} s); "
                  f"query {r['query_time_s'] * 1e6:.2f} us")
-            note = (f"{r['states_below_0.05']} states below d/r0 0.05 (element solver); "
+            note = (f"{r['states_below_0.05']} states below d/r0 0.05; "
                     f"{r['vector_queries_per_s']:.3g} vectorised queries/s; est. error "
                     f"{r['estimated_error']:.1e}; error for d/r0 >= 0.05: "
                     f"{r['force_rel_error_above_0.05']:.1e}")
