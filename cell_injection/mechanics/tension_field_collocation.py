@@ -1501,23 +1501,13 @@ class CollocationSolver:
         """
         Predictor at delta: the polynomial through the last (up to three) converged states
         of ``path``, each brought onto the last one's layout (the B-layer pieces are re-cut
-        as delta falls; spectral interpolation), error O(h^3) with three; from one state the
-        tangent by its kept factorisation (O(h^2)).
+        as delta falls; spectral interpolation), error O(h^3) with three.
         """
         b = path[-1]
         pts = [s for s in (_on_layout(s, b.layout) for s in path[-3:]) if s is not None]
         ds = [s.deformation for s in pts]
         if len(set(ds)) < len(ds):
             pts = [b]
-        lu = b.extra.get("lu")
-        if len(pts) == 1 and lu is not None and lu.shape[0] == b.z.size:
-            # the tangent from the state's kept factorisation: delta enters the residual only
-            # in the needle-height row (height - (2 - delta)), so dz/d(delta) = -J^-1 e_h
-            e_h = np.zeros(b.z.size)
-            e_h[-2] = 1.0
-            tangent = -lu.solve(e_h)
-            return replace(b, z=b.z + (deformation - b.deformation) * tangent,
-                           deformation=deformation)
         z = np.zeros_like(b.z)
         for i, si in enumerate(pts):          # Lagrange weights
             w = 1.0
