@@ -152,7 +152,9 @@ def test_a_peer_that_comes_up_during_the_run_still_gets_its_parameters_into_the_
     start_run(watcher)
     time.sleep(0.3)
     assert "late" not in sv._peers.run_values
-    spin(Node("late_node", context=ros_context)).declare_parameter("tip_radius_um", 37.5)
+    late = Node("late_node", context=ros_context)
+    late.declare_parameter("tip_radius_um", 37.5)      # before its services are spun
+    spin(late)
     assert wait_until(lambda: "late" in sv._peers.run_values, 5.0), "late peer never asked"
     force.force_N = None                     # end the run (force signal lost)
     log = finish(sv, watcher, ["force signal lost"])
