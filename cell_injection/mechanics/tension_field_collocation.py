@@ -111,6 +111,12 @@ def _bound_indices(layout):
             + [names.index("psi_E")])
 
 
+def _region_on(interval, y, fine):
+    """Region ``y`` (Chebyshev values) at the fractions ``fine`` of its ``interval``: (x, y)."""
+    a, b = interval
+    return a + (b - a) * fine, cheb.interpolate(y, fine)
+
+
 def _mirrored(cuts):
     """Cuts at the far end of a region: 1 - c, increasing."""
     return tuple(1.0 - c for c in reversed(cuts))
@@ -1351,9 +1357,7 @@ class CollocationSolver:
         for r, y in enumerate(ys):
             if lay.kinds[r] != kind:
                 continue
-            a, b = iv[r]
-            x = a + (b - a) * fine
-            yf = cheb.interpolate(y, fine)
+            x, yf = _region_on(iv[r], y, fine)
             lc = yf[0] / np.sin(x)
             if kind == TAUT:
                 score = self.law.tensions(yf[2], lc)[1]
@@ -1454,9 +1458,7 @@ class CollocationSolver:
         for r, y in enumerate(ys):
             if lay.region[r] != region:
                 continue
-            a, b = iv[r]
-            x = a + (b - a) * fine
-            yf = cheb.interpolate(y, fine)
+            x, yf = _region_on(iv[r], y, fine)
             xs.append(x)
             tcs.append(self.law.tensions(yf[2], yf[0] / np.sin(x))[1])
         x, tc = np.concatenate(xs), np.concatenate(tcs)

@@ -27,7 +27,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .variational_mesh import (REGION_FREE, REGION_NEEDLE, REGION_SUBSTRATE, Mesh,
-                               graded_fractions)
+                               graded_fractions, unconstrained)
 from .variational_newton import newton
 from .variational_results import contact_problems, edge_pull_ratio, node_contact_kkt
 
@@ -66,9 +66,7 @@ def active_set_mesh(n_elements, tip_ratio, i_b, strength=0.8):
     coef[n_low: i_e + 1, 0] = f_up
     psi0[i_e:] = np.pi * f_ef
     coef[i_e:, 0] = 1.0 - f_ef
-    rho_fixed = np.full(nn, np.nan)
-    eta_fixed = np.full(nn, np.nan)
-    needle = np.zeros(nn, dtype=bool)
+    rho_fixed, eta_fixed, needle = unconstrained(nn)
     rho_fixed[[0, -1]] = 0.0
     rho_fixed[i_e] = tip_ratio
     eta_fixed[: i_b + 1] = 0.0

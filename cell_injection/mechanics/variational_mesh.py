@@ -189,6 +189,11 @@ def assemble(mesh, law, y, s, pressure, eta_needle, *, tension_field=False,
                     hess_vt_s, el.lm, el.lc, el.density.state)
 
 
+def unconstrained(nn: int):
+    """(rho_fixed, eta_fixed, needle) of ``nn`` nodes none of which is held or on the needle."""
+    return np.full(nn, np.nan), np.full(nn, np.nan), np.zeros(nn, dtype=bool)
+
+
 def contact_mesh(n_ab, n_be, n_ef, tip_ratio, strength=0.8, free_edge=False):
     """
     Substrate disc A-B, free membrane B-E, needle face E-F; s = (psi_B, psi_E).
@@ -210,9 +215,7 @@ def contact_mesh(n_ab, n_be, n_ef, tip_ratio, strength=0.8, free_edge=False):
     coef[i_b: i_e + 1, 1] = f_be
     psi0[i_e:] = np.pi * f_ef
     coef[i_e:, 1] = 1.0 - f_ef
-    rho_fixed = np.full(nn, np.nan)
-    eta_fixed = np.full(nn, np.nan)
-    needle = np.zeros(nn, dtype=bool)
+    rho_fixed, eta_fixed, needle = unconstrained(nn)
     rho_fixed[0] = 0.0
     rho_fixed[-1] = 0.0
     if not free_edge:
