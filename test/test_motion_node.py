@@ -409,7 +409,9 @@ def test_a_late_tick_publishes_every_sample_it_missed_each_at_its_own_time(ros_c
         assert np.all(np.abs(np.diff(t_ns) - 1_000_000) <= tick_ns), np.diff(t_ns)
         z = np.array([m.position_m.z for m in published])
         vz = np.array([m.velocity_m_s.z for m in published])
-        assert vz[-1] < -1e-3 and np.all(np.diff(z) < 0)      # moving down, faster than 1 mm/s
+        # moving down (never up; two samples may share an encoder count at the start), at the
+        # end faster than 1 mm/s
+        assert vz[-1] < -1e-3 and np.all(np.diff(z) <= 0) and z[-1] < z[0]
         # each sample is the state at its own stamp: z advances by the mean of the velocities
         # (exact for piecewise-constant acceleration, up to the 1 ms sample at a phase change)
         # the positions are the encoder's, rounded to its resolution
