@@ -137,6 +137,9 @@ def test_abort_when_the_force_signal_stops(graph):
     st, force, sv, watcher = graph()
     start_run(watcher)
     assert sv.sm.phase is Phase.APPROACH
+    started = sv._now_s()
+    # a force sample in the run's log before the signal stops (the log's force track is read)
+    assert wait_until(lambda: sv._last_force_t > started, 5.0)
     force.force_N = None
     log = finish(sv, watcher, ["force signal lost"])
     # the needle was stopped on its way down, never reached the cell
