@@ -267,10 +267,30 @@ def test_vectorised_columns_equal_the_generic_decoder(tmp_path):
         assert one(b"\x00\x00" + bytes(datas[0][2:])) is None       # big-endian CDR
 
 
-def test_foreign_schema_is_read_through_the_generic_decoder(tmp_path):
+def write_with_schemas(path, library, schemas, steps):
+    """
+    An MCAP file written by another library: ``schemas`` topic -> (type name, definition text),
+    each message serialised from that text; ``steps``: (t_ns, {topic: message dict}) in order.
+    """
     from mcap.writer import Writer
     from mcap_ros2._dynamic import serialize_dynamic
 
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="ros2", library=library)
+        chans = {}
+        for topic, (name, text) in schemas.items():
+            sid = w.register_schema(name, "ros2msg", text.encode())
+            chans[topic] = (w.register_channel(topic, "cdr", sid),
+                            serialize_dynamic(name, text)[name])
+        for t, messages in steps:
+            for topic, msg in messages.items():
+                ch, encode = chans[topic]
+                w.add_message(ch, log_time=t, publish_time=t, data=encode(msg))
+        w.finish()
+
+
+def test_foreign_schema_is_read_through_the_generic_decoder(tmp_path):
     # a WrenchStamped from a driver whose definition text differs (comments of another
     # distribution) and a SimulationTruth of another version of the interface (one more field)
     force_text = ros2msg_schema(FORCE).replace("# A wrench", "# Another distribution's wrench", 1)
@@ -278,24 +298,12 @@ def test_foreign_schema_is_read_through_the_generic_decoder(tmp_path):
                                                "bool punctured\nfloat64 extra_n", 1)
     assert force_text != ros2msg_schema(FORCE) and truth_text != ros2msg_schema(TRUTH)
     path = tmp_path / "foreign.mcap"
-    with open(path, "wb") as fh:
-        w = Writer(fh)
-        w.start(profile="ros2", library="other")
-        chans = {}
-        for topic, name, text in (("/injection_force", FORCE, force_text),
-                                  ("/simulation_truth", TRUTH, truth_text),
-                                  ("/needle_state", NEEDLE, ros2msg_schema(NEEDLE))):
-            sid = w.register_schema(name, "ros2msg", text.encode())
-            encode = serialize_dynamic(name, text)[name]
-            chans[topic] = (w.register_channel(topic, "cdr", sid), encode)
-        for i in range(10):
-            t = T0_NS + i
-            for topic, msg in (("/injection_force", force(i, t)),
-                               ("/simulation_truth", {**truth(i, t), "extra_n": 1.0}),
-                               ("/needle_state", needle(i, t))):
-                ch, encode = chans[topic]
-                w.add_message(ch, log_time=t, publish_time=t, data=encode(msg))
-        w.finish()
+    write_with_schemas(path, "other", {"/injection_force": (FORCE, force_text),
+                                       "/simulation_truth": (TRUTH, truth_text),
+                                       "/needle_state": (NEEDLE, ros2msg_schema(NEEDLE))},
+                       [(T0_NS + i, {"/injection_force": force(i, T0_NS + i),
+                                     "/simulation_truth": {**truth(i, T0_NS + i), "extra_n": 1.0},
+                                     "/needle_state": needle(i, T0_NS + i)}) for i in range(10)])
     log = read_log(path)
     np.testing.assert_array_equal(log.force.force_N, np.arange(10) * 1e-7)
     assert log.truth.punctured.sum() == 0 and log.library == "other"
@@ -534,9 +542,6 @@ def test_the_status_summary_of_the_live_estimate_is_read_and_older_logs_read_nan
     that the needle passed it): read back as written; a log from before those fields existed
     (its SupervisorStatus definition lacks them) still reads, with NaN there.
     """
-    from mcap.writer import Writer
-    from mcap_ros2._dynamic import serialize_dynamic
-
     path = tmp_path / "new.mcap"
     with McapLogWriter(path, METADATA) as w:
         for i in range(6):
@@ -557,23 +562,12 @@ def test_the_status_summary_of_the_live_estimate_is_read_and_older_logs_read_nan
                                             "float64 puncture_probability")))
     assert old != text and "puncture_probability" not in old.split("====")[0]
     path = tmp_path / "old.mcap"
-    with open(path, "wb") as fh:
-        w = Writer(fh)
-        w.start(profile="ros2", library="older")
-        chans = {}
-        for topic, name, text_ in (("/supervisor_status", STATUS, old),
-                                   ("/needle_state", NEEDLE, ros2msg_schema(NEEDLE)),
-                                   ("/injection_force", FORCE, ros2msg_schema(FORCE))):
-            sid = w.register_schema(name, "ros2msg", text_.encode())
-            chans[topic] = (w.register_channel(topic, "cdr", sid),
-                            serialize_dynamic(name, text_)[name])
-        for i in range(4):
-            t = T0_NS + i * 1000
-            for topic, msg in (("/supervisor_status", status(i, t)),
-                               ("/needle_state", needle(i, t)), ("/injection_force", force(i, t))):
-                ch, encode = chans[topic]
-                w.add_message(ch, log_time=t, publish_time=t, data=encode(msg))
-        w.finish()
+    times = [T0_NS + i * 1000 for i in range(4)]
+    write_with_schemas(path, "older", {"/supervisor_status": (STATUS, old),
+                                       "/needle_state": (NEEDLE, ros2msg_schema(NEEDLE)),
+                                       "/injection_force": (FORCE, ros2msg_schema(FORCE))},
+                       [(t, {"/supervisor_status": status(i, t), "/needle_state": needle(i, t),
+                             "/injection_force": force(i, t)}) for i, t in enumerate(times)])
     st = read_log(path).status
     assert st.phase.size == 4 and np.all(np.isnan(st.predicted_puncture_position_m))
     assert np.all(np.isnan(st.puncture_probability))
