@@ -1,7 +1,13 @@
 """
 Benchmark: do a campaign's 95 % intervals of k0..k2, g0..g2 hold the simulated law?
 
-    python benchmarks/analysis_campaign_coverage.py [--campaigns 100] [--workers 2]
+    python benchmarks/analysis_campaign_coverage.py [--campaigns 100] [--first 0] [--workers 2]
+
+Campaign i draws its runs from seeds fixed by i alone, so a set of campaigns can be computed in
+parts: ``--first 16 --campaigns 84`` computes campaigns 16..99, exactly those a single run of
+100 would compute.  The rows (one JSON line per campaign) are appended to ``OUT.rows.jsonl``; a
+campaign already in that file is not computed again, and the summary is made from every
+campaign in the file (``--from-rows`` merges further rows files without simulating).
 
 Each campaign is the paper's size, 50 embryos: 25 constant-velocity runs (5 each at 0.2, 0.65,
 1.1, 1.55, 2 mm/s) and 25 accelerated ones (5 each at 1, 2, 4, 7, 10 mm/s^2), simulated in
@@ -71,6 +77,55 @@ def one_campaign(index):
     return out
 
 
+def _ranges(indices):
+    """'0-15, 20' for [0..15, 20]."""
+    parts, start = [], None
+    for j, i in enumerate(indices):
+        if start is None:
+            start = i
+        if j + 1 == len(indices) or indices[j + 1] != i + 1:
+            parts.append(f"{start}" if start == i else f"{start}-{i}")
+            start = None
+    return ", ".join(parts) or "none"
+
+
+def load_rows(paths):
+    """Rows of the given rows files, one per campaign index (later files do not repeat one)."""
+    rows = {}
+    for path in paths:
+        path = Path(path)
+        if not path.exists():
+            continue
+        for line in path.read_text().splitlines():
+            if line.strip():
+                r = json.loads(line)
+                rows.setdefault(int(r["index"]), r)
+    return rows
+
+
+def miss_size(value, lo, hi, truth):
+    """The error in half-widths of the interval on the truth's side (> 1: outside)."""
+    half = (hi - value) if truth > value else (value - lo)
+    return abs(truth - value) / half if half > 0 else math.inf
+
+
+def misses(rows, law):
+    """Every campaign whose 95 % interval of a parameter misses the truth."""
+    out = []
+    for r in sorted(rows, key=lambda r: r["index"]):
+        for n in NAMES:
+            step = r["k" if n.startswith("k") else "g"]
+            if step["status"] != "ok":
+                continue
+            truth, value, (lo, hi) = getattr(law, n), step["values"][n], step["ci95"][n]
+            if not lo <= truth <= hi:
+                out.append({"index": r["index"], "parameter": n, "truth": truth, "value": value,
+                            "ci95": [lo, hi], "half_widths": miss_size(value, lo, hi, truth),
+                            "side": "over" if value > truth else "under",
+                            "flagged_undetermined": n in step["undetermined"]})
+    return out
+
+
 def summarise(rows, law):
     truth = {n: getattr(law, n) for n in NAMES}
     table = []
@@ -83,8 +138,13 @@ def summarise(rows, law):
         vals = np.array([r[step]["values"][n] for r in ok]) if ok else np.array([np.nan])
         lo = np.array([r[step]["ci95"][n][0] for r in ok]) if ok else np.array([np.nan])
         hi = np.array([r[step]["ci95"][n][1] for r in ok]) if ok else np.array([np.nan])
+        cover = float(np.mean(inside)) if ok else None
         table.append({"parameter": n, "truth": truth[n], "n_campaigns": len(rows),
-                      "n_posed": len(ok), "coverage95": float(np.mean(inside)) if ok else None,
+                      "n_posed": len(ok), "coverage95": cover,
+                      # binomial standard error of the coverage at its own value
+                      "coverage95_stderr": math.sqrt(cover * (1 - cover) / len(ok))
+                      if ok else None, "n_outside": int(len(ok) - np.sum(inside)),
+                      "n_flagged": int(np.sum(und)),
                       "flagged_undetermined": float(np.mean(und)) if ok else None,
                       "coverage95_determined": float(np.mean(det)) if det else None,
                       "median_estimate": float(np.median(vals)),
@@ -97,8 +157,11 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.strip().split("\n\n")[0])
     ap.add_argument("--campaigns", type=int, default=100)
     ap.add_argument("--workers", type=int, default=2, help="processes (at most 2)")
-    ap.add_argument("--from-rows", metavar="FILE.jsonl",
-                    help="summarise the campaigns of an earlier run instead of simulating")
+    ap.add_argument("--first", type=int, default=0,
+                    help="index of the first campaign (campaign i uses the seeds of index i)")
+    ap.add_argument("--from-rows", metavar="FILE.jsonl", nargs="+",
+                    help="summarise these rows files and OUT.rows.jsonl (merged by campaign "
+                         "index) instead of simulating")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" /
                                          "analysis_campaign_coverage"))
     args = ap.parse_args(argv)
@@ -106,23 +169,28 @@ def main(argv=None) -> int:
 
     workers = max(1, min(2, args.workers))
     t0 = time.perf_counter()
-    rows = []
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    if args.from_rows:
-        rows = [json.loads(x) for x in Path(args.from_rows).read_text().splitlines() if x]
-    raw = open(out.with_suffix(".rows.jsonl"), "a") if not args.from_rows else None
-    with mp.get_context("fork").Pool(workers) as pool:
-        todo = [] if args.from_rows else range(args.campaigns)
-        for r in pool.imap_unordered(one_campaign, todo):
-            rows.append(r)
-            raw.write(json.dumps(r, default=str) + "\n")
-            raw.flush()
-            print(f"\r{len(rows)}/{args.campaigns} campaigns, {time.perf_counter() - t0:.0f} s",
-                  end="", file=sys.stderr, flush=True)
-    print(file=sys.stderr)
+    rows_file = out.with_suffix(".rows.jsonl")
+    done = load_rows([rows_file] + list(args.from_rows or []))
+    todo = [] if args.from_rows else [i for i in range(args.first, args.first + args.campaigns)
+                                      if i not in done]
+    if not args.from_rows:
+        print(f"{len(done)} campaigns in {rows_file.name}; computing {len(todo)}",
+              file=sys.stderr)
+    if todo:
+        with open(rows_file, "a") as raw, mp.get_context("fork").Pool(workers) as pool:
+            for n_done, r in enumerate(pool.imap_unordered(one_campaign, todo), 1):
+                done[int(r["index"])] = r
+                raw.write(json.dumps(r, default=str) + "\n")
+                raw.flush()
+                print(f"\r{n_done}/{len(todo)} campaigns, {time.perf_counter() - t0:.0f} s",
+                      end="", file=sys.stderr, flush=True)
+        print(file=sys.stderr)
     elapsed = time.perf_counter() - t0
+    rows = [done[i] for i in sorted(done)]
     table = summarise(rows, ZEBRAFISH)
+    missed = misses(rows, ZEBRAFISH)
     sim_s = sum(r["simulate_s"] for r in rows)
     ana_s = sum(r["analyse_s"] for r in rows)
     n_sim = sum(r["n_simulated"] for r in rows)
@@ -140,23 +208,37 @@ def main(argv=None) -> int:
              "simulated law (paper Section 5.2). `flagged` = share of campaigns where the "
              "analysis reports the parameter as not determined.", "",
              f"Step 1 posed in {posed['k']} / {len(rows)}, step 2 in {posed['g']} / {len(rows)}.",
-             "", "| parameter | truth | coverage 95 % | flagged | coverage where determined "
-             "| median estimate | robust scatter | median 95 % interval |",
-             "|---|---|---|---|---|---|---|---|"]
+             "", f"Campaigns {_ranges(sorted(r['index'] for r in rows))}; coverage with its "
+             "binomial standard error; `outside` = campaigns whose interval misses the truth.",
+             "", "| parameter | truth | coverage 95 % | outside | flagged | coverage where "
+             "determined | median estimate | robust scatter | median 95 % interval |",
+             "|---|---|---|---|---|---|---|---|---|"]
 
     def pct(x):
         return "-" if x is None else f"{100 * x:.0f} %"
 
     for s in table:
-        lines.append(f"| {s['parameter']} | {s['truth']:g} | {pct(s['coverage95'])} | "
-                     f"{pct(s['flagged_undetermined'])} | {pct(s['coverage95_determined'])} | "
+        se = "" if s["coverage95_stderr"] is None else f" +- {100 * s['coverage95_stderr']:.0f}"
+        lines.append(f"| {s['parameter']} | {s['truth']:g} | {pct(s['coverage95'])}{se} | "
+                     f"{s['n_outside']} / {s['n_posed']} | {s['n_flagged']} / {s['n_posed']} | "
+                     f"{pct(s['coverage95_determined'])} | "
                      f"{s['median_estimate']:.4g} | {s['robust_scatter']:.3g} | "
                      f"[{s['median_ci95'][0]:.3g}, {s['median_ci95'][1]:.3g}] |")
     lines += ["", f"Throughput ({workers} worker(s), the machine shared): simulation "
               f"{n_sim / max(sim_s, 1e-9):.2f} runs/s per worker, analysis "
               f"{n_ana / max(ana_s, 1e-9):.2f} runs/s per worker (with the rate-law refits); "
               f"per CPU second of a worker: simulation {n_sim / max(sim_cpu, 1e-9):.2f} runs/s, "
-              f"analysis {n_ana / max(ana_cpu, 1e-9):.2f} runs/s; {elapsed:.0f} s in all."]
+              f"analysis {n_ana / max(ana_cpu, 1e-9):.2f} runs/s; {elapsed:.0f} s in all "
+              f"this invocation."]
+    lines += ["", "Misses (error in half-widths of the interval on the truth's side; flagged: "
+              "reported as not determined):", ""]
+    lines += ["| campaign | parameter | estimate | 95 % interval | truth | half-widths | "
+              "flagged |", "|---|---|---|---|---|---|---|"]
+    for m in missed:
+        lines.append(f"| {m['index']} | {m['parameter']} | {m['value']:.4g} | "
+                     f"[{m['ci95'][0]:.4g}, {m['ci95'][1]:.4g}] | {m['truth']:.4g} | "
+                     f"{m['half_widths']:.2f} ({m['side']}) | "
+                     f"{'yes' if m['flagged_undetermined'] else 'no'} |")
     out.with_suffix(".md").write_text("\n".join(lines) + "\n")
     out.with_suffix(".json").write_text(json.dumps(
         {"benchmark": "analysis_campaign_coverage", "campaigns": len(rows), "workers": workers,
@@ -164,6 +246,7 @@ def main(argv=None) -> int:
          "analyse_runs_per_s": n_ana / max(ana_s, 1e-9),
          "simulate_runs_per_cpu_s": n_sim / max(sim_cpu, 1e-9),
          "analyse_runs_per_cpu_s": n_ana / max(ana_cpu, 1e-9), "table": table,
+         "misses": missed,
          "campaign_rows": rows}, indent=2, default=lambda x: None if isinstance(x, float)
         and not math.isfinite(x) else str(x)) + "\n")
     print("\n".join(lines))
