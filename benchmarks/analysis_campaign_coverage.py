@@ -51,16 +51,17 @@ def one_campaign(index):
 
     model = CellModel.preset("zebrafish")
     t0, c0 = time.perf_counter(), time.process_time()
-    runs, failed = [], 0
+    runs, failed, truths = [], 0, {}
     plan = [("v", v) for v in SPEEDS_MM_S for _ in range(PER_SETTING)]
     plan += [("a", a) for a in ACCELERATIONS_MM_S2 for _ in range(PER_SETTING)]
     for j, (kind, x) in enumerate(plan):
         kw = {"pierce_velocity_mm_s": x} if kind == "v" else {"pierce_acceleration_mm_s2": x}
-        run, _ = simulate_run(model, seed=100_000 * (index + 1) + j, **kw)
+        run, truth = simulate_run(model, seed=100_000 * (index + 1) + j, **kw)
         if run is None:
             failed += 1
         else:
             runs.append(run)
+            truths[run.source] = truth
     t1, c1 = time.perf_counter(), time.process_time()
     c = analyze([(r.source, (lambda r=r: r)) for r in runs], AnalysisOptions(),
                 curves=CurveCache(), progress=None)
@@ -74,6 +75,17 @@ def one_campaign(index):
             rec.update(values=dict(fit.values), ci95={k: list(v) for k, v in fit.ci95.items()},
                        undetermined=list(fit.undetermined))
         out[fit.name] = rec
+    # each run's result beside its truth (the simulated C1 at breakage), for the study of the
+    # steps' inputs without simulating again
+    out["runs"] = [{"source": e.source, "kind": e.kind, "speed_mm_s": e.fit.velocity_mm_s,
+                    "acceleration_mm_s2": e.fit.acceleration_mm_s2, "c1_Pa": e.fit.c1_Pa,
+                    "c1_stderr_Pa": e.fit.c1_stderr_Pa,
+                    "epsilon": e.epsilon if math.isfinite(e.epsilon) else None,
+                    "epsilon_stderr": e.epsilon_stderr if math.isfinite(e.epsilon) else None,
+                    "c1_true_Pa": truths[e.source]["c1_Pa"],
+                    "speed_true_mm_s": truths[e.source]["speed_mm_s"],
+                    "acceleration_true_mm_s2": truths[e.source]["acceleration_mm_s2"]}
+                   for e in c.ok_runs]
     return out
 
 
@@ -247,7 +259,9 @@ def main(argv=None) -> int:
          "simulate_runs_per_cpu_s": n_sim / max(sim_cpu, 1e-9),
          "analyse_runs_per_cpu_s": n_ana / max(ana_cpu, 1e-9), "table": table,
          "misses": missed,
-         "campaign_rows": rows}, indent=2, default=lambda x: None if isinstance(x, float)
+         # the per-run values stay in the rows file
+         "campaign_rows": [{k: v for k, v in r.items() if k != "runs"} for r in rows]},
+        indent=2, default=lambda x: None if isinstance(x, float)
         and not math.isfinite(x) else str(x)) + "\n")
     print("\n".join(lines))
     return 0
