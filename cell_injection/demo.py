@@ -278,7 +278,10 @@ class _Observer:
         from cell_injection_msgs.msg import SupervisorStatus
         from cell_injection_msgs.srv import PredictState
 
+        from .nodes.service_call import call_answered
+
         self._PredictState = PredictState
+        self._call_answered = call_answered
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=domain)
         self.node = Node("injection_demo", namespace=namespace, context=self.ctx)
@@ -305,10 +308,8 @@ class _Observer:
         req = self._PredictState.Request(deformation_m=float(deformation_m),
                                          velocity_m_s=float(velocity_m_s),
                                          acceleration_m_s2=float(acceleration_m_s2))
-        fut = self.client.call_async(req)
-        done = threading.Event()
-        fut.add_done_callback(lambda _f: done.set())
-        return fut.result() if done.wait(timeout_s) else None
+        # a query: sent again while unanswered (a just-discovered service can drop its answer)
+        return self._call_answered(self.client, req, timeout_s=timeout_s)
 
     def close(self):
         self.executor.shutdown(timeout_sec=2.0)

@@ -25,6 +25,7 @@ from rclpy.parameter import Parameter  # noqa: E402
 
 from cell_injection_msgs.srv import PredictState  # noqa: E402
 from cell_injection.nodes.model_node import ModelNode  # noqa: E402
+from cell_injection.nodes.service_call import call_answered  # noqa: E402
 from fake_cell_model import fake_model_factory  # noqa: E402
 from rosutil import wait_future, wait_until  # noqa: E402
 
@@ -43,7 +44,9 @@ def call(ros_context, spin):
 
     def do(timeout_s=5.0, **fields):
         assert cli.wait_for_service(timeout_sec=5.0), "predict_state not available"
-        return wait_future(cli.call_async(PredictState.Request(**fields)), timeout_s)
+        answer = call_answered(cli, PredictState.Request(**fields), timeout_s=timeout_s)
+        assert answer is not None, f"no answer to predict_state in {timeout_s} s"
+        return answer
 
     return do
 
@@ -141,18 +144,24 @@ def test_cross_process_real_node_and_sigint_stop(node_process, ros_context, spin
     caller = spin(Node("remote_caller", context=ros_context))
     cli = caller.create_client(PredictState, "predict_state")
     assert cli.wait_for_service(timeout_sec=120.0), "node in the subprocess not discovered"
-    slow = wait_future(
-        cli.call_async(PredictState.Request(deformation_m=100e-6, velocity_m_s=0.5e-3))
-    )
-    fast = wait_future(
-        cli.call_async(PredictState.Request(deformation_m=100e-6, velocity_m_s=2e-3))
-    )
+    # the first answers of a server that has just discovered us can be dropped (a DDS race,
+    # nodes/service_call.py): queries are sent again while unanswered
+
+    def ask(timeout_s=30.0, resend_after_s=2.0, **fields):
+        answer = call_answered(cli, PredictState.Request(**fields), timeout_s=timeout_s,
+                               resend_after_s=resend_after_s)
+        assert answer is not None, f"no answer to predict_state in {timeout_s} s"
+        return answer
+
+    slow = ask(deformation_m=100e-6, velocity_m_s=0.5e-3)
+    fast = ask(deformation_m=100e-6, velocity_m_s=2e-3)
     assert slow.success and slow.from_cache and slow.force_n > 0, slow.message
     assert fast.force_n > slow.force_n             # rate dependence, Eq. (27): stiffer when faster
-    bad = wait_future(cli.call_async(PredictState.Request(deformation_m=-1.0)))
+    bad = ask(deformation_m=-1.0)
     assert not bad.success and "deformation_m" in bad.message
-    shape = wait_future(cli.call_async(PredictState.Request(
-        deformation_m=100e-6, velocity_m_s=0.5e-3, want_shape=True, want_stresses=True)), 120.0)
+    # a direct solve (seconds): not sent again (the race is over once answers have come)
+    shape = ask(120.0, 120.0, deformation_m=100e-6, velocity_m_s=0.5e-3, want_shape=True,
+                want_stresses=True)
     assert shape.success, shape.message
     assert len(shape.rho_m) == len(shape.stress_m_pa) > 10
     # the needle presses the top down by d: the shape's highest point on the axis sits at 2 r0 - d

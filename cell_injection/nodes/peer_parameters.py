@@ -11,6 +11,11 @@ and ``<node>/get_parameters`` services.
 - between runs: the sensor node's parameters alone, so that the live estimate's model is built
   before a run needs it (asked again after ``timeout_s`` while none came).
 
+A peer whose answer for the run's log has not come within ``RESEND_S`` is asked again (while the
+log is open and the run's ``timeout_s`` lasts): a service that has just discovered the supervisor
+can drop its answer (a DDS race, :mod:`.service_call`); a record is written once, whichever answer
+comes first.
+
 Every answer of the sensor node goes to ``on_sensor_values`` (outside the node's lock).
 """
 
@@ -40,6 +45,8 @@ class PeerParameters:
     sensor node.
     """
 
+    RESEND_S = 2.0      # [s] a request for the run's log unanswered this long is sent again
+
     def __init__(self, node, peer_names, *, callback_group, lock, now_s: Callable[[], float],
                  current_writer: Callable, on_cells_disagree: Callable[[str], None],
                  on_sensor_values: Callable[[dict], None]):
@@ -51,6 +58,7 @@ class PeerParameters:
         self._on_sensor_values = on_sensor_values
         self.run_values = {}              # record -> the peer's parameters fetched for this run
         self._late = {}                   # node name -> (writer, timeout) still to be asked
+        self._asked = {}                  # node name -> (writer, deadline, sent at) unanswered
         self._sensor_asked_s = -math.inf   # when the sensor's parameters were last asked for
         self._clients = {
             name: (node.create_client(ListParameters, f"{name}/list_parameters",
@@ -63,6 +71,7 @@ class PeerParameters:
         """Ask every peer for its parameters, for the metadata of the run logged by ``writer``."""
         self.run_values = {}
         self._late = {}
+        self._asked = {}
         deadline = self._now_s() + timeout_s
         for node_name, (list_cli, get_cli) in self._clients.items():
             if not list_cli.service_is_ready() or not get_cli.service_is_ready():
@@ -70,7 +79,7 @@ class PeerParameters:
                                   f"comes up during the run")
                 self._late[node_name] = (writer, timeout_s)
                 continue
-            self._ask(list_cli, get_cli, record_name(node_name), writer, deadline)
+            self._ask_for_run(node_name, writer, deadline)
 
     def all_ready(self) -> bool:
         """Every peer's parameter services are up (a run started now logs all of them)."""
@@ -91,8 +100,21 @@ class PeerParameters:
             list_cli, get_cli = self._clients[node_name]
             if list_cli.service_is_ready() and get_cli.service_is_ready():
                 del self._late[node_name]
-                self._ask(list_cli, get_cli, record_name(node_name), writer,
-                          self._now_s() + timeout_s)
+                self._ask_for_run(node_name, writer, self._now_s() + timeout_s)
+        now = self._now_s()
+        for node_name, (writer, deadline, sent_s) in list(self._asked.items()):
+            with self._lock:
+                answered = record_name(node_name) in self.run_values
+            if answered or writer is not self._current_writer() or writer is None \
+                    or writer.closed or now > deadline:
+                del self._asked[node_name]
+            elif now - sent_s >= self.RESEND_S:
+                self._ask_for_run(node_name, writer, deadline)
+
+    def _ask_for_run(self, node_name, writer, deadline):
+        list_cli, get_cli = self._clients[node_name]
+        self._asked[node_name] = (writer, deadline, self._now_s())
+        self._ask(list_cli, get_cli, record_name(node_name), writer, deadline)
 
     def prefetch_sensor(self, now: float, timeout_s: float):
         """Between runs: ask the sensor node (no log), unless it was asked within timeout_s."""
@@ -126,7 +148,8 @@ class PeerParameters:
             return
         values = {n: parameter_value_to_python(v) for n, v in zip(names, res.values)}
         with self._lock:
-            if writer is self._current_writer() and writer is not None and not writer.closed:
+            if writer is self._current_writer() and writer is not None and not writer.closed \
+                    and record not in self.run_values:      # a resent request answered twice
                 writer.add_metadata(record, values)
                 self.run_values[record] = values
                 self._check_one_cell()
