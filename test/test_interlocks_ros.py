@@ -24,7 +24,8 @@ from rclpy.node import Node  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from cell_injection_msgs.msg import NeedleState, SupervisorStatus  # noqa: E402
-from rosutil import LOAD_ABORT_REASONS, wait_future, wait_until  # noqa: E402
+from cell_injection.nodes.service_call import call_answered  # noqa: E402
+from rosutil import LOAD_ABORT_REASONS, wait_until  # noqa: E402
 
 START_Z = 0.3e-3          # the needle starts 0.3 mm above the cell top (z = 0)
 DISH_Z = -0.25e-3         # a dish close under the needle, so the floor is within reach
@@ -203,7 +204,10 @@ def test_supervisor_refuses_to_start_beside_a_second_stage(ros_context, spin, no
     time.sleep(1.0)
     deadline, answer = time.monotonic() + 30.0, None
     while time.monotonic() < deadline:          # until the supervisor has seen both stages
-        answer = wait_future(start.call_async(Trigger.Request()), 10.0)
+        # a refused start has no effect: sent again while its answer is missing (a DDS race
+        # can drop the first answers of a just-discovered service, nodes/service_call.py)
+        answer = call_answered(start, Trigger.Request(), timeout_s=10.0, resend_after_s=2.0)
+        assert answer is not None, "no answer to supervisor_node/start in 10 s"
         if "refusing" in answer.message or answer.success:
             break
         time.sleep(0.2)
