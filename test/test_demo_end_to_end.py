@@ -174,8 +174,12 @@ def test_timeout_stops_every_node_and_reports_it(tmp_path):
     from rosutil import domain_id
 
     env = dict(os.environ, ROS_LOG_DIR=str(tmp_path / "roslog"))
+    # the nodes keep running for the log's tail and while they are stopped: at the default
+    # 1 mm/s the log of a 0.5 s run has held a puncture (a full suite on a loaded machine); at
+    # 0.01 mm/s the puncture (the standoff, then tens of um into the cell) is seconds away
     cmd = [sys.executable, "-m", "cell_injection.cli", "demo", "--json", "--log-dir",
-           str(tmp_path / "logs"), "--domain-id", str(domain_id()), "--timeout-s", "0.5"]
+           str(tmp_path / "logs"), "--domain-id", str(domain_id()), "--timeout-s", "0.5",
+           "--pierce-velocity-mm-s", "0.01"]
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 1
     summary = json.loads(proc.stdout)
