@@ -41,6 +41,13 @@ def test_chebyshev_tools_are_spectral():
         assert np.max(np.abs(chebyshev.differentiation_matrix(n) @ f - df)) < 100 * tol
         assert abs(chebyshev.quadrature_weights(n) @ f - (anti(1) - anti(0))) < tol
         assert np.max(np.abs(chebyshev.integration_matrix(n) @ f - (anti(t) - anti(0)))) < tol
+        # interpolation between the nodes, and exactly the nodal values at a node
+        x = np.concatenate([np.linspace(0.013, 0.987, 17), t[3:5]])
+        exact = np.exp(2 * x) * np.sin(3 * x)
+        for _ in range(2):                         # the second call uses the kept matrix
+            got = chebyshev.interpolate(np.vstack([f, 2 * f]), x)
+            assert np.max(np.abs(got[0] - exact)) < tol and np.allclose(got[1], 2 * got[0])
+            assert np.array_equal(got[0, -2:], f[3:5])
 
 
 def test_region_structure_is_the_element_solution_s(state):
@@ -97,6 +104,41 @@ def test_jacobian_is_the_derivative_of_the_residual(solver, state):
     assert np.max(np.abs(jac - ref)) < 1e-10 * np.max(np.abs(ref))
     # the parameter columns are not empty (each parameter enters the equations)
     assert np.all(np.max(np.abs(jac[:, raw.layout.n_states:]), axis=0) > 0)
+
+
+def test_a_kept_factorisation_serves_with_its_own_row_scale():
+    """
+    A neighbour's factorisation (a fresh state at d/r0 0.68) used for the state at 0.7: with
+    the row scale T_m of the state it was made at, the chord iteration is that of the
+    unscaled equations and contracts faster than with the scale of each iterate (T_m moves
+    with the state); both reach the same solution, and the scaled rows vanish wherever the
+    multiplied ones do.
+    """
+    solver = tc.CollocationSolver(TIP, LAW)
+    near = solver.solve(0.68, fields=False)
+    raw = near.diagnostics["warm_start"]["collocation"]
+    prob = solver.problem(raw.layout)
+    lu = raw.extra["lu"]
+    assert np.max(np.abs(prob.residual(raw.z, 0.68, lu.scales))) < 1e-8
+    runs = {}
+    for name, scales in (("fixed", lu.scales), ("moving", None)):
+        z = raw.z.copy()
+        dz = -lu.solve(prob.residual(z, 0.7, scales))
+        steps = [np.max(np.abs(dz))]
+        for it in range(40):
+            z = z + dz
+            dz = -lu.solve(prob.residual(z, 0.7, scales))
+            steps.append(np.max(np.abs(dz)))
+            if steps[-1] < 1e-11:
+                break
+        runs[name] = (z, it + 1, max(b / a for a, b in zip(steps, steps[1:])))
+    (z_f, n_f, theta_f), (z_m, n_m, theta_m) = runs["fixed"], runs["moving"]
+    assert np.max(np.abs(z_f - z_m)) < 1e-9
+    assert np.max(np.abs(prob.residual(z_f, 0.7))) < 1e-8
+    assert n_f < n_m and theta_f < theta_m, runs
+    # Newton from the neighbour with its factorisation: no refresh needed
+    sol = solver.solve(0.7, initial=near, fields=False)
+    assert sol.converged and sol.iterations <= n_f
 
 
 def test_agrees_with_richardson_extrapolated_elements(state):

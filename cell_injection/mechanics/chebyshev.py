@@ -89,22 +89,30 @@ def integration_matrix(n: int) -> np.ndarray:
     return 0.5 * anti @ c                 # dt = dx / 2
 
 
-def interpolate(values: np.ndarray, t_new) -> np.ndarray:
-    """
-    Values of the interpolant through ``values`` (last axis: the n nodes) at t_new in [0, 1]
-    (barycentric formula, stable).
-    """
-    values = np.asarray(values, float)
-    n = values.shape[-1]
+@lru_cache(maxsize=256)
+def _interpolation_matrix(n: int, key: bytes) -> np.ndarray:
+    """M with M f = the interpolant of f (n nodes) at the points packed in ``key``."""
     t = nodes(n)
     w = _barycentric_weights(n)
-    tn = np.atleast_1d(np.asarray(t_new, float))
+    tn = np.frombuffer(key, dtype=float)
     diff = tn[:, None] - t[None, :]
     exact = diff == 0.0
     diff[exact] = 1.0
     k = w[None, :] / diff
-    out = (values[..., None, :] * k).sum(-1) / k.sum(-1)
+    m = k / k.sum(-1, keepdims=True)
     hit_rows, hit_cols = np.nonzero(exact)
-    if hit_rows.size:
-        out[..., hit_rows] = values[..., hit_cols]
-    return out
+    m[hit_rows] = 0.0
+    m[hit_rows, hit_cols] = 1.0
+    m.setflags(write=False)
+    return m
+
+
+def interpolate(values: np.ndarray, t_new) -> np.ndarray:
+    """
+    Values of the interpolant through ``values`` (last axis: the n nodes) at t_new in [0, 1]
+    (barycentric formula, stable; the matrix of each (n, t_new) is kept).
+    """
+    values = np.asarray(values, float)
+    n = values.shape[-1]
+    tn = np.ascontiguousarray(np.atleast_1d(np.asarray(t_new, float)))
+    return values @ _interpolation_matrix(n, tn.tobytes()).T

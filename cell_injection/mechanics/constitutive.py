@@ -52,6 +52,12 @@ class MembraneLaw:
         tc2 = w22 / l1
         return tm1, tm2, tc1, tc2
 
+    def tensions_and_derivatives(self, l1, l2):
+        """(T_m, T_c, dT_m/dl1, dT_m/dl2): what the meridional balance needs, in one pass."""
+        w1, w2 = self.dw(l1, l2)
+        w11, w12, _ = self.d2w(l1, l2)
+        return w1 / l2, w2 / l1, w11 / l2, w12 / l2 - w1 / l2**2
+
     def stresses(self, l1, l2):
         """Dimensionless Cauchy stresses (sigma_m, sigma_c) / C1."""
         w1, w2 = self.dw(l1, l2)
@@ -110,15 +116,19 @@ class MooneyRivlin(MembraneLaw):
 
     def dw(self, l1, l2):
         a = self.alpha
-        w1 = 2.0 * (1.0 + a * l2**2) * (l1 - 1.0 / (l1**3 * l2**2))
-        w2 = 2.0 * (1.0 + a * l1**2) * (l2 - 1.0 / (l2**3 * l1**2))
+        s1, s2 = l1 * l1, l2 * l2
+        q = 1.0 / (s1 * s2)                   # the thickness stretch squared
+        w1 = 2.0 * (1.0 + a * s2) * (l1 - q / l1)
+        w2 = 2.0 * (1.0 + a * s1) * (l2 - q / l2)
         return w1, w2
 
     def d2w(self, l1, l2):
         a = self.alpha
-        w11 = 2.0 + 6.0 / (l1**4 * l2**2) + a * (2.0 * l2**2 + 6.0 / l1**4)
-        w12 = 4.0 / (l1**3 * l2**3) + 4.0 * a * l1 * l2
-        w22 = 2.0 + 6.0 / (l2**4 * l1**2) + a * (2.0 * l1**2 + 6.0 / l2**4)
+        s1, s2 = l1 * l1, l2 * l2
+        q = 1.0 / (s1 * s2)
+        w11 = 2.0 + 6.0 * q / s1 + a * (2.0 * s2 + 6.0 / (s1 * s1))
+        w12 = 4.0 * q / (l1 * l2) + 4.0 * a * l1 * l2
+        w22 = 2.0 + 6.0 * q / s2 + a * (2.0 * s1 + 6.0 / (s2 * s2))
         return w11, w12, w22
 
     def natural_width(self, l_other, tol=None, max_iter=None):

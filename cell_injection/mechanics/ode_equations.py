@@ -35,8 +35,7 @@ def flat_rhs(law, chi, u, lm):
     at_pole = np.real(chi) < _POLE           # real part: complex-step derivatives pass through
     s_safe = np.where(at_pole, 1.0, s)
     du = np.where(at_pole, 0.0, (lm - u * c) / s_safe)
-    tm, tc = law.tensions(lm, u)
-    tm1, tm2, _, _ = law.tension_derivatives(lm, u)
+    tm, tc, tm1, tm2 = law.tensions_and_derivatives(lm, u)
     # (rho Tm)' = Tc rho'  ->  Tm' = (Tc - Tm) lm / rho,  rho = u sin(chi)
     dtm = np.where(at_pole, 0.0, (tc - tm) * lm / (u * s_safe))
     dlm = (dtm - tm2 * du) / tm1

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.linalg import LinAlgError
-from scipy.sparse import csc_matrix
+from scipy.sparse import csc_matrix, csr_matrix
 from scipy.sparse.linalg import splu
 
 from . import chebyshev as cheb
@@ -240,6 +240,17 @@ class RawState:
     extra: dict = field(default_factory=dict)
 
 
+@dataclass
+class Factorisation:
+    """LU of the collocation Jacobian at a state, with that state's row scales T_m."""
+
+    lu: object
+    scales: list
+
+    def solve(self, r):
+        return self.lu.solve(r)
+
+
 class CollocationProblem:
     """The discrete equations of one topology and resolution for one cell and law."""
 
@@ -255,6 +266,42 @@ class CollocationProblem:
         self.complex_step = self._complex_safe()
         self._bc_colors = None
         self.step = 1e-30 if self.complex_step else FD_STEP
+        self._index()
+
+    def _index(self):
+        """
+        Index arrays of the residual: the collocation rows of every piece are D y (one sparse
+        matrix for all pieces) minus L f, which is evaluated per region kind at once
+        (gathered from z, scattered to the rows of nodes 1..k-1).
+        """
+        lay = self.layout
+        rows, cols, vals = [], [], []
+        self._ends_idx = []
+        for r, (m, k) in enumerate(zip(lay.comps, lay.sizes)):
+            off = lay.offsets[r]
+            self._ends_idx.append((off + np.arange(m) * k, off + np.arange(m) * k + k - 1))
+            i, j = np.meshgrid(np.arange(k - 1), np.arange(k), indexing="ij")
+            for c in range(m):
+                rows.append(self.row0[r] + c * (k - 1) + i.ravel())
+                cols.append(off + c * k + j.ravel())
+                vals.append(self.d[r][1:, :].ravel())
+        self._dsel = csr_matrix((np.concatenate(vals), (np.concatenate(rows),
+                                                        np.concatenate(cols))),
+                                shape=(int(self.row0[-1]), lay.n_states))
+        self._gather, self._scatter, self._inner, self._piece_of = {}, {}, {}, {}
+        self._tnodes, self._qnodes = {}, {}
+        for cls, idx in self.groups.items():
+            m = lay.comps[idx[0]]
+            gather = np.hstack([lay.offsets[r] + np.arange(m)[:, None] * lay.sizes[r]
+                                + np.arange(lay.sizes[r])[None, :] for r in idx])
+            inner = np.concatenate([np.arange(lay.sizes[r]) > 0 for r in idx])
+            scatter = np.hstack([self.row0[r] + np.arange(m)[:, None] * (lay.sizes[r] - 1)
+                                 + np.arange(lay.sizes[r] - 1)[None, :] for r in idx])
+            self._gather[cls], self._inner[cls], self._scatter[cls] = gather, inner, scatter
+            self._piece_of[cls] = np.concatenate([np.full(lay.sizes[r], j)
+                                                  for j, r in enumerate(idx)])
+            self._tnodes[cls] = np.concatenate([self.t[r] for r in idx])
+            self._qnodes[cls] = np.concatenate([self.q[r] for r in idx])
 
     # --- pieces of the residual --------------------------------------------------------------
     def _group_rhs(self, cls, iv, ys, pressure):
@@ -294,16 +341,6 @@ class CollocationProblem:
         idx = self.groups[cls]
         cuts = np.cumsum([self.t[r].size for r in idx])[:-1]
         return dict(zip(idx, np.split(f, cuts, axis=-1)))
-
-    def rhs_all(self, ys, iv, pressure):
-        """(L f, s) of every piece, in order."""
-        out = {}
-        for cls in self.groups:
-            lf, scale = self._group_rhs(cls, iv, ys, pressure)
-            scales = self._split_group(cls, scale) if scale is not None else {}
-            for r, q in self._split_group(cls, lf).items():
-                out[r] = (q, scales.get(r))
-        return [out[r] for r in range(len(ys))]
 
     def integrands(self, r, a, b, y):
         """(eta', V') / dpsi at the nodes of free region r, times its length."""
@@ -359,17 +396,52 @@ class CollocationProblem:
             v += self.q[r] @ ev
         return h, v
 
-    def residual(self, z, deformation):
-        ys, p = self.layout.split(z)
-        iv = self.layout.intervals(p)
-        parts = []
-        for r, (y, (f, scale)) in enumerate(zip(ys, self.rhs_all(ys, iv, p["P"]))):
-            dy = y @ self.d[r].T
+    def _group_values(self, z, p):
+        """Per region kind: (x, L, y, L f, s) at the nodes of all its pieces (``_pointwise``)."""
+        iv = np.asarray(self.layout.intervals(p))
+        out = {}
+        for cls, idx in self.groups.items():
+            a, b = iv[idx, 0][self._piece_of[cls]], iv[idx, 1][self._piece_of[cls]]
+            length = b - a
+            x = a + length * self._tnodes[cls]
+            y = z[self._gather[cls]]
+            f, scale = self._pointwise(cls, x, y, p["P"])
+            out[cls] = (x, length, y, length * f, scale)
+        return out
+
+    def row_scales(self, z):
+        """T_m at the nodes of every free piece, per region kind (the normal balance's scale)."""
+        _, p = self.layout.split(z)
+        return {cls: v[4] for cls, v in self._group_values(z, p).items()}
+
+    def residual(self, z, deformation, scales=None):
+        """
+        The collocation equations.  The normal balance is the row T_m phi' = lm (P - ...)
+        with T_m of ``z`` itself, or, with ``scales`` (T_m at the nodes of another state,
+        :meth:`row_scales`), the row s (phi' - lm (P - ...) / T_m): the same equation
+        scaled by that state's fixed T_m.  At that state both are one system with one
+        Jacobian, so a factorisation kept from it serves its neighbours with the scale it
+        was made with (the chord iteration then contracts as for the unscaled equations).
+        """
+        lay = self.layout
+        p = dict(zip(lay.param_names, z[lay.n_states:]))
+        rows = self._dsel @ z[: lay.n_states]
+        height = volume = 0.0
+        for cls, (x, length, y, lf, scale) in self._group_values(z, p).items():
+            inner = self._inner[cls]
+            scatter = self._scatter[cls]
             if scale is not None:
-                dy[1] = scale * dy[1]
-            parts.append((dy - f)[:, 1:].ravel())
-        parts.append(self.boundary(self._ends(ys), p, deformation, self._integrals(ys, iv)))
-        return np.concatenate(parts)
+                s = scale if scales is None else scales[cls]
+                rows[scatter[1]] *= s[inner]
+                if scales is not None:
+                    lf[1] = s * lf[1] / scale
+                eta_p = length * self._qnodes[cls] * y[2] * np.sin(y[1])
+                height = height + eta_p.sum()
+                volume = volume + (eta_p * np.pi * y[0] ** 2).sum()
+            rows[scatter] -= lf[:, inner]
+        ends = [(z[i0], z[i1]) for i0, i1 in self._ends_idx]
+        bc = self.boundary(ends, p, deformation, (height, volume))
+        return np.concatenate([rows, bc])
 
     def _complex_safe(self):
         try:
@@ -589,7 +661,7 @@ class CollocationProblem:
         if not np.all(np.isfinite(jac)):
             raise ValueError("non-finite Jacobian")
         try:
-            return splu(csc_matrix(jac))
+            return Factorisation(splu(csc_matrix(jac)), self.row_scales(z))
         except RuntimeError as exc:                 # SuperLU: "Factor is exactly singular"
             raise LinAlgError(str(exc)) from None
 
@@ -601,7 +673,11 @@ class CollocationProblem:
         as globalisation.  Returns (z, message, iterations, last correction, factorisation).
         """
         z = np.array(z, float)
-        r = self.residual(z, deformation)
+        # a kept factorisation (of a neighbouring state) is used with its own row scales;
+        # a fresh one with the scales of the current iterate (the multiplied-out rows, whose
+        # linear model stays good where T_m is small)
+        scales = None if lu is None else lu.scales
+        r = self.residual(z, deformation, scales)
         if not np.all(np.isfinite(r)):
             return None, "non-finite residual at the initial guess", 0, np.inf, None
         fresh = lu is None
@@ -614,7 +690,7 @@ class CollocationProblem:
                 lam = 1.0
                 while True:
                     zt = z + lam * dz
-                    rt = self.residual(zt, deformation)
+                    rt = self.residual(zt, deformation, scales)
                     if np.all(np.isfinite(rt)):
                         dbar = -lu.solve(rt)
                         theta = float(np.max(np.abs(dbar))) / max(norm, 1e-300)
@@ -627,6 +703,9 @@ class CollocationProblem:
                             break
                     if not fresh:              # an old factorisation: refresh it first
                         lu, fresh = self.factor(z, deformation), True
+                        if scales is not None:
+                            scales = None
+                            r = self.residual(z, deformation)
                         dz = -lu.solve(r)
                         norm = float(np.max(np.abs(dz)))
                         continue
@@ -638,6 +717,9 @@ class CollocationProblem:
                     return z + dbar, "converged", it, corr, lu
                 if theta > REUSE_CONTRACTION or lam < 1.0:
                     lu, fresh = self.factor(z, deformation), True
+                    if scales is not None:
+                        scales = None
+                        r = self.residual(z, deformation)
                     dz = -lu.solve(r)
                 else:
                     fresh = False

@@ -43,8 +43,7 @@ def taut_terms(law, psi, rho, phi, lm, pressure):
     """
     s = np.sin(psi)
     lc = rho / s
-    tm, tc = law.tensions(lm, lc)
-    tm1, tm2, _, _ = law.tension_derivatives(lm, lc)
+    tm, tc, tm1, tm2 = law.tensions_and_derivatives(lm, lc)
     drho = lm * np.cos(phi)
     normal = lm * (pressure - tc * np.sin(phi) / rho)
     dtm = (tc - tm) * drho / rho
