@@ -125,3 +125,78 @@ def test_analyze_speaks_one_unit_and_keeps_whole_file_names(tmp_path, capsys):
     assert re.search(rf"C1 = {re.escape(c1_kpa)} \+- [0-9.]+ kPa", last), (last, row)
     assert f"{1e-3 * report(c)['runs'][0]['c1_Pa']:.2f}" == c1_kpa
     assert np.isfinite(float(c1_kpa))
+
+
+def test_the_subcommand_table_is_what_the_modules_register():
+    """``cli.SUBCOMMANDS`` (names, modules, help) lists exactly the modules' own parsers."""
+    full = next(a for a in cli.build_parser()._actions
+                if isinstance(a, argparse._SubParsersAction))
+    registered = [(a.dest, a.help) for a in full._choices_actions]
+    assert registered == [(name, help_text) for name, _, help_text in cli.SUBCOMMANDS]
+
+    def tree(parser):
+        """Every (path, option) of a parser and its subcommands."""
+        return sorted((path[1:], tuple(a.option_strings)) for path, p in _parsers(parser)
+                      for a in p._actions if a.option_strings)
+
+    for name, module, _ in cli.SUBCOMMANDS:
+        # built alone, the subcommand is its module's whole parser ...
+        lazy = next(a for a in cli.build_parser([name])._actions
+                    if isinstance(a, argparse._SubParsersAction))
+        assert tree(lazy.choices[name]) == tree(full.choices[name]), name
+        # ... and the others are listed with no option but --help
+        for other, other_module, _ in cli.SUBCOMMANDS:
+            if other_module != module:
+                assert tree(lazy.choices[other]) == [((), ("-h", "--help"))], (name, other)
+
+
+def _modules_after(argv, env=None):
+    """The modules a fresh interpreter holds after ``cell-injection ARGV`` (and its output)."""
+    script = ("import json, sys\nfrom cell_injection import cli\n"
+              "try:\n    code = cli.main(sys.argv[1:])\nexcept SystemExit as exc:\n"
+              "    code = exc.code\n"
+              "print(json.dumps(sorted(sys.modules)), file=sys.stderr)\n")
+    env = dict(os.environ, PYTHONPATH=str(REPO), **(env or {}))
+    p = subprocess.run([sys.executable, "-c", script, *argv], env=env, capture_output=True,
+                       text=True, timeout=300)
+    import json
+
+    return set(json.loads(p.stderr.strip().splitlines()[-1])), p.stdout
+
+
+HEAVY = ("scipy.integrate", "scipy.interpolate", "scipy.stats", "scipy.optimize", "matplotlib",
+         "rclpy", "mcap")
+
+
+def test_a_subcommand_imports_only_what_it_runs():
+    loaded, out = _modules_after(["--help"])
+    assert "predict" in out and "design" in out
+    assert not [m for m in loaded if m.startswith(("numpy", "cell_injection.")) and
+                m not in ("cell_injection.cli", "cell_injection.errors")], loaded
+    loaded, out = _modules_after(["predict", "--help"])
+    assert "--deformation-um" in out
+    others = {module for _, module, _ in cli.SUBCOMMANDS} - {"cell_injection.mechanics.cli"}
+    assert not loaded & others
+    assert not [m for m in loaded if m.startswith(HEAVY)]
+
+
+def test_a_request_outside_the_cached_paper_domain_is_answered_without_the_solver(tmp_path):
+    """The domain read from the disk cache answers; the BVP solver is never imported."""
+    import json
+    from dataclasses import asdict
+
+    from cell_injection.mechanics.cli import model_from_args
+    from cell_injection.mechanics.ode_solver import PaperDomain
+
+    argv = ["predict", "--deformation-um", "100", "--formulation", "paper", "--json"]
+    solver = model_from_args(cli.build_parser(argv).parse_args(argv)).backend.solver
+    # a stored domain of this cell (its values are the file's, not a computation's)
+    dom = PaperDomain(solver.tip_ratio, repr(solver.law), 0.32, 1.02, 0.42, 0.63, 1.2e-4, 0.31,
+                      "the free membrane penetrates the needle")
+    (tmp_path / f"paper-domain-{solver._domain_key()}.json").write_text(
+        json.dumps({"spec": solver._domain_spec(), "domain": asdict(dom)}))
+    loaded, out = _modules_after(argv, env={"CELL_INJECTION_CACHE": str(tmp_path)})
+    answer = json.loads(out)
+    assert answer["status"] == "no_solution" and answer["force_N"] is None
+    assert "[0.32, 1.02]" in answer["message"] and "[0.42, 0.63]" in answer["message"]
+    assert not [m for m in loaded if m.startswith(HEAVY)], sorted(loaded)

@@ -137,3 +137,52 @@ def test_a_cell_without_any_state_is_mapped_once(monkeypatch):
         out = s.solve(d)
         assert out.status is SolveStatus.NO_SOLUTION and "start failed" in out.message
     assert len(tries) == 1                                  # the empty domain is kept
+
+
+def test_the_domain_is_kept_on_disk_and_read_only_for_its_own_cell(solver, tmp_path, monkeypatch):
+    """
+    Mapped once per cell: a later process reads the file; another spec or a damaged file is
+    mapped anew.
+    """
+    import json
+
+    from cell_injection.mechanics import ode_solver
+
+    mapped = solver.domain()
+    monkeypatch.setenv("CELL_INJECTION_CACHE", str(tmp_path))
+    calls = []
+
+    def fresh(alpha=0.2):
+        """A solver as in a new process: nothing in memory; its mapping is counted."""
+        monkeypatch.setattr(ode_solver, "_DOMAINS", {})
+        s = PaperSolver(0.08, MooneyRivlin(alpha))
+        monkeypatch.setattr(s, "_map_domain", lambda: calls.append(alpha) or mapped)
+        monkeypatch.setattr(s, "_bvp", lambda *a, **k: pytest.fail("solved outside the domain"))
+        return s
+
+    assert fresh().domain() == mapped and calls == [0.2]
+    files = list(tmp_path.iterdir())
+    assert [f.name for f in files] == [f"paper-domain-{fresh()._domain_key()}.json"]
+    second = fresh()
+    assert second.domain() == mapped and calls == [0.2]      # read, not mapped again
+    out = second.solve(0.2, fields=False)                     # answered from the file
+    assert out.status is SolveStatus.NO_SOLUTION and out.force is None
+    assert f"[{mapped.delta_min:.4g}, {mapped.delta_max:.4g}]" in out.message
+    # a file of another version under this cell's name is not read
+    stored = json.loads(files[0].read_text())
+    stored["spec"]["version"] -= 1
+    files[0].write_text(json.dumps(stored))
+    assert fresh().domain() == mapped and calls == [0.2, 0.2]
+    assert json.loads(files[0].read_text())["spec"]["version"] == ode_solver.DOMAIN_VERSION
+    # nor one computed for another law, nor a damaged one
+    other = json.loads(files[0].read_text())
+    other["spec"]["law"] = repr(MooneyRivlin(0.3))
+    files[0].write_text(json.dumps(other))
+    fresh().domain()
+    files[0].write_text('{"spec": ')
+    fresh().domain()
+    assert calls == [0.2] * 4
+    # another law has a file of its own
+    fresh(0.3).domain()
+    assert calls[-1] == 0.3 and len(list(tmp_path.iterdir())) == 2
+    assert not list(tmp_path.glob("*.tmp"))                  # written by atomic replace

@@ -13,7 +13,6 @@ key (geometry, law, formulation, solver version) matches. Everything else comput
 from .constitutive import MembraneLaw, MooneyRivlin, NeoHookean
 from .formulations import DEFAULT_FORMULATION, FORMULATIONS
 from .geometry import SIMULATION_CELL, ZEBRAFISH_CELL, CellGeometry
-from .master_curve import MasterCurve
 from .model import CellModel
 from .rate_law import RATE_LAW_PRESETS, SIMULATION, ZEBRAFISH, ConstantRateLaw, RateLaw
 from .state import (DimensionlessSolution, EquilibriumState, Formulation, MeridianFields,
@@ -24,3 +23,13 @@ __all__ = ["MembraneLaw", "MooneyRivlin", "NeoHookean", "DEFAULT_FORMULATION", "
            "RATE_LAW_PRESETS", "SIMULATION", "ZEBRAFISH", "ConstantRateLaw", "RateLaw",
            "DimensionlessSolution", "EquilibriumState", "Formulation", "MeridianFields",
            "SolveStatus", "WrinkleRegion"]
+
+
+def __getattr__(name):
+    # MasterCurve on first use: its module imports scipy.interpolate (about 0.5 s), which a
+    # command that only solves (``cell-injection predict``) never needs
+    if name == "MasterCurve":
+        from .master_curve import MasterCurve
+
+        return MasterCurve
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

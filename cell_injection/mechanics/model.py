@@ -14,6 +14,7 @@ import os
 import threading
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -22,8 +23,12 @@ from ..validation import finite, non_negative
 from .constitutive import MembraneLaw, MooneyRivlin
 from .formulations import DEFAULT_FORMULATION, FORMULATIONS, backend
 from .geometry import SIMULATION_CELL, ZEBRAFISH_CELL, CellGeometry
-from .master_curve import MasterCurve
 from .rate_law import RATE_LAW_PRESETS, ConstantRateLaw, RateLaw
+
+# master_curve (scipy.interpolate, about 0.5 s to import) is imported where a curve is built or
+# loaded: a single solve, and every command that only solves, goes without it
+if TYPE_CHECKING:
+    from .master_curve import MasterCurve
 
 _CURVES: dict = {}
 _ORIGINS: dict = {}                 # curve key -> "built" | "loaded from the disk cache"
@@ -129,12 +134,16 @@ class CellModel:
 
     def build_master_curve(self) -> MasterCurve:
         """Solve the table of deformations now (no cache), by continuation."""
+        from .master_curve import MasterCurve
+
         t0 = time.perf_counter()
         states = getattr(self.backend, "master_states", self.backend.curve)
         sols = states(self.table)
         return MasterCurve.from_solutions(sols, build_time_s=time.perf_counter() - t0)
 
     def _load_or_build(self, key) -> MasterCurve:
+        from .master_curve import MasterCurve
+
         folder = cache_dir()
         path = folder / f"master-{key}.npz" if folder else None
         if path is not None and path.is_file():

@@ -27,11 +27,11 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 import time
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy.integrate import simpson, solve_bvp
 
 from ..errors import ParameterError
 from ..validation import in_range
@@ -52,7 +52,7 @@ PATH_TOL = 1e-6
 #: explodes (T_m(B) -> 0), and a step that needs more nodes than this is a step outside it
 DOMAIN_MAX_NODES = 4000
 #: bump when the domain computation changes (invalidates the cached domains on disk)
-DOMAIN_VERSION = 1
+DOMAIN_VERSION = 2     # 2: the file holds the spec it was computed for
 _DOMAINS: dict = {}
 
 
@@ -195,6 +195,9 @@ class PaperSolver:
     # --- core -----------------------------------------------------------------------------
     def _bvp(self, guess: RawState | tuple, *, needle_height=None, psi_b=None, volume_ratio=1.0,
              tol=None):
+        # imported here: a request answered from the domain (no solve) needs no scipy.integrate
+        from scipy.integrate import solve_bvp
+
         fun, bc = _system(self.law, self.tip_ratio, needle_height, psi_b, volume_ratio)
         tol = tol or max(self.tol, PATH_TOL)
         if isinstance(guess, RawState):
@@ -316,16 +319,22 @@ class PaperSolver:
         return fine, "converged"
 
     # --- domain -----------------------------------------------------------------------------
-    def _domain_key(self):
-        spec = {"tip_ratio": self.tip_ratio, "law": repr(self.law), "tol": self.tol,
+    def _domain_spec(self):
+        """What a domain depends on (the disk cache file holds it and is read only if equal)."""
+        return {"tip_ratio": self.tip_ratio, "law": repr(self.law), "tol": self.tol,
                 "version": DOMAIN_VERSION}
+
+    def _domain_key(self):
+        spec = self._domain_spec()
         return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:20]
 
     def domain(self) -> PaperDomain:
         """
         The formulation's domain for this cell: from memory, the disk cache (next to the
-        master curves) or computed once by continuation down and up from a first state
-        (``empty`` when not even a first state exists).
+        master curves, ``paper-domain-<key>.json``: written atomically, read only when the
+        geometry, law, tolerance and :data:`DOMAIN_VERSION` it was computed for are this
+        solver's) or computed once by continuation down and up from a first state (``empty``
+        when not even a first state exists).
         """
         if getattr(self, "_domain", None) is not None:
             return self._domain
@@ -337,24 +346,33 @@ class PaperSolver:
 
             folder = cache_dir()
             path = folder / f"paper-domain-{key}.json" if folder else None
-            if path is not None and path.is_file():
-                try:
-                    dom = PaperDomain(**json.loads(path.read_text()))
-                except (OSError, ValueError, TypeError):
-                    dom = None              # a damaged cache file is recomputed
+            dom = self._read_domain(path)
         if dom is None:
             dom = self._map_domain()
             if path is not None:
                 try:
                     path.parent.mkdir(parents=True, exist_ok=True)
-                    tmp = path.with_suffix(".tmp")
-                    tmp.write_text(json.dumps(asdict(dom)))
-                    tmp.replace(path)
+                    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+                    tmp.write_text(json.dumps({"spec": self._domain_spec(),
+                                               "domain": asdict(dom)}))
+                    os.replace(tmp, path)
                 except OSError:
-                    pass
+                    pass                    # a read-only cache only costs a new mapping
         _DOMAINS[key] = dom
         self._domain = dom
         return dom
+
+    def _read_domain(self, path):
+        """The cached domain at path if it was computed for this solver's spec, else None."""
+        if path is None or not path.is_file():
+            return None
+        try:
+            stored = json.loads(path.read_text())
+            if stored.get("spec") != self._domain_spec():
+                return None                 # another version, geometry or law: recomputed
+            return PaperDomain(**stored["domain"])
+        except (OSError, ValueError, TypeError, KeyError, AttributeError):
+            return None                     # a damaged cache file is recomputed
 
     def _map_domain(self) -> PaperDomain:
         budget, self.max_nodes = self.max_nodes, min(self.max_nodes, DOMAIN_MAX_NODES)
@@ -463,6 +481,8 @@ class PaperSolver:
         return self._refine(current, psi_b=psi_b)
 
     def to_solution(self, raw: RawState, *, fields=True, samples=201) -> DimensionlessSolution:
+        from scipy.integrate import simpson
+
         law = self.law
         pressure, pb, pe = raw.p
         yb, ye = raw.y[:, 0], raw.y[:, -1]
@@ -523,6 +543,8 @@ class PaperSolver:
 
     def strain_energy(self, raw, n=4001):
         """U / (C1 h r0^2): integral of w over the reference sphere, by Simpson per region."""
+        from scipy.integrate import simpson
+
         pressure, pb, pe = raw.p
         t = np.linspace(0.0, 1.0, n)
         y = raw.sol(t)
