@@ -5,7 +5,8 @@ alpha in [0, 1], rho0/r0 in [0.01, 0.5], d/r0 from 0.012 up to where the continu
 [0, 5] mm/s and a in [0, 20] mm/s^2 enter only through C1 (checked positive and finite on a
 grid, for both presets).  Reports the fraction of states that converge, the worst residuals,
 where each cell's model stops having a state and why, checks that every failure is typed, and
-draws the coverage map: every requested (d/r0, rho0/r0) coloured by its status.
+draws the coverage map: every requested (d/r0, rho0/r0) coloured by its status, a failed state
+of one plain-membrane formulation (paper, energy) drawn apart where the other has a state there.
 
     python benchmarks/stress_sweep.py [--quick] [--formulation tension-field | all]
 Writes benchmarks/results/stress_sweep.json, .md and .png (one file set, every formulation
@@ -37,6 +38,16 @@ CLASS_STYLE = {"converged": ("tab:green", "o"), "no state shown": ("tab:gray", "
 #: meets the needle's side (the model has no contact on the side); below the paper
 #: formulation's domain T_m(B), which its tangential departure needs positive, has fallen to 0
 SHOWN_ABOVE = "penetrates the needle"
+#: a second method for a formulation's failed state: a formulation of the same membrane.  The
+#: paper's equations are the stationarity conditions of the plain membrane's energy with a
+#: moving contact edge B (tangential departure where T_m(B) > 0): a plain-energy minimum there,
+#: with B a moving edge and T_m(B) > 0, is a state of the paper's formulation, and a paper
+#: state is a stationary point of the plain energy.  The relaxed (tension-field) energy is
+#: another membrane: its states are no evidence for the other two, nor theirs for it.
+SAME_MEMBRANE = {"paper": ("energy",), "energy": ("paper",), "tension-field": ()}
+#: a failed state where a formulation of the same membrane converged (drawn apart on the map)
+ELSEWHERE = "failed, the same membrane has a state (plain energy / paper)"
+MAP_STYLE = dict(CLASS_STYLE, **{ELSEWHERE: ("tab:orange", "x")})
 SHOWN_BELOW = "T_m at B has fallen"
 
 
@@ -52,11 +63,51 @@ def state_class(cell, delta, status):
     return "failed"
 
 
+def states_elsewhere(results):
+    """(formulation, alpha, rho0/r0, d/r0 key) -> the formulations of its membrane converged
+    there."""
+    conv = {}
+    for r in results:
+        for c in r["cells"]:
+            for d, st in c["status"].items():
+                if st == "converged":
+                    conv.setdefault((c["alpha"], c["tip_ratio"], d), set()).add(r["formulation"])
+    return {(r["formulation"], c["alpha"], c["tip_ratio"], d):
+            sorted(conv.get((c["alpha"], c["tip_ratio"], d), set())
+                   & set(SAME_MEMBRANE[r["formulation"]]))
+            for r in results for c in r["cells"] for d in c["status"]}
+
+
+def second_method_counts(res, elsewhere):
+    """Of a formulation's 'failed' states: how many a formulation of its membrane has."""
+    out = {"failed": 0, "another has a state": 0, "by": {}}
+    for c in res["cells"]:
+        for d, st in c["status"].items():
+            if state_class(c, d, st) != "failed":
+                continue
+            out["failed"] += 1
+            others = elsewhere.get((res["formulation"], c["alpha"], c["tip_ratio"], d), [])
+            if others:
+                out["another has a state"] += 1
+                for o in others:
+                    out["by"][o] = out["by"].get(o, 0) + 1
+    return out
+
+
 def class_counts(cell):
     out = dict.fromkeys(CLASS_STYLE, 0)
     for d, st in cell["status"].items():
         out[state_class(cell, d, st)] += 1
     return out
+
+
+def found_by(sol):
+    """How a converged state was found: method, substrate and needle contact, T_m(B)."""
+    g = sol.diagnostics
+    tm_b = g.get("tension_m_at_B", g.get("tension_m_at_b"))
+    return {"method": g.get("method", ""), "substrate_contact": g.get("substrate_contact", ""),
+            "needle_contact": g.get("needle_contact", ""),
+            "tension_m_at_b": float(tm_b) if tm_b is not None else None}
 
 
 def sweep(formulation, alphas, tips, deltas):
@@ -92,6 +143,8 @@ def sweep(formulation, alphas, tips, deltas):
                           "stop_reason": first_fail_above.message if first_fail_above else "",
                           "low_reason": first_fail_below.message if first_fail_below else "",
                           "status": {f"{d:.4g}": s.status.value for d, s in zip(deltas, sols)},
+                          "found_by": {f"{d:.4g}": found_by(s) for d, s in zip(deltas, sols)
+                                       if s.converged},
                           "time_s": time.perf_counter() - t1})
             print(f"{formulation} alpha={alpha:<4} rho0/r0={tip:<5} converged {len(ok):2d}/"
                   f"{len(sols)} d/r0 in [{low:.3f}, {reach:.3f}]  {cells[-1]['time_s']:.1f} s  "
@@ -106,6 +159,7 @@ def coverage_map(results, alphas, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    elsewhere = states_elsewhere(results)
     fig, axes = plt.subplots(len(results), len(alphas), figsize=(4.2 * len(alphas),
                                                                  3.4 * len(results)),
                              squeeze=False, sharex=True, sharey=True)
@@ -115,9 +169,12 @@ def coverage_map(results, alphas, path):
             for c in res["cells"]:
                 if c["alpha"] == alpha:
                     for d, st in c["status"].items():
-                        points.setdefault(state_class(c, d, st), []).append(
-                            (float(d), c["tip_ratio"]))
-            for cls, (color, marker) in CLASS_STYLE.items():
+                        cls = state_class(c, d, st)
+                        if cls == "failed" and elsewhere.get(
+                                (res["formulation"], alpha, c["tip_ratio"], d)):
+                            cls = ELSEWHERE
+                        points.setdefault(cls, []).append((float(d), c["tip_ratio"]))
+            for cls, (color, marker) in MAP_STYLE.items():
                 if cls not in points:
                     continue
                 x, y = np.array(points[cls]).T
@@ -133,7 +190,8 @@ def coverage_map(results, alphas, path):
     for ax in axes[-1]:
         ax.set_xlabel("d / r0")
     fig.suptitle("coverage of every requested state: converged, no state shown (the crest "
-                 "meets the needle's side; paper: T_m(B) = 0), failed")
+                 "meets the needle's side; paper: T_m(B) = 0), failed (orange: the other "
+                 "formulation of the plain membrane has a state there)")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
@@ -226,12 +284,27 @@ def report(out):
              "side; `paper` below its domain: T_m(B) has fallen to 0), 'failed' where it is "
              "a stall of a method or a start that was not found.",
              "- Above the reach: the crest folds onto the needle's side ('free membrane "
-             "penetrates the needle').", ""]
-    lines += ["| formulation | converged | no state shown | failed |", "|---|---|---|---|"]
+             "penetrates the needle').",
+             "- Second method (last column, orange on the map): a 'failed' state of `paper` "
+             "where the plain `energy` has a minimum, or the reverse.  Both are the plain "
+             "membrane: a plain-energy minimum with a moving edge B and T_m(B) > 0 satisfies "
+             "the paper's equations (tangential departure at B), so there the paper's failure "
+             "is one of its method (its start procedure), not an absence of states; a "
+             "node-wise-contact minimum (small d/r0, T_m(B) about 0) is not such a state.  "
+             "`found_by` in the json gives, per converged state, the contact and T_m(B) "
+             "(runs after this field was added).  The tension-field membrane has no second "
+             "formulation here; its element solver (the collocation's fallback) is its second "
+             "method inside the backend.", ""]
+    elsewhere = states_elsewhere(results)
+    lines += ["| formulation | converged | no state shown | failed | of the failed: the same "
+              "membrane has a state there (second method) |", "|---|---|---|---|---|"]
     for res in results:
         k = {cls: sum(class_counts(c)[cls] for c in res["cells"]) for cls in CLASS_STYLE}
+        second = second_method_counts(res, elsewhere)
+        by = ", ".join(f"{n} {name}" for name, n in sorted(second["by"].items()))
         lines.append(f"| {res['formulation']} | {k['converged']} | {k['no state shown']} | "
-                     f"{k['failed']} |")
+                     f"{k['failed']} | {second['another has a state']}"
+                     + (f" ({by})" if by else "") + " |")
     lines.append("")
     for res in results:
         w = res["worst"]
