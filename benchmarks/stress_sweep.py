@@ -64,8 +64,7 @@ def state_class(cell, delta, status):
 
 
 def states_elsewhere(results):
-    """(formulation, alpha, rho0/r0, d/r0 key) -> the formulations of its membrane converged
-    there."""
+    """(formulation, alpha, rho0/r0, d/r0) -> the formulations of its membrane converged there."""
     conv = {}
     for r in results:
         for c in r["cells"]:
