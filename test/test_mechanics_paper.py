@@ -186,3 +186,41 @@ def test_the_domain_is_kept_on_disk_and_read_only_for_its_own_cell(solver, tmp_p
     fresh(0.3).domain()
     assert calls[-1] == 0.3 and len(list(tmp_path.iterdir())) == 2
     assert not list(tmp_path.glob("*.tmp"))                  # written by atomic replace
+
+
+def test_a_wide_tip_starts_from_the_plain_energy_minimum(monkeypatch):
+    """
+    rho0/r0 = 0.4, where the inflated start fails: the first state comes from the plain
+    membrane's energy minimum, and the paper's states away from that start agree with the
+    plain energy's (an independent discretisation of the same membrane) and balance.
+    """
+    from cell_injection.mechanics.variational import solve_energy
+
+    monkeypatch.setenv("CELL_INJECTION_CACHE", "")
+    s = PaperSolver(0.4, MooneyRivlin(0.2))
+    tried = []
+    monkeypatch.setattr(s, "_first_state", lambda a: tried.append(a) or (None, "no inflated"))
+    out = s.solve(0.55, fields=False)
+    assert tried == [0.45, 0.6, 0.8] and s.first_state == "plain-energy minimum"
+    assert out.converged, out.message
+    assert out.deformation == pytest.approx(0.55, abs=1e-9)
+    assert out.diagnostics["tension_m_at_B"] > 0 and abs(out.volume_error) < 1e-5
+    assert out.force_balance_error < 1e-6
+    # the element solution converges to the collocation state at its own order (h^2)
+    err = []
+    for n in (200, 400):
+        e = solve_energy(0.4, MooneyRivlin(0.2), 0.55, n_elements=n, tension_field=False)
+        assert e.converged and e.diagnostics["substrate_contact"] == "moving edge B"
+        err.append(abs(e.force / out.force - 1))
+        assert out.psi_b == pytest.approx(e.psi_b, abs=5e-3), n
+    assert err[1] < 1e-4 and 3.0 < err[0] / err[1] < 5.0, err
+
+
+def test_without_any_first_state_both_starts_are_named(monkeypatch):
+    monkeypatch.setenv("CELL_INJECTION_CACHE", "")
+    s = PaperSolver(0.4, MooneyRivlin(0.2))
+    monkeypatch.setattr(s, "_first_state", lambda a: (None, "no inflated"))
+    monkeypatch.setattr(s, "_energy_start", lambda a: (None, f"no plain energy at {a}"))
+    out = s.solve(0.5)
+    assert out.status is SolveStatus.NO_SOLUTION and out.force is None
+    assert "no inflated" in out.message and "no plain energy at 0.8" in out.message

@@ -52,7 +52,7 @@ PATH_TOL = 1e-6
 #: explodes (T_m(B) -> 0), and a step that needs more nodes than this is a step outside it
 DOMAIN_MAX_NODES = 4000
 #: bump when the domain computation changes (invalidates the cached domains on disk)
-DOMAIN_VERSION = 2     # 2: the file holds the spec it was computed for
+DOMAIN_VERSION = 2     # 2: the file holds its spec; a plain-energy start for wide tips
 _DOMAINS: dict = {}
 
 
@@ -66,6 +66,9 @@ class PaperDomain:
     meridional tension at B, needed by the tangential departure of Eq. (33), falls to zero;
     ``delta_zero_tension`` is where a power law T_m(B) = c (delta - delta_0)^k through the three
     lowest states puts that zero (NaN when the fit fails).  The upper end is ``upper_reason``.
+    ``first_state`` says how the continuation started: "inflated sphere" (deflated and pressed)
+    or "plain-energy minimum" (a moving-edge minimum of the plain membrane, whose stationarity
+    conditions are this formulation's equations, as the collocation's initial guess).
     """
 
     tip_ratio: float
@@ -77,6 +80,7 @@ class PaperDomain:
     tension_m_at_b_min: float
     delta_zero_tension: float
     upper_reason: str
+    first_state: str = ""
 
     @property
     def empty(self) -> bool:
@@ -92,7 +96,8 @@ class PaperDomain:
                 f"for delta = d/r0 in [{self.delta_min:.4g}, {self.delta_max:.4g}] "
                 f"(psi_B in [{self.psi_b_min:.4g}, {self.psi_b_max:.4g}] rad); at its lower end "
                 f"T_m at B has fallen to {self.tension_m_at_b_min:.2g} C1 h{zero} (the tangential "
-                f"departure of Eq. (33) needs a positive tension); above it: {self.upper_reason}")
+                f"departure of Eq. (33) needs a positive tension); above it: {self.upper_reason}"
+                + (f"; first state from the {self.first_state}" if self.first_state else ""))
 
 
 def zero_of_power_law(x, y):
@@ -174,6 +179,36 @@ def _inflated_guess(law, tip_ratio, stretch=1.05, gap=0.02, n=300):
     return t, y, p
 
 
+def _guess_from_energy(sol, n=400):
+    """
+    (t, y, p) for :func:`_system` from a plain-energy state (its nodes on the reference angle
+    psi): the discs' hoop stretch and meridional stretch, the free membrane's shape, angle,
+    stretch and enclosed volume, sampled on each region's own parameter t.
+    """
+    g = sol.diagnostics
+    psi, rho, eta = (np.asarray(g[k], float) for k in ("nodes_psi", "nodes_rho", "nodes_eta"))
+    pb, pe = sol.psi_b, sol.psi_e
+    t = np.linspace(0.0, 1.0, n)
+
+    def disc(chi, r):
+        lm = np.gradient(r, chi)
+        u = np.empty_like(r)
+        u[1:] = r[1:] / np.sin(chi[1:])
+        u[0] = lm[0]                           # the pole: u = lm
+        return u, lm
+
+    u_a, lm_a = disc(pb * t, np.interp(pb * t, psi, rho))
+    q = pb + (pe - pb) * t
+    r, e = np.interp(q, psi, rho), np.interp(q, psi, eta)
+    dr, de = np.gradient(r, q), np.gradient(e, q)
+    vol = np.concatenate([[0.0], np.cumsum(np.pi * (0.5 * (r[1:] + r[:-1])) ** 2 * np.diff(e))])
+    chi_f = (np.pi - pe) * t
+    u_f, lm_f = disc(chi_f, np.interp(np.pi - chi_f, psi, rho))
+    y = np.vstack([u_a, lm_a, r, e, np.unwrap(np.arctan2(de, dr)), np.hypot(dr, de), vol,
+                   u_f, lm_f])
+    return t, y, np.array([sol.pressure, pb, pe])
+
+
 class PaperSolver:
     """
     Solves the paper's formulation for one cell (tip ratio rho0/r0 and constitutive law).
@@ -191,6 +226,7 @@ class PaperSolver:
         self.tol = tol
         self.max_nodes = max_nodes
         self._states: list[RawState] = []
+        self.first_state = ""            # how the first state was found (see _nearest)
 
     # --- core -----------------------------------------------------------------------------
     def _bvp(self, guess: RawState | tuple, *, needle_height=None, psi_b=None, volume_ratio=1.0,
@@ -267,16 +303,46 @@ class PaperSolver:
                 return None, f"relaxing to the unstretched volume failed at {vr:.4f}: {why}"
         return raw, "converged"
 
+    def _energy_start(self, anchor_deformation):
+        """
+        A first state from the plain membrane's energy minimum at anchor_deformation: where
+        its contact edge B moves (not node-wise) and the needle holds it at the edge, the
+        minimum satisfies this formulation's equations, and collocation from it converges to
+        this formulation's own state.
+        """
+        from .variational import solve_energy
+
+        e = solve_energy(self.tip_ratio, self.law, anchor_deformation, tension_field=False)
+        where = f"plain-energy start at delta = {anchor_deformation:g}"
+        if not e.converged:
+            return None, f"{where} failed: {e.message}"
+        contact = (e.diagnostics.get("substrate_contact"), e.diagnostics.get("needle_contact"))
+        if contact != ("moving edge B", "edge"):
+            return None, f"{where}: the minimum's contact is {contact}, not this formulation's"
+        raw, why = self._bvp(_guess_from_energy(e), needle_height=2.0 - anchor_deformation)
+        if raw is None:
+            return None, f"{where}: collocation from it failed: {why}"
+        return raw, "converged"
+
     def _nearest(self, deformation):
         if not self._states:
             # the formulation has no state at small delta (T_m at B vanishes there), so the
-            # first state is sought deep, where the tension at B is clearly positive
-            for anchor in (0.45, 0.6, 0.8):
-                raw, why = self._first_state(anchor)
+            # first state is sought deep, where the tension at B is clearly positive: from an
+            # inflated sphere, else (wide or very narrow tips, where that start fails) from the
+            # plain membrane's energy minimum
+            whys = []
+            for start, how in ((self._first_state, "inflated sphere"),
+                               (self._energy_start, "plain-energy minimum")):
+                for anchor in (0.45, 0.6, 0.8):
+                    raw, why = start(anchor)
+                    if raw is not None:
+                        break
                 if raw is not None:
+                    self.first_state = how
                     break
+                whys.append(why)
             if raw is None:
-                return None, f"no first state of the paper's formulation found: {why}"
+                return None, f"no first state of the paper's formulation found: {'; '.join(whys)}"
             self._states.append(raw)
         return min(self._states, key=lambda s: abs(s.deformation - deformation)), ""
 
@@ -396,7 +462,8 @@ class PaperSolver:
                   if upper != "converged" else "not mapped beyond delta = 1.99")
         return PaperDomain(self.tip_ratio, repr(self.law), float(states[0].deformation),
                            float(states[-1].deformation), float(min(r.p[1] for r in states)),
-                           float(max(r.p[1] for r in states)), float(tm[0]), zero, reason)
+                           float(max(r.p[1] for r in states)), float(tm[0]), zero, reason,
+                           self.first_state)
 
     def _tension_at_b(self, raw):
         return float(self.law.tensions(raw.y[5, 0], raw.y[2, 0] / np.sin(raw.p[1]))[0])
