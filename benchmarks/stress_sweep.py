@@ -159,6 +159,7 @@ def coverage_map(results, alphas, path):
     import matplotlib.pyplot as plt
 
     elsewhere = states_elsewhere(results)
+    legend = {}
     fig, axes = plt.subplots(len(results), len(alphas), figsize=(4.2 * len(alphas),
                                                                  3.4 * len(results)),
                              squeeze=False, sharex=True, sharey=True)
@@ -185,13 +186,17 @@ def coverage_map(results, alphas, path):
             ax.set_xlim(0.008, 2.0)
             if ax is row[0]:
                 ax.set_ylabel("rho0 / r0")
-            ax.legend(fontsize=6, loc="upper left")
+            for handle, label in zip(*ax.get_legend_handles_labels()):
+                legend.setdefault(label, handle)
     for ax in axes[-1]:
         ax.set_xlabel("d / r0")
     fig.suptitle("coverage of every requested state: converged, no state shown (the crest "
                  "meets the needle's side; paper: T_m(B) = 0), failed (orange: the other "
                  "formulation of the plain membrane has a state there)")
-    fig.tight_layout()
+    # one legend for every panel, below them (inside a panel it hides states)
+    fig.legend(list(legend.values()), list(legend), loc="lower center", ncol=len(legend),
+               fontsize=8)
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
     fig.savefig(path, dpi=90)
     plt.close(fig)
 
