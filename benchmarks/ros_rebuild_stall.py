@@ -3,11 +3,14 @@ Does a model rebuild stall the 1 kHz injection_force stream? (target: no gap > 5
 
 stage_node (1 kHz, needle held 100 um inside the cell) and sensor_node run as processes; this
 process records the arrival of every injection_force sample, and after a quiet window sets
-``formulation`` on the sensor node (a new master curve: built aside, no disk cache) and records
-until the new model is in service (the node logs "sensor rebuilt"). Compared: the largest gap
-and the p99 interval in the quiet window and during the rebuild.
+``formulation`` on the sensor node (a new master curve: built aside in a build process, no disk
+cache) and records until the new model is in service (the node logs "sensor rebuilt"), then a
+second quiet window as long as the rebuild. Compared: the largest gap and the p99 interval in
+the quiet windows and during the rebuild, and where the rebuild's CPU went (the sensor process
+itself against its finished child processes, from /proc/PID/stat). One fresh pair of node
+processes per formulation.
 
-    .venv/bin/python benchmarks/ros_rebuild_stall.py [--formulation energy] [--quiet-s 5]
+    .venv/bin/python benchmarks/ros_rebuild_stall.py [--formulation energy paper] [--quiet-s 5]
 
 Writes benchmarks/results/ros_rebuild_stall.json and .md.
 """
@@ -17,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import tempfile
 import threading
@@ -26,37 +28,76 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import node_processes  # noqa: E402
+
 RESULTS = Path(__file__).resolve().parent / "results"
+_TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
+
+
+def cpu_s(pid: int) -> tuple[float, float]:
+    """(the process's own CPU, its reaped children's CPU) [s] from /proc/PID/stat."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    utime, stime, cutime, cstime = (int(x) for x in fields[11:15])
+    return (utime + stime) * _TICK_S, (cutime + cstime) * _TICK_S
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
-    ap.add_argument("--formulation", default="energy")
+    ap.add_argument("--formulation", nargs="+", default=["energy", "paper"])
     ap.add_argument("--quiet-s", type=float, default=5.0)
-    ap.add_argument("--timeout-s", type=float, default=180.0)
+    ap.add_argument("--timeout-s", type=float, default=300.0)
     ap.add_argument("--domain-id", type=int, default=163)
     ap.add_argument("--out", default=str(RESULTS / "ros_rebuild_stall"))
     args = ap.parse_args(argv)
+    node_processes.use_loopback(args.domain_id, "rebuild_")
+    runs = [one_run(args, f) for f in args.formulation]
+    result = {"benchmark": "ros_rebuild_stall", "runs": runs,
+              "command": "benchmarks/ros_rebuild_stall.py " + " ".join(argv or sys.argv[1:])}
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
+    lines = ["| formulation | window | samples | rate [Hz] | p99 interval [ms] | max gap [ms] |",
+             "|---|---|---|---|---|---|"]
+    for r in runs:
+        for label, key in ((f"quiet before ({args.quiet_s:g} s)", "quiet"),
+                           (f"rebuild ({r['build_s']:.1f} s)", "during_rebuild"),
+                           ("quiet after (as long)", "quiet_after")):
+            w = r[key]
+            lines.append(f"| {r['formulation']} | {label} | {w['samples']} | {w['rate_Hz']:.0f} "
+                         f"| {w['p99_interval_ms']:.2f} | {w['max_gap_ms']:.1f} |")
+    lines.append("")
+    for r in runs:
+        lines.append(f"{r['formulation']}: set_parameters answered after "
+                     f"{r['set_parameters_answered_s'] * 1e3:.0f} ms; CPU during the rebuild: "
+                     f"sensor process {r['sensor_cpu_s']['during_rebuild']:.2f} s "
+                     f"({r['sensor_cpu_s']['quiet']:.2f} s in the quiet window), its build "
+                     f"processes {r['build_process_cpu_s']:.2f} s; load average "
+                     f"{r['load_average'][0]:.1f}")
+    out.with_suffix(".md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return 0
+
+
+def one_run(args, formulation):
     tmp = tempfile.mkdtemp(prefix="rebuild_")
-    env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain_id), ROS_LOG_DIR=tmp,
-               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", CELL_INJECTION_CACHE=tmp)
-    env.pop("ROS_LOCALHOST_ONLY", None)
-    stage = subprocess.Popen([sys.executable, "-m", "cell_injection.nodes.stage_node",
-                              "--ros-args", "-p", "initial_position_m:=[0.0, 0.0, -0.0001]"],
-                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    sensor_out = open(Path(tmp) / "sensor.out", "w")
-    sensor = subprocess.Popen([sys.executable, "-m", "cell_injection.nodes.sensor_node"],
-                              env=env, stdout=sensor_out, stderr=subprocess.STDOUT)
+    os.environ["CELL_INJECTION_CACHE"] = tmp           # no disk cache: a real build
+    stage, stage_out = node_processes.start(
+        node_processes.node_argv("cell_injection.nodes.stage_node",
+                                 ["initial_position_m:=[0.0, 0.0, -0.0001]"]),
+        args.domain_id, tmp, "stage")
+    sensor, sensor_out = node_processes.start(
+        node_processes.node_argv("cell_injection.nodes.sensor_node"), args.domain_id, tmp,
+        "sensor")
     try:
-        return _measure(args, Path(tmp) / "sensor.out")
+        return _measure(args, formulation, sensor.pid, Path(tmp) / "sensor.out")
     finally:
-        for p in (sensor, stage):
-            p.terminate()
-            p.wait(timeout=20)
-        sensor_out.close()
+        for p, out in ((sensor, sensor_out), (stage, stage_out)):
+            node_processes.stop(p)
+            out.close()
 
 
-def _measure(args, sensor_log):
+def _measure(args, formulation, sensor_pid, sensor_log):
     import rclpy
     from rcl_interfaces.srv import SetParameters
     from rclpy.executors import SingleThreadedExecutor
@@ -83,17 +124,25 @@ def _measure(args, sensor_log):
         time.sleep(0.1)
     assert len(arrivals) >= 2000, "no injection_force stream"
     time.sleep(1.0)
-    with lock:
-        arrivals.clear()
-    time.sleep(args.quiet_s)
-    with lock:
-        quiet = np.diff(np.array(arrivals))
-        arrivals.clear()
+
+    def window(duration_s):
+        """The arrival intervals [s] and the sensor's CPU [s] over the next ``duration_s``."""
+        with lock:
+            arrivals.clear()
+        cpu0 = cpu_s(sensor_pid)[0]
+        time.sleep(duration_s)
+        with lock:
+            d = np.diff(np.array(arrivals))
+        return d, cpu_s(sensor_pid)[0] - cpu0
+    quiet, quiet_cpu = window(args.quiet_s)
     assert cli.wait_for_service(timeout_sec=10.0)
     n_rebuilt = sensor_log.read_text().count("sensor rebuilt")
+    cpu0, children0 = cpu_s(sensor_pid)
+    with lock:
+        arrivals.clear()
     t_set = time.monotonic()
     req = SetParameters.Request(parameters=[
-        Parameter("formulation", value=args.formulation).to_parameter_msg()])
+        Parameter("formulation", value=formulation).to_parameter_msg()])
     done = threading.Event()
     fut = cli.call_async(req)
     fut.add_done_callback(lambda _f: done.set())
@@ -105,9 +154,11 @@ def _measure(args, sensor_log):
     while time.monotonic() < deadline and not rebuilt():
         time.sleep(0.05)
     build_s = time.monotonic() - t_set
-    time.sleep(0.5)
+    assert rebuilt(), f"no rebuild within {args.timeout_s:g} s"
     with lock:
         during = np.diff(np.array(arrivals))
+    cpu1, children1 = cpu_s(sensor_pid)
+    after, _ = window(build_s)
     ex.shutdown(timeout_sec=2.0)
     ctx.try_shutdown()
 
@@ -115,25 +166,12 @@ def _measure(args, sensor_log):
         return {"samples": int(d.size + 1), "rate_Hz": float(1.0 / d.mean()),
                 "p99_interval_ms": float(np.percentile(d, 99) * 1e3),
                 "max_gap_ms": float(d.max() * 1e3)}
-    result = {"benchmark": "ros_rebuild_stall", "formulation": args.formulation,
-              "set_parameters_answered_s": answered_s, "build_s": build_s,
-              "quiet": stats(quiet), "during_rebuild": stats(during),
-              "load_average": os.getloadavg()}
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
-    q, r = result["quiet"], result["during_rebuild"]
-    lines = ["| window | samples | rate [Hz] | p99 interval [ms] | max gap [ms] |",
-             "|---|---|---|---|---|",
-             f"| quiet ({args.quiet_s:g} s) | {q['samples']} | {q['rate_Hz']:.0f} | "
-             f"{q['p99_interval_ms']:.2f} | {q['max_gap_ms']:.1f} |",
-             f"| rebuild to {args.formulation} ({build_s:.1f} s) | {r['samples']} | "
-             f"{r['rate_Hz']:.0f} | {r['p99_interval_ms']:.2f} | {r['max_gap_ms']:.1f} |", "",
-             f"set_parameters answered after {answered_s * 1e3:.0f} ms; load average "
-             f"{result['load_average'][0]:.1f}"]
-    out.with_suffix(".md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
-    return 0
+    return {"formulation": formulation, "set_parameters_answered_s": answered_s,
+            "build_s": build_s, "quiet": stats(quiet), "during_rebuild": stats(during),
+            "quiet_after": stats(after),
+            "sensor_cpu_s": {"quiet": quiet_cpu, "quiet_window_s": args.quiet_s,
+                             "during_rebuild": cpu1 - cpu0},
+            "build_process_cpu_s": children1 - children0, "load_average": os.getloadavg()}
 
 
 if __name__ == "__main__":

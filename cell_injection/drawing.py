@@ -17,7 +17,6 @@ The cell drawn in 3D: predicted membrane shapes as triangle meshes, coloured by 
 
 from __future__ import annotations
 
-import os
 import struct
 from dataclasses import dataclass, field
 from typing import List, Sequence
@@ -77,22 +76,8 @@ def shape_solutions(model):
 
 
 def solve_shape_table(model, points: int):
-    """The ShapeTable of ``model`` (run in the worker process, niced below the nodes)."""
-    try:
-        os.nice(10)
-    except OSError:
-        pass
+    """The ShapeTable of ``model`` (the model node runs it in a child process of its own)."""
     return ShapeTable(*shape_solutions(model), points=points)
-
-
-def shape_table_worker(model, points: int, conn):
-    """Process entry: send ("ok", ShapeTable) or ("error", why) through ``conn``."""
-    try:
-        conn.send(("ok", solve_shape_table(model, points)))
-    except Exception as exc:                          # noqa: BLE001 (reported to the node)
-        conn.send(("error", f"{type(exc).__name__}: {exc}"))
-    finally:
-        conn.close()
 
 
 def _resample(rho, eta, values, points):

@@ -26,7 +26,7 @@ from .master_curve import MasterCurve
 from .rate_law import RATE_LAW_PRESETS, ConstantRateLaw, RateLaw
 
 _CURVES: dict = {}
-_ORIGINS: dict = {}                 # curve key -> "built" | "loaded from the disk cache"
+_ORIGINS: dict = {}                 # curve key -> "built" | "loaded from the disk cache" | ...
 _LOCK = threading.Lock()
 
 #: deformations tabulated by default (d / r0): dense where the curve bends most.
@@ -106,9 +106,7 @@ class CellModel:
     def master_curve(self) -> MasterCurve:
         if self._curve is not None:
             return self._curve
-        if self._key_cached is None:
-            self._key_cached = self._key()
-        key = self._key_cached
+        key = self.master_curve_key
         curve = _CURVES.get(key)
         if curve is None:
             with _LOCK:
@@ -121,11 +119,46 @@ class CellModel:
     def master_curve_state(self) -> str:
         """
         Where this model's master curve is: 'not built yet', 'built' (solved in this
-        process) or 'loaded from the disk cache' (for the nodes' diagnostics).
+        process), 'loaded from the disk cache', or what :meth:`use_master_curve` was told (for
+        the nodes' diagnostics).
         """
         if self._curve is None:
             return "not built yet"
         return _ORIGINS.get(self._key_cached, "built")
+
+    @property
+    def master_curve_key(self) -> str:
+        """
+        What identifies this model's master curve (its disk-cache name): the dimensionless
+        problem (tip ratio, law, formulation, table, solver options).
+        """
+        if self._key_cached is None:
+            self._key_cached = self._key()
+        return self._key_cached
+
+    @property
+    def master_curve_in_memory(self) -> bool:
+        """True when :attr:`master_curve` needs neither a solve nor the disk."""
+        return self._curve is not None or self.master_curve_key in _CURVES
+
+    def use_master_curve(self, curve: MasterCurve, key: str, origin: str) -> None:
+        """
+        Serve ``curve``, fetched elsewhere (another process: :func:`fetch_master_curve`) for
+        the model whose :attr:`master_curve_key` is ``key``; ``origin`` is what
+        :attr:`master_curve_state` then says. A curve already in memory for the key is kept.
+        """
+        if key != self.master_curve_key:
+            raise ParameterError("master_curve", key, "",
+                                 f"belongs to another model (this model's key is "
+                                 f"{self.master_curve_key})")
+        if not isinstance(curve, MasterCurve):
+            raise ParameterError("master_curve", type(curve).__name__, "",
+                                 "must be a MasterCurve")
+        with _LOCK:
+            if key not in _CURVES:
+                _CURVES[key] = curve
+                _ORIGINS[key] = origin
+            self._curve = _CURVES[key]
 
     def build_master_curve(self) -> MasterCurve:
         """Solve the table of deformations now (no cache), by continuation."""
@@ -252,3 +285,13 @@ class CellModel:
         if isinstance(self.law, MooneyRivlin):
             out["alpha"] = self.law.alpha
         return out
+
+
+def fetch_master_curve(model: CellModel) -> tuple[str, MasterCurve, str]:
+    """
+    ``(key, curve, origin)`` of ``model``'s master curve (from the disk cache, or built now and
+    written to it): what a build process sends back to be served by
+    :meth:`CellModel.use_master_curve`.
+    """
+    curve = model.master_curve
+    return model.master_curve_key, curve, model.master_curve_state

@@ -14,15 +14,14 @@ tip 15 times a second; a 1 kHz subscription would wake the node's executor 1000 
 
 Speed: the shapes come from a :class:`cell_injection.drawing.ShapeTable` solved once per model
 (a continuation over the model's deformation table, about as long as a master-curve build) in
-a separate process at a lower priority (ended at once on shutdown), so the solve (seconds to
-tens of seconds of CPU-bound Python and numpy) takes neither the node's GIL nor its priority;
-until it is ready the cell is drawn undeformed.  A frame is then an interpolation, a mesh and
-a CDR encoding: about 1-2 ms (benchmarks/ros_cell_markers.py).
+a separate process at a lower priority (:mod:`.child_process`; ended at once on shutdown), so
+the solve (seconds to tens of seconds of CPU-bound Python and numpy) takes neither the node's
+GIL nor its priority; until it is ready the cell is drawn undeformed.  A frame is then an
+interpolation, a mesh and a CDR encoding: about 1-2 ms (benchmarks/ros_cell_markers.py).
 """
 
 from __future__ import annotations
 
-import multiprocessing
 import threading
 import time
 from collections import deque
@@ -34,6 +33,7 @@ from visualization_msgs.msg import MarkerArray
 
 from .. import drawing, topics
 from ..sensing.cell_contact import injection_rate
+from .child_process import ChildFailed, ChildProcess
 from .qos import qos_profile
 
 MERIDIAN_POINTS, SEGMENTS = 36, 36
@@ -120,33 +120,24 @@ class CellDrawing:
             if key in self._tables:
                 return self._tables[key]
             self._tables = {key: None}               # one model at a time: drop old tables
-            if self._worker is not None and self._worker.is_alive():
-                self._worker.terminate()             # a previous model's table: not needed
-            ctx = multiprocessing.get_context("spawn")
-            receive, send = ctx.Pipe(duplex=False)
-            self._worker = ctx.Process(target=drawing.shape_table_worker, daemon=True,
-                                       args=(model, MERIDIAN_POINTS, send), name="cell_shapes")
+            if self._worker is not None:
+                self._worker.end()                   # a previous model's table: not needed
             try:
-                self._worker.start()             # pickles the model for the new interpreter
+                self._worker = ChildProcess(drawing.solve_shape_table, model, MERIDIAN_POINTS,
+                                            name="cell_shapes")
             except Exception as exc:             # noqa: BLE001 (drawn undeformed instead)
                 self._errors[key] = f"failed: {type(exc).__name__}: {exc}"
                 self._worker = None
-                send.close()
-                receive.close()
                 return None
-            send.close()
-            threading.Thread(target=self._receive, args=(key, self._worker, receive),
+            threading.Thread(target=self._receive, args=(key, self._worker),
                              daemon=True).start()
         return None
 
-    def _receive(self, key, worker, conn):
+    def _receive(self, key, worker):
         try:
-            status, value = conn.recv()
-        except (EOFError, OSError):                  # terminated, or died
-            status, value = "error", f"worker ended (exit code {worker.exitcode})"
-        finally:
-            conn.close()
-            worker.join(timeout=1.0)
+            status, value = "ok", worker.result()
+        except ChildFailed as exc:                   # failed, terminated, or died
+            status, value = "error", str(exc)
         with self._lock:
             if status != "ok":
                 self._errors[key] = f"failed: {value}"      # drawn undeformed instead
@@ -156,9 +147,8 @@ class CellDrawing:
     def close(self):
         """End the shape worker process (on node shutdown): a solve in progress is dropped."""
         worker, self._worker = self._worker, None
-        if worker is not None and worker.is_alive():
-            worker.terminate()
-            worker.join(timeout=2.0)
+        if worker is not None:
+            worker.end()
 
     # --- one frame -----------------------------------------------------------------------------
     def frame(self, model, values, needle, stamp_ns) -> bytes:

@@ -66,9 +66,12 @@ class ModelNode(RebuiltAside, Node):
         self.get_logger().info(f"serving predict_state: {self._describe(values)}")
 
     # --- parameters -------------------------------------------------------------------------
-    def _make_service(self, values) -> PredictionService:
+    def _make_service(self, values, builder=None) -> PredictionService:
+        """The service of ``values``' model; with ``builder``, its curve from a build process."""
         values = params.validate(values)
         model = self._model_factory({k: values[k] for k in params.MODEL_KEYS})
+        if builder is not None:
+            model = builder.master_curve(model)
         service = PredictionService(model, default_samples=values["default_samples"],
                                     max_samples=values["max_samples"],
                                     cache_size=values["shape_cache_size"])
@@ -101,7 +104,8 @@ class ModelNode(RebuiltAside, Node):
         values, self._pending = self._pending, None
         self._target_values = values
         # the old model keeps answering on the executor while the new one is built
-        self._builder.submit(lambda: (values, self._make_service(values)), "parameter change")
+        self._builder.submit(lambda: (values, self._make_service(values, self._builder)),
+                             "parameter change")
 
     def _swap(self, _label, built):
         values, service = built

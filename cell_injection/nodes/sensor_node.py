@@ -169,7 +169,13 @@ class SensorNode(RebuiltAside, Node):
         else:
             # the old model keeps serving; the new one replaces it when built
             self.get_logger().info("building the new cell model aside")
-            self._builder.submit(lambda: self._make_setup(values), "model change")
+            self._builder.submit(lambda: self._build_aside(values), "model change")
+
+    def _build_aside(self, values):
+        """The new setup, its master curve fetched in a build process (:mod:`.rebuild`)."""
+        factory = self._model_factory or mp.build_model
+        model = self._builder.master_curve(factory({k: values[k] for k in params.MODEL_KEYS}))
+        return self._make_setup(values, model=model)
 
     def _swap(self, _label, setup):
         with self._lock:
@@ -220,9 +226,13 @@ class SensorNode(RebuiltAside, Node):
                 raise                  # else: shutting down, the publishers are gone
 
     def close(self):
-        """Stop reading needle states (at shutdown, before the node goes)."""
+        """
+        Stop reading needle states and end a model build still running (at shutdown, before
+        the node goes).
+        """
         if not self._input.stop():
             self.get_logger().warning("needle_state input thread did not stop")
+        super().close()
 
     def destroy_node(self):
         self.close()

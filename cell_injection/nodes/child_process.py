@@ -1,0 +1,100 @@
+"""
+A function run in a child process of its own: CPU-bound work that must not share a node's GIL.
+
+Why. A master curve takes seconds (energy) to tens of seconds (paper) of Python and numpy. Run
+in a thread of the sensor node's process it held the interpreter lock between switch intervals,
+and the node's 1 kHz input thread, which takes and gives back the lock several times per sample
+(the wait set, the take, the publishes), waited for it each time: ``injection_force`` arrived
+with gaps of 25 ms during an energy rebuild, against 7 ms without one
+(``benchmarks/ros_rebuild_stall.py``). Here ``fn(*args)`` runs in a freshly spawned interpreter
+at :data:`NICENESS_STEP` above the node's niceness (below the streams on a busy machine) and
+sends its result, pickled, or why it failed through a pipe. The node's thread that waits for it
+holds no GIL while it waits; it only unpickles the result (a master curve: a few kB).
+
+Pure Python, no ROS import: the child imports what ``fn`` and its arguments need.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+
+#: how much lower the child's priority is than its node's (niceness added)
+NICENESS_STEP = 10
+
+
+class ChildFailed(RuntimeError):
+    """The function raised in the child (the message says what), or the child ended early."""
+
+
+def _main(fn, args, conn):
+    """Child entry: send ("ok", fn(*args)) or ("error", why) through ``conn``."""
+    try:
+        os.nice(NICENESS_STEP)
+    except OSError:
+        pass
+    try:
+        reply = ("ok", fn(*args))
+    except Exception as exc:                      # noqa: BLE001 (reported to the node)
+        reply = ("error", f"{type(exc).__name__}: {exc}")
+    try:
+        conn.send(reply)
+    except Exception as exc:                      # noqa: BLE001 (a result that cannot be sent)
+        conn.send(("error", f"result not sent: {type(exc).__name__}: {exc}"))
+    finally:
+        conn.close()
+
+
+class ChildProcess:
+    """
+    ``fn(*args)`` started at once in a spawned child process (``fn`` and ``args`` must pickle);
+    :meth:`result` waits for its value, :meth:`end` stops it.
+    """
+
+    def __init__(self, fn, *args, name: str = "child"):
+        self.name = name
+        ctx = multiprocessing.get_context("spawn")
+        self._receive, send = ctx.Pipe(duplex=False)
+        self._process = ctx.Process(target=_main, args=(fn, args, send), daemon=True, name=name)
+        try:
+            self._process.start()                 # pickles fn and args for the new interpreter
+        except BaseException:
+            self._receive.close()
+            raise
+        finally:
+            send.close()                          # the child's end: EOF here once it is gone
+
+    @property
+    def alive(self) -> bool:
+        return self._process.is_alive()
+
+    @property
+    def pid(self) -> int | None:
+        return self._process.pid
+
+    def result(self):
+        """
+        The function's value, once the child sends it (the calling thread holds no GIL while
+        it waits); :class:`ChildFailed` when the function raised or the child ended first.
+        """
+        try:
+            status, value = self._receive.recv()
+        except (EOFError, OSError):               # ended (end(), a signal, a crash)
+            self._process.join(1.0)
+            raise ChildFailed(f"{self.name} process ended without a result "
+                              f"(exit code {self._process.exitcode})") from None
+        finally:
+            self._receive.close()
+        self._process.join(1.0)
+        if status != "ok":
+            raise ChildFailed(value)
+        return value
+
+    def end(self, timeout_s: float = 2.0) -> None:
+        """Stop the child now (SIGTERM, then SIGKILL after ``timeout_s``); a no-op once ended."""
+        if self._process.is_alive():
+            self._process.terminate()
+            self._process.join(timeout_s)
+            if self._process.is_alive():
+                self._process.kill()
+                self._process.join(timeout_s)
