@@ -1,10 +1,10 @@
 """
 Does a model rebuild stall the 1 kHz injection_force stream? (target: no gap > 5 ms from it).
 
-stage_node (1 kHz, needle held 100 um inside the cell) and sensor_node run as processes; this
-process records the arrival of every injection_force sample, and after a quiet window sets
-``formulation`` on the sensor node (a new master curve: built aside in a build process, no disk
-cache) and records until the new model is in service (the node logs "sensor rebuilt"), then a
+stage_node (1 kHz, needle held ``--depth-um`` inside the cell, within every formulation's
+reach) and sensor_node run as processes; this process records the arrival of every
+injection_force sample, and after a quiet window sets ``formulation`` on the sensor node (a new
+master curve: built aside in a build process, no disk cache) and records until the new model is in service (the node logs "sensor rebuilt"), then a
 second quiet window as long as the rebuild. Compared: the largest gap and the p99 interval in
 the quiet windows and during the rebuild, and where the rebuild's CPU went (the sensor process
 itself against its finished child processes, from /proc/PID/stat). One fresh pair of node
@@ -46,6 +46,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument("--formulation", nargs="+", default=["energy", "paper"])
     ap.add_argument("--quiet-s", type=float, default=5.0)
+    ap.add_argument("--depth-um", type=float, default=250.0)
     ap.add_argument("--timeout-s", type=float, default=300.0)
     ap.add_argument("--domain-id", type=int, default=163)
     ap.add_argument("--out", default=str(RESULTS / "ros_rebuild_stall"))
@@ -84,7 +85,7 @@ def one_run(args, formulation):
     os.environ["CELL_INJECTION_CACHE"] = tmp           # no disk cache: a real build
     stage, stage_out = node_processes.start(
         node_processes.node_argv("cell_injection.nodes.stage_node",
-                                 ["initial_position_m:=[0.0, 0.0, -0.0001]"]),
+                                 [f"initial_position_m:=[0.0, 0.0, {-args.depth_um * 1e-6!r}]"]),
         args.domain_id, tmp, "stage")
     sensor, sensor_out = node_processes.start(
         node_processes.node_argv("cell_injection.nodes.sensor_node"), args.domain_id, tmp,
@@ -163,6 +164,7 @@ def _measure(args, formulation, sensor_pid, sensor_log):
     ctx.try_shutdown()
 
     def stats(d):
+        assert d.size > 0, "no injection_force in the window (the needle outside the model?)"
         return {"samples": int(d.size + 1), "rate_Hz": float(1.0 / d.mean()),
                 "p99_interval_ms": float(np.percentile(d, 99) * 1e3),
                 "max_gap_ms": float(d.max() * 1e3)}
