@@ -4,8 +4,9 @@ Does a model rebuild stall the 1 kHz injection_force stream? (target: no gap > 5
 stage_node (1 kHz, needle held ``--depth-um`` inside the cell, within every formulation's
 reach) and sensor_node run as processes; this process records the arrival of every
 injection_force sample, and after a quiet window sets ``formulation`` on the sensor node (a new
-master curve: built aside in a build process, no disk cache) and records until the new model is in service (the node logs "sensor rebuilt"), then a
-second quiet window as long as the rebuild. Compared: the largest gap and the p99 interval in
+master curve: built aside in a build process, no disk cache) and records until the new model
+is in service (the node logs "sensor rebuilt"), then a second quiet window as long as the
+rebuild. Compared: the largest gap and the p99 interval in
 the quiet windows and during the rebuild, and where the rebuild's CPU went (the sensor process
 itself against its finished child processes, from /proc/PID/stat). One fresh pair of node
 processes per formulation.
