@@ -67,6 +67,15 @@ def interval_stats(t_s, period_s):
             "gaps_over_2ms": int(np.sum(dt > 2 * period_s))}
 
 
+def latency_stats(ms):
+    """Percentiles [ms] of a delay between two instants of each sample."""
+    ms = np.asarray(ms, float)
+    if ms.size == 0:
+        return None
+    return {"p50": float(np.percentile(ms, 50)), "p99": float(np.percentile(ms, 99)),
+            "max": float(ms.max())}
+
+
 # ------------------------------------------------------------------------------ reference
 #: rclpy.experimental.EventsExecutor is left out: in this Jazzy build its spin() did not return
 #: after the context shut down (the process had to be killed).
@@ -172,12 +181,13 @@ class Recorder:
         self.thread.start()
 
     def _callback(self, topic):
-        def cb(raw):
-            t = time.perf_counter()
+        def cb(raw, info):
+            t, wall_ns = time.perf_counter(), time.time_ns()
             self.counts[topic] += 1
             if self.recording.is_set():
                 with self.lock:
-                    self.data[topic].append((t, raw))
+                    self.data[topic].append((t, raw, wall_ns, info["source_timestamp"],
+                                             info["received_timestamp"]))
         return cb
 
     def wait_first(self, topic, procs, log_dir, timeout_s):
@@ -208,11 +218,22 @@ class Recorder:
         from rclpy.serialization import deserialize_message
 
         samples = self.data[topic]
-        msgs = [deserialize_message(raw, self.types[topic]) for _, raw in samples]
+        msgs = [deserialize_message(s[1], self.types[topic]) for s in samples]
         stamps = sorted(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in msgs)
         period = 1.0 / RATE_HZ
-        out = {"arrival": interval_stats([t for t, _ in samples], period),
-               "stamps": interval_stats(stamps, period)}
+        wall, source, received = (np.array([s[k] for s in samples], np.int64) for k in (2, 3, 4))
+        out = {"arrival": interval_stats([s[0] for s in samples], period),
+               "stamps": interval_stats(stamps, period),
+               # the DDS timestamps (system clock, one host): when the publisher wrote each
+               # sample, when this process's DDS received it; the arrival is the callback
+               "published": interval_stats(np.sort(source) * 1e-9, period),
+               "dds_received": interval_stats(received * 1e-9, period),
+               "latency_ms": {
+                   "transport": latency_stats((received - source) * 1e-6),
+                   "to_callback": latency_stats((wall - received) * 1e-6),
+                   "stamp_to_published": latency_stats(
+                       (np.sort(source) - np.round(np.array(stamps) * 1e9).astype(np.int64))
+                       * 1e-6)}}
         if topic == "simulation_truth" and msgs:
             last = msgs[-1]
             out.update(in_contact=bool(last.in_contact), deformation_m=last.deformation_m,
@@ -293,23 +314,28 @@ def measure(rec, args, stage_params, sensor_params, log_dir, label):
 def print_rows(title, topics):
     print(title)
     print(
-        f"  {'topic':26s} {'clock':8s} {'msgs':>6s} {'rate Hz':>8s} {'p50 ms':>7s} {'p99 ms':>7s} "
-        f"{'max ms':>7s} {'jit p99':>8s} {'gaps>2ms':>8s}"
+        f"  {'topic':26s} {'clock':12s} {'msgs':>6s} {'rate Hz':>8s} {'p50 ms':>7s} "
+        f"{'p99 ms':>7s} {'max ms':>7s} {'jit p99':>8s} {'gaps>2ms':>8s}"
     )
     for topic, r in topics.items():
         if "error" in r:
             print(f"  {topic:26s} not measured: {r['error']}")
             continue
-        for clock in ("arrival", "stamps"):
+        for clock in ("arrival", "dds_received", "published", "stamps"):
             s = r.get(clock)
             if s is None:
                 continue
             print(
-                f"  {topic:26s} {clock:8s} {s['messages']:6d} {s['rate_Hz']:8.1f} "
+                f"  {topic:26s} {clock:12s} {s['messages']:6d} {s['rate_Hz']:8.1f} "
                 f"{s['interval_p50_ms']:7.3f} {s['interval_p99_ms']:7.3f} "
                 f"{s['interval_max_ms']:7.2f} "
                 f"{s['jitter_p99_ms']:8.3f} {s['gaps_over_2ms']:8d}"
             )
+        lat = r.get("latency_ms") or {}
+        if lat:
+            print(f"  {topic:26s} delays [ms] p50/p99/max: " + "; ".join(
+                f"{k} {v['p50']:.3f}/{v['p99']:.3f}/{v['max']:.2f}"
+                for k, v in lat.items() if v))
 
 
 def main(argv=None) -> int:
@@ -410,7 +436,8 @@ def main(argv=None) -> int:
     print(
         f"1 kHz topics over {args.duration_s:g} s ({os.cpu_count()} CPUs); jitter = |interval - "
         "1 ms|; "
-        f"arrival: at this subscriber, stamps: the publisher's header stamps"
+        f"arrival: this subscriber's callback, dds_received: its DDS layer, published: the "
+        f"publisher's DDS write (source timestamp), stamps: the header stamps"
     )
     for run in result["runs"]:
         stage_sd = run["shutdown"].get("stage_node", {})
