@@ -8,7 +8,9 @@ master curve: built aside in a build process, no disk cache) and records until t
 is in service (the node logs "sensor rebuilt"), then a second quiet window as long as the
 rebuild. Compared: the largest gap and the p99 interval in
 the quiet windows and during the rebuild, and where the rebuild's CPU went (the sensor process
-itself against its finished child processes, from /proc/PID/stat). One fresh pair of node
+itself against its finished child processes, from /proc/PID/stat). Gaps are given by arrival
+at this process and by the sensor's own DDS writes (the samples' source timestamps), so that a
+receiver's own scheduling is told apart from the sensor's. One fresh pair of node
 processes per formulation.
 
     .venv/bin/python benchmarks/ros_rebuild_stall.py [--formulation energy paper] [--quiet-s 5]
@@ -59,15 +61,20 @@ def main(argv=None):
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
-    lines = ["| formulation | window | samples | rate [Hz] | p99 interval [ms] | max gap [ms] |",
-             "|---|---|---|---|---|---|"]
+    lines = ["arrival: at this process's callback; published: the sensor's DDS writes (source "
+             "timestamps)", "",
+             "| formulation | window | samples | rate [Hz] | p99 interval [ms] | max gap [ms] "
+             "| published: p99 interval [ms] | max gap [ms] |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in runs:
         for label, key in ((f"quiet before ({args.quiet_s:g} s)", "quiet"),
                            (f"rebuild ({r['build_s']:.1f} s)", "during_rebuild"),
                            ("quiet after (as long)", "quiet_after")):
             w = r[key]
             lines.append(f"| {r['formulation']} | {label} | {w['samples']} | {w['rate_Hz']:.0f} "
-                         f"| {w['p99_interval_ms']:.2f} | {w['max_gap_ms']:.1f} |")
+                         f"| {w['p99_interval_ms']:.2f} | {w['max_gap_ms']:.1f} "
+                         f"| {w['published_p99_interval_ms']:.2f} "
+                         f"| {w['published_max_gap_ms']:.1f} |")
     lines.append("")
     for r in runs:
         lines.append(f"{r['formulation']}: set_parameters answered after "
@@ -110,12 +117,13 @@ def _measure(args, formulation, sensor_pid, sensor_log):
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=args.domain_id)
     node = Node("rebuild_bench", context=ctx)
-    lock, arrivals = threading.Lock(), []
+    lock, arrivals, published = threading.Lock(), [], []      # [s]; [ns] (the sensor's write)
 
-    def on_force(_m):
+    def on_force(_m, info):
         t = time.monotonic()
         with lock:
             arrivals.append(t)
+            published.append(info["source_timestamp"])
     node.create_subscription(WrenchStamped, "injection_force", on_force, 1000, raw=True)
     cli = node.create_client(SetParameters, "sensor_node/set_parameters")
     ex = SingleThreadedExecutor(context=ctx)
@@ -129,19 +137,25 @@ def _measure(args, formulation, sensor_pid, sensor_log):
 
     def window(duration_s):
         """The arrival intervals [s] and the sensor's CPU [s] over the next ``duration_s``."""
-        with lock:
-            arrivals.clear()
+        clear()
         cpu0 = cpu_s(sensor_pid)[0]
         time.sleep(duration_s)
+        return intervals(), cpu_s(sensor_pid)[0] - cpu0
+
+    def clear():
         with lock:
-            d = np.diff(np.array(arrivals))
-        return d, cpu_s(sensor_pid)[0] - cpu0
+            arrivals.clear()
+            published.clear()
+
+    def intervals():
+        """(arrival intervals, intervals of the sensor's DDS writes) [s] so far."""
+        with lock:
+            return np.diff(np.array(arrivals)), np.diff(np.sort(published)) * 1e-9
     quiet, quiet_cpu = window(args.quiet_s)
     assert cli.wait_for_service(timeout_sec=10.0)
     n_rebuilt = sensor_log.read_text().count("sensor rebuilt")
     cpu0, children0 = cpu_s(sensor_pid)
-    with lock:
-        arrivals.clear()
+    clear()
     t_set = time.monotonic()
     req = SetParameters.Request(parameters=[
         Parameter("formulation", value=formulation).to_parameter_msg()])
@@ -157,24 +171,27 @@ def _measure(args, formulation, sensor_pid, sensor_log):
         time.sleep(0.05)
     build_s = time.monotonic() - t_set
     assert rebuilt(), f"no rebuild within {args.timeout_s:g} s"
-    with lock:
-        during = np.diff(np.array(arrivals))
+    during = intervals()
     cpu1, children1 = cpu_s(sensor_pid)
     after, _ = window(build_s)
     ex.shutdown(timeout_sec=2.0)
     ctx.try_shutdown()
 
     def stats(d):
+        d, w = d
         assert d.size > 0, "no injection_force in the window (the needle outside the model?)"
         return {"samples": int(d.size + 1), "rate_Hz": float(1.0 / d.mean()),
                 "p99_interval_ms": float(np.percentile(d, 99) * 1e3),
-                "max_gap_ms": float(d.max() * 1e3)}
+                "max_gap_ms": float(d.max() * 1e3),
+                "published_p99_interval_ms": float(np.percentile(w, 99) * 1e3),
+                "published_max_gap_ms": float(w.max() * 1e3)}
     return {"formulation": formulation, "set_parameters_answered_s": answered_s,
             "build_s": build_s, "quiet": stats(quiet), "during_rebuild": stats(during),
             "quiet_after": stats(after),
             "sensor_cpu_s": {"quiet": quiet_cpu, "quiet_window_s": args.quiet_s,
                              "during_rebuild": cpu1 - cpu0},
-            "build_process_cpu_s": children1 - children0, "load_average": os.getloadavg()}
+            "build_process_cpu_s": children1 - children0, "load_average": os.getloadavg(),
+            "benchmark_niceness": os.getpriority(os.PRIO_PROCESS, 0)}
 
 
 if __name__ == "__main__":

@@ -17,7 +17,7 @@ from cell_injection.mechanics import CellModel
 from cell_injection.mechanics.geometry import ZEBRAFISH_CELL
 from cell_injection.mechanics.model import fetch_master_curve
 from cell_injection.errors import ParameterError
-from cell_injection.nodes.child_process import NICENESS_STEP, ChildFailed, ChildProcess
+from cell_injection.nodes.child_process import NICENESS, ChildFailed, ChildProcess
 from cell_injection.nodes.rebuild import AsideBuilder
 
 #: a real model whose master curve takes well under a second of CPU (5 states)
@@ -36,11 +36,10 @@ def no_disk_cache(monkeypatch, tmp_path):
     return tmp_path
 
 
-def test_child_process_runs_elsewhere_at_a_lower_priority():
+def test_child_process_runs_elsewhere_at_the_lowest_priority():
     pid = ChildProcess(os.getpid, name="probe").result()
     assert pid != os.getpid()
-    niceness = ChildProcess(os.getpriority, os.PRIO_PROCESS, 0).result()
-    assert niceness == min(19, os.getpriority(os.PRIO_PROCESS, 0) + NICENESS_STEP)
+    assert ChildProcess(os.getpriority, os.PRIO_PROCESS, 0).result() == NICENESS == 19
 
 
 def test_child_process_reports_why_it_failed():

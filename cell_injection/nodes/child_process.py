@@ -7,8 +7,9 @@ and the node's 1 kHz input thread, which takes and gives back the lock several t
 (the wait set, the take, the publishes), waited for it each time: ``injection_force`` arrived
 with gaps of 25 ms during an energy rebuild, against 7 ms without one
 (``benchmarks/ros_rebuild_stall.py``). Here ``fn(*args)`` runs in a freshly spawned interpreter
-at :data:`NICENESS_STEP` above the node's niceness (below the streams on a busy machine) and
-sends its result, pickled, or why it failed through a pipe. The node's thread that waits for it
+at the lowest priority (niceness :data:`NICENESS`: a build at niceness 0 beside a receiver at 0
+still stretched that receiver's gaps, 25 ms to 43 ms on a loaded machine) and sends its result,
+pickled, or why it failed through a pipe. The node's thread that waits for it
 holds no GIL while it waits; it only unpickles the result (a master curve: a few kB).
 
 Pure Python, no ROS import: the child imports what ``fn`` and its arguments need.
@@ -19,8 +20,8 @@ from __future__ import annotations
 import multiprocessing
 import os
 
-#: how much lower the child's priority is than its node's (niceness added)
-NICENESS_STEP = 10
+#: the child's niceness: the lowest priority (it yields to every other process)
+NICENESS = 19
 
 
 class ChildFailed(RuntimeError):
@@ -30,7 +31,7 @@ class ChildFailed(RuntimeError):
 def _main(fn, args, conn):
     """Child entry: send ("ok", fn(*args)) or ("error", why) through ``conn``."""
     try:
-        os.nice(NICENESS_STEP)
+        os.setpriority(os.PRIO_PROCESS, 0, NICENESS)      # raising it is always permitted
     except OSError:
         pass
     try:
