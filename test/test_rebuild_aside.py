@@ -36,10 +36,11 @@ def no_disk_cache(monkeypatch, tmp_path):
     return tmp_path
 
 
-def test_child_process_runs_elsewhere_at_the_lowest_priority():
+def test_child_process_runs_elsewhere_below_the_nodes_and_ordinary_processes():
     pid = ChildProcess(os.getpid, name="probe").result()
     assert pid != os.getpid()
-    assert ChildProcess(os.getpriority, os.PRIO_PROCESS, 0).result() == NICENESS == 19
+    niceness = ChildProcess(os.getpriority, os.PRIO_PROCESS, 0).result()
+    assert niceness == max(NICENESS, os.getpriority(os.PRIO_PROCESS, 0)) and NICENESS > 0
 
 
 def test_child_process_reports_why_it_failed():

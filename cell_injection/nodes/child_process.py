@@ -7,9 +7,10 @@ and the node's 1 kHz input thread, which takes and gives back the lock several t
 (the wait set, the take, the publishes), waited for it each time: ``injection_force`` arrived
 with gaps of 25 ms during an energy rebuild, against 7 ms without one
 (``benchmarks/ros_rebuild_stall.py``). Here ``fn(*args)`` runs in a freshly spawned interpreter
-at the lowest priority (niceness :data:`NICENESS`: a build at niceness 0 beside a receiver at 0
-still stretched that receiver's gaps, 25 ms to 43 ms on a loaded machine) and sends its result,
-pickled, or why it failed through a pipe. The node's thread that waits for it
+at niceness :data:`NICENESS`, below the node processes (-10) and an ordinary process (0) and
+above batch jobs (19): a build at niceness 0 beside a receiver at 0 still stretched that
+receiver's gaps (to 43 ms on a loaded machine), and one at 19 took 200 s beside other jobs at
+19. It sends its result, pickled, or why it failed through a pipe. The node's thread that waits for it
 holds no GIL while it waits; it only unpickles the result (a master curve: a few kB).
 
 Pure Python, no ROS import: the child imports what ``fn`` and its arguments need.
@@ -20,8 +21,8 @@ from __future__ import annotations
 import multiprocessing
 import os
 
-#: the child's niceness: the lowest priority (it yields to every other process)
-NICENESS = 19
+#: the child's niceness (see the module docstring)
+NICENESS = 10
 
 
 class ChildFailed(RuntimeError):
@@ -31,7 +32,8 @@ class ChildFailed(RuntimeError):
 def _main(fn, args, conn):
     """Child entry: send ("ok", fn(*args)) or ("error", why) through ``conn``."""
     try:
-        os.setpriority(os.PRIO_PROCESS, 0, NICENESS)      # raising it is always permitted
+        if os.getpriority(os.PRIO_PROCESS, 0) < NICENESS:
+            os.setpriority(os.PRIO_PROCESS, 0, NICENESS)  # raising it is always permitted
     except OSError:
         pass
     try:
