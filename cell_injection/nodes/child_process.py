@@ -10,8 +10,8 @@ with gaps of 25 ms during an energy rebuild, against 7 ms without one
 at niceness :data:`NICENESS`, below the node processes (-10) and an ordinary process (0) and
 above batch jobs (19): a build at niceness 0 beside a receiver at 0 still stretched that
 receiver's gaps (to 43 ms on a loaded machine), and one at 19 took 200 s beside other jobs at
-19. It sends its result, pickled, or why it failed through a pipe. The node's thread that waits for it
-holds no GIL while it waits; it only unpickles the result (a master curve: a few kB).
+19. It sends its result, pickled, or why it failed through a pipe. The node's thread that waits
+for it holds no GIL while it waits; it only unpickles the result (a master curve: a few kB).
 
 Pure Python, no ROS import: the child imports what ``fn`` and its arguments need.
 """
