@@ -82,7 +82,8 @@ def main(argv=None):
                      f"sensor process {r['sensor_cpu_s']['during_rebuild']:.2f} s "
                      f"({r['sensor_cpu_s']['quiet']:.2f} s in the quiet window), its build "
                      f"processes {r['build_process_cpu_s']:.2f} s; load average "
-                     f"{r['load_average'][0]:.1f}")
+                     f"{r['load_average'][0]:.1f}; largest gaps [s after the set, ms]: "
+                     f"{r['largest_gaps_during_rebuild_s_ms']}")
     out.with_suffix(".md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0
@@ -172,6 +173,14 @@ def _measure(args, formulation, sensor_pid, sensor_log):
     build_s = time.monotonic() - t_set
     assert rebuilt(), f"no rebuild within {args.timeout_s:g} s"
     during = intervals()
+    with lock:                    # when the largest gaps of the rebuild began [s after the set]
+        t_arr = np.array(arrivals)
+        t_pub = np.sort(published) * 1e-9
+    largest = {
+        "arrival": [[round(float(t_arr[i] - t_set), 3), round(float(during[0][i]) * 1e3, 1)]
+                    for i in np.argsort(during[0])[-5:][::-1]],
+        "published": [[round(float(t_pub[i] - t_pub[0]), 3), round(float(during[1][i]) * 1e3, 1)]
+                      for i in np.argsort(during[1])[-5:][::-1]]}
     cpu1, children1 = cpu_s(sensor_pid)
     after, _ = window(build_s)
     ex.shutdown(timeout_sec=2.0)
@@ -188,6 +197,7 @@ def _measure(args, formulation, sensor_pid, sensor_log):
     return {"formulation": formulation, "set_parameters_answered_s": answered_s,
             "build_s": build_s, "quiet": stats(quiet), "during_rebuild": stats(during),
             "quiet_after": stats(after),
+            "largest_gaps_during_rebuild_s_ms": largest,
             "sensor_cpu_s": {"quiet": quiet_cpu, "quiet_window_s": args.quiet_s,
                              "during_rebuild": cpu1 - cpu0},
             "build_process_cpu_s": children1 - children0, "load_average": os.getloadavg(),

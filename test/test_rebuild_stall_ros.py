@@ -2,8 +2,8 @@
 A model rebuild does not stall the 1 kHz force stream (stage and sensor as separate processes).
 
 The sensor node switches to the ``energy`` formulation at run time with no disk cache: a new
-master curve, seconds of CPU. The stream's arrival gaps while it builds are compared with its
-gaps in quiet windows before and after, and the sensor process's own CPU with its build
+master curve, seconds of CPU. The stream's arrival intervals while it builds are compared with
+those in quiet windows before and after, and the sensor process's own CPU with its build
 process's (the build must run outside the process that serves the stream).
 """
 
@@ -28,10 +28,15 @@ sys.path.insert(0, str(Path(__file__).parent))
 import rosutil  # noqa: E402
 
 DEPTH_M = 250e-6          # inside every formulation's reach (the paper's starts at 160 um)
-#: how much larger a rebuild's gaps may be than the quiet windows' (the build in a thread of
-#: the sensor process added 18 ms to the largest gap and 2.7 ms to the p99 interval)
-MAX_GAP_MARGIN_S = 0.008
+#: how much larger a rebuild's intervals may be than the quiet windows' (a build in a thread of
+#: the sensor process raised the p99 interval from 2.3 to 5.0 ms and the largest gap from 7 to
+#: 25 ms on a quiet machine): the p99 interval, and the median over the seconds of each
+#: second's largest gap (the largest gap of a whole window grows with its length and with a busy
+#: machine's rare stalls; a build that takes the stream's GIL stretches every second). Relative
+#: and absolute: on a machine loaded by other jobs the quiet p99 itself was 13 ms.
+RELATIVE_MARGIN = 1.25
 P99_MARGIN_S = 0.001
+SECOND_MAX_MARGIN_S = 0.002
 
 
 class Listener(Node):
@@ -56,12 +61,20 @@ class Listener(Node):
         self.true_force_n = m.true_force_n
 
     def window(self, duration_s):
-        """The arrival intervals [s] over the next ``duration_s``."""
+        """The arrivals [s] over the next ``duration_s``."""
         with self.lock:
             self.arrivals.clear()
         time.sleep(duration_s)
         with self.lock:
-            return np.diff(self.arrivals)
+            return np.array(self.arrivals)
+
+
+def second_max(t):
+    """Each whole second's largest arrival interval [s] (intervals binned by their end)."""
+    d, ends = np.diff(t), t[1:] - t[0]
+    n = int(ends[-1])
+    return np.array([d[(ends >= k) & (ends < k + 1)].max() for k in range(n)
+                     if np.any((ends >= k) & (ends < k + 1))])
 
 
 def cpu_s(pid):
@@ -97,19 +110,22 @@ def test_a_rebuild_does_not_stall_the_force_stream(node_process, ros_context, sp
     assert rosutil.wait_until(lambda: listener.true_force_n != old_force, 240.0), "no rebuild"
     build_s = time.monotonic() - t0
     with listener.lock:
-        during = np.diff(listener.arrivals)
+        during = np.array(listener.arrivals)
     cpu2, t2 = cpu_s(sensor.proc.pid), time.monotonic()
     after = listener.window(min(max(5.0, build_s), 15.0))
     assert before.size > 2000 and during.size > 100 and after.size > 2000
-    quiet_max = max(before.max(), after.max())
-    quiet_p99 = max(np.percentile(before, 99), np.percentile(after, 99))
-    report = (f"build {build_s:.1f} s; largest gap {during.max() * 1e3:.1f} ms against "
-              f"{quiet_max * 1e3:.1f} ms quiet; p99 {np.percentile(during, 99) * 1e3:.2f} ms "
-              f"against {quiet_p99 * 1e3:.2f} ms")
-    assert during.max() <= quiet_max + MAX_GAP_MARGIN_S, report
-    assert np.percentile(during, 99) <= quiet_p99 + P99_MARGIN_S, report
+    quiet_p99 = max(np.percentile(np.diff(w), 99) for w in (before, after))
+    quiet_second = np.median(np.concatenate([second_max(before), second_max(after)]))
+    p99, second = np.percentile(np.diff(during), 99), np.median(second_max(during))
+    report = (f"build {build_s:.1f} s; p99 interval {p99 * 1e3:.2f} ms against "
+              f"{quiet_p99 * 1e3:.2f} ms quiet; median of each second's largest gap "
+              f"{second * 1e3:.1f} ms against {quiet_second * 1e3:.1f} ms; largest gap "
+              f"{np.diff(during).max() * 1e3:.1f} ms against "
+              f"{max(np.diff(before).max(), np.diff(after).max()) * 1e3:.1f} ms")
+    assert p99 <= RELATIVE_MARGIN * quiet_p99 + P99_MARGIN_S, report
+    assert second <= RELATIVE_MARGIN * quiet_second + SECOND_MAX_MARGIN_S, report
     # where the build's CPU went: its process (seconds), not the node's own (as when quiet)
     own_rate_quiet = (cpu1[0] - cpu0[0]) / 5.0
     own_rate_during = (cpu2[0] - cpu1[0]) / (t2 - t1)
     assert cpu2[1] - cpu1[1] > 1.0, f"build process CPU {cpu2[1] - cpu1[1]:.2f} s"
-    assert own_rate_during < own_rate_quiet + 0.15, (own_rate_quiet, own_rate_during)
+    assert own_rate_during < own_rate_quiet + 0.15, (own_rate_quiet, own_rate_during, report)
