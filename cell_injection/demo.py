@@ -353,7 +353,9 @@ def run(args) -> int:
         # the supervisor closes its log on SIGINT; the model node keeps serving for the summary
         time.sleep(_LOG_TAIL_S)
         codes.update(nodes.stop(["supervisor_node"]))
-        if log_path.is_dir():
+        # a run that timed out has no result: what the log holds after the deadline (the
+        # needle goes on until the supervisor has stopped) is not reported as its numbers
+        if log_path.is_dir() and summary["status"] != "timeout":
             summary.update(_from_log(log_path))
         if summary.get("puncture_deformation_m") is not None:
             _add_model_answer(observer, summary)
