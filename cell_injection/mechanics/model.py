@@ -152,6 +152,8 @@ class CellModel:
         the model whose :attr:`master_curve_key` is ``key``; ``origin`` is what
         :attr:`master_curve_state` then says. A curve already in memory for the key is kept.
         """
+        from .master_curve import MasterCurve
+
         if key != self.master_curve_key:
             raise ParameterError("master_curve", key, "",
                                  f"belongs to another model (this model's key is "
