@@ -127,5 +127,7 @@ def test_a_rebuild_does_not_stall_the_force_stream(node_process, ros_context, sp
     # where the build's CPU went: its process (seconds), not the node's own (as when quiet)
     own_rate_quiet = (cpu1[0] - cpu0[0]) / 5.0
     own_rate_during = (cpu2[0] - cpu1[0]) / (t2 - t1)
-    assert cpu2[1] - cpu1[1] > 1.0, f"build process CPU {cpu2[1] - cpu1[1]:.2f} s"
+    # (a child's CPU is counted once it is reaped: it may still be exiting after the swap)
+    assert rosutil.wait_until(lambda: cpu_s(sensor.proc.pid)[1] - cpu1[1] > 1.0, 30.0), (
+        f"build process CPU {cpu_s(sensor.proc.pid)[1] - cpu1[1]:.2f} s")
     assert own_rate_during < own_rate_quiet + 0.15, (own_rate_quiet, own_rate_during, report)
