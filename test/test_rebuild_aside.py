@@ -9,6 +9,7 @@ deformation table.
 import os
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -41,6 +42,25 @@ def test_child_process_runs_elsewhere_below_the_nodes_and_ordinary_processes():
     assert pid != os.getpid()
     niceness = ChildProcess(os.getpriority, os.PRIO_PROCESS, 0).result()
     assert niceness == max(NICENESS, os.getpriority(os.PRIO_PROCESS, 0)) and NICENESS > 0
+
+
+def task_niceness() -> dict:
+    """The niceness of every thread of this process (run in a child): {tid: niceness}."""
+    out = {}
+    for task in Path("/proc/self/task").iterdir():
+        fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+        out[int(task.name)] = int(fields[16])
+    return out
+
+
+def test_every_thread_of_a_child_runs_at_its_niceness():
+    """
+    Lowered by the parent the moment the child exists: the threads started while the child
+    still imports (numpy's, here: this module is imported to unpickle the function) too.
+    """
+    niceness = ChildProcess(task_niceness).result()
+    assert len(niceness) >= 1
+    assert set(niceness.values()) == {max(NICENESS, os.getpriority(os.PRIO_PROCESS, 0))}
 
 
 def test_child_process_reports_why_it_failed():

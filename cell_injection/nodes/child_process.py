@@ -13,6 +13,13 @@ receiver's gaps (to 43 ms on a loaded machine), and one at 19 took 200 s beside 
 19. It sends its result, pickled, or why it failed through a pipe. The node's thread that waits
 for it holds no GIL while it waits; it only unpickles the result (a master curve: a few kB).
 
+A spawned child first imports its parent's main module (a node module: rclpy, numpy, scipy;
+about 0.5 s of CPU) before any code of its own runs, and it starts at the niceness of the
+thread that started it (the node's, -10): the largest gaps of a rebuild came in its first
+0.6 s (``benchmarks/ros_rebuild_stall.py`` prints when). So the parent lowers the child's
+priority the moment it exists, and that of multiprocessing's resource tracker (a helper process
+started with the first child) too.
+
 Pure Python, no ROS import: the child imports what ``fn`` and its arguments need.
 """
 
@@ -25,17 +32,24 @@ import os
 NICENESS = 10
 
 
+def lower_priority(pid) -> None:
+    """Raise process ``pid``'s niceness to :data:`NICENESS` (no-op: None, gone, already)."""
+    if pid is None:
+        return
+    try:
+        if os.getpriority(os.PRIO_PROCESS, pid) < NICENESS:
+            os.setpriority(os.PRIO_PROCESS, pid, NICENESS)
+    except OSError:                               # gone, or not ours
+        pass
+
+
 class ChildFailed(RuntimeError):
     """The function raised in the child (the message says what), or the child ended early."""
 
 
 def _main(fn, args, conn):
     """Child entry: send ("ok", fn(*args)) or ("error", why) through ``conn``."""
-    try:
-        if os.getpriority(os.PRIO_PROCESS, 0) < NICENESS:
-            os.setpriority(os.PRIO_PROCESS, 0, NICENESS)  # raising it is always permitted
-    except OSError:
-        pass
+    lower_priority(os.getpid())                   # (the parent has done so already)
     try:
         reply = ("ok", fn(*args))
     except Exception as exc:                      # noqa: BLE001 (reported to the node)
@@ -66,6 +80,11 @@ class ChildProcess:
             raise
         finally:
             send.close()                          # the child's end: EOF here once it is gone
+        lower_priority(self._process.pid)         # before it imports (see the module docstring)
+        from multiprocessing import resource_tracker
+
+        lower_priority(getattr(getattr(resource_tracker, "_resource_tracker", None), "_pid",
+                               None))
 
     @property
     def alive(self) -> bool:
