@@ -9,6 +9,7 @@ draws the coverage map: every requested (d/r0, rho0/r0) coloured by its status, 
 of one plain-membrane formulation (paper, energy) drawn apart where the other has a state there.
 
     python benchmarks/stress_sweep.py [--quick] [--formulation tension-field | all]
+    python benchmarks/stress_sweep.py --formulation paper --cells 0.2:0.4   (rerun cells)
 Writes benchmarks/results/stress_sweep.json, .md and .png (one file set, every formulation
 swept in the run).
 """
@@ -211,7 +212,13 @@ def main(argv=None):
     ap.add_argument("--replot", action="store_true",
                     help="only rewrite the table and the map from benchmarks/results/"
                          "stress_sweep.json")
+    ap.add_argument("--cells", default="",
+                    help="rerun only these cells (alpha:rho0/r0,...) of the one formulation "
+                         "given; every other cell is kept from benchmarks/results/"
+                         "stress_sweep.json and the rerun is listed in it")
     args = ap.parse_args(argv)
+    if args.cells:
+        return rerun_cells(args.formulation, args.cells)
     if args.replot:
         out = json.loads((OUT / "stress_sweep.json").read_text())
         report(out)
@@ -239,6 +246,30 @@ def main(argv=None):
     out = {"formulations": results, "rate_law_positive_on_box": c1_ok,
            "total_time_s": time.perf_counter() - t0}
     OUT.mkdir(exist_ok=True)
+    (OUT / "stress_sweep.json").write_text(json.dumps(out, indent=2, default=float))
+    report(out)
+    return 0
+
+
+def rerun_cells(formulation, cells):
+    """Rerun some cells of one formulation of the stored run, keep the others."""
+    if formulation not in FORMULATIONS:
+        raise SystemExit(f"--cells needs one formulation among {', '.join(FORMULATIONS)}")
+    out = json.loads((OUT / "stress_sweep.json").read_text())
+    res = next(r for r in out["formulations"] if r["formulation"] == formulation)
+    for item in cells.split(","):
+        alpha, tip = (float(x) for x in item.split(":"))
+        i = next(k for k, c in enumerate(res["cells"])
+                 if c["alpha"] == alpha and c["tip_ratio"] == tip)
+        deltas = np.array([float(d) for d in res["cells"][i]["status"]])
+        new = sweep(formulation, [alpha], [tip], deltas)
+        res["cells"][i] = new["cells"][0]
+        # the run's worst values: an upper bound over the old run and the rerun
+        res["worst"] = {k: max(v, new["worst"][k]) for k, v in res["worst"].items()}
+        res["untyped_failures"] += new["untyped_failures"]
+        res.setdefault("rerun_cells", []).append({"alpha": alpha, "tip_ratio": tip})
+    res["fraction_converged"] = (sum(c["converged"] for c in res["cells"])
+                                 / sum(c["of"] for c in res["cells"]))
     (OUT / "stress_sweep.json").write_text(json.dumps(out, indent=2, default=float))
     report(out)
     return 0
@@ -318,7 +349,10 @@ def report(out):
                   f"({100 * res['fraction_converged']:.1f} %); worst volume error "
                   f"{w['volume_error']:.1e}, worst force-balance error "
                   f"{w['force_balance_error']:.1e}, worst residual {w['residual']:.1e}; "
-                  f"untyped failures: {res['untyped_failures']}", "",
+                  f"untyped failures: {res['untyped_failures']}"
+                  + ("; cells rerun after the run (`--cells`): " + ", ".join(
+                      f"alpha {c['alpha']} rho0/r0 {c['tip_ratio']}"
+                      for c in res["rerun_cells"]) if res.get("rerun_cells") else ""), "",
                   "| alpha | rho0/r0 | converged / no state shown / failed | d/r0 range | gaps "
                   "| below | below because | stops because |",
                   "|---|---|---|---|---|---|---|---|"]

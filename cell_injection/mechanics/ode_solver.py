@@ -52,7 +52,7 @@ PATH_TOL = 1e-6
 #: explodes (T_m(B) -> 0), and a step that needs more nodes than this is a step outside it
 DOMAIN_MAX_NODES = 4000
 #: bump when the domain computation changes (invalidates the cached domains on disk)
-DOMAIN_VERSION = 2     # 2: the file holds its spec; a plain-energy start for wide tips
+DOMAIN_VERSION = 3     # 2: the file holds its spec; 3: the plain-energy start (wide tips)
 _DOMAINS: dict = {}
 
 
