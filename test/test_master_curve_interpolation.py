@@ -6,7 +6,7 @@ knots crowd towards a break; breaks split the curve; the table is reproduced exa
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from cell_injection.mechanics.master_curve import MasterCurve, _LogSpline
+from cell_injection.mechanics.master_curve import MasterCurve, _LogSpline, refinement_points
 
 DELTA = np.unique(np.concatenate([np.geomspace(0.012, 0.1, 14), np.linspace(0.1, 0.8, 36)]))
 
@@ -71,3 +71,38 @@ def test_breaks_split_the_curve_and_keep_its_error_local():
     split = np.max(np.abs(build([d_star]).force(x) / kinked(x) - 1.0))
     joined = np.max(np.abs(build([]).force(x) / kinked(x) - 1.0))
     assert split < 1e-7 < joined
+
+
+def test_refinement_adds_states_where_the_table_does_not_resolve_the_curve():
+    """
+    A force with a narrow feature (a relative step of 1e-3 over about 0.01 in d at d = 0.35)
+    on the default table: the refinement asks for states mostly near it, and after a few
+    passes it asks for none and the curve is within 1e-6 of the law everywhere (it was off
+    by 1e-4).  A smooth law needs no state.
+    """
+    d_f = 0.35
+
+    def featured(x):
+        return smooth_force(x) * (1.0 + 5e-4 * np.tanh((x - d_f) / 0.005))
+
+    assert refinement_points(DELTA, smooth_force(DELTA), tol=1e-6) == []
+    table = DELTA.copy()
+    x = np.linspace(0.02, 0.79, 4001)
+
+    def error(t):
+        c = MasterCurve(t, featured(t), featured(t), featured(t), formulation="test",
+                        tip_ratio=0.1, law="test")
+        return np.max(np.abs(c.force(x) / featured(x) - 1.0))
+
+    before = error(table)
+    added = []
+    for _ in range(6):
+        new = refinement_points(table, featured(table), tol=1e-6)
+        if not new:
+            break
+        added += new
+        table = np.unique(np.concatenate([table, new]))
+    assert not new
+    assert before > 1e-5 and error(table) < 1e-6, (before, error(table), table.size)
+    near = sum(abs(p - d_f) < 0.05 for p in added)
+    assert near > len(added) / 2, added

@@ -39,16 +39,23 @@ def test_stored_seed_reaches_the_element_seeded_state(tip, alpha, d):
 
 
 def test_stored_states_are_states_of_their_own_cells():
-    """Two table entries, solved at their own cell from the stored (coarse) values."""
+    """
+    Two table entries (one at small deformation, d/r0 0.034), solved at their own cell from
+    the stored (coarse) values, against a solver without the table (element-seeded at d/r0
+    0.3, continued to d).
+    """
     entries, _ = ts.table()
-    assert len(entries) > 50
+    assert len(entries) > 100
+    assert min(e[2] for e in entries) <= 0.012
     for i in (0, len(entries) // 2):
         alpha, tip, d, layout, z = entries[i]
         law = MooneyRivlin(alpha)
         solver = tc.CollocationSolver(tip, law, stored_seeds=False)
         raw, why = solver.newton(tc.RawState(layout, z.copy(), d), d)
         assert raw is not None, why
-        fresh = solver.solve(d, fields=False)     # element-seeded
+        assert solver.solve(0.3, fields=False).converged
+        fresh = solver.solve(d, fields=False)
+        assert fresh.converged, fresh.message
         stored = tc.to_solution(solver.problem(raw.layout), raw, fields=False)
         assert abs(stored.force / fresh.force - 1) < 1e-9
 
@@ -76,3 +83,22 @@ def test_continued_curve_agrees_with_independent_cold_solves():
         cold = tc.CollocationSolver(0.1, law).solve(float(table[i]), fields=False)
         assert cold.converged, cold.message
         assert abs(sols[i].force / cold.force - 1) < 1e-9, table[i]
+
+
+@pytest.mark.parametrize("tip, d", [(0.08, 0.02), (0.3, 0.02)])
+def test_small_deformations_start_from_a_stored_state_directly(tip, d):
+    """
+    Below d/r0 0.05 (a narrow tip wrapped by the membrane, a wide one touching a disc of its
+    face) a cold solve converges from a stored state at the requested d (no continuation),
+    to the state a solver without the table reaches by continuation from d/r0 0.3.
+    """
+    law = MooneyRivlin(0.2)
+    cold = tc.CollocationSolver(tip, law).solve(d, fields=False)
+    assert cold.converged, cold.message
+    assert cold.diagnostics["seed"].startswith("stored state")
+    assert "continued" not in cold.diagnostics["seed"]
+    ref = tc.CollocationSolver(tip, law, stored_seeds=False)
+    assert ref.solve(0.3, fields=False).converged
+    cont = ref.solve(d, fields=False)
+    assert cont.converged and cont.diagnostics["topology"] == cold.diagnostics["topology"]
+    assert abs(cold.force / cont.force - 1.0) < 1e-9

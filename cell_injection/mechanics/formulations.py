@@ -75,6 +75,12 @@ SWITCH_KNOTS = tuple(3e-4 * 2.0 ** k for k in range(11))
 BREAK_KNOTS = 3
 BREAK_KNOT_RATIO = 3.0
 
+#: a master curve's table is refined (a state at the log-midpoint of an interval) where its
+#: cubic and quintic interpolants differ by more than this (relative force), at most
+#: REFINE_PASSES times (:func:`master_curve.refinement_points`)
+REFINE_TOL = 1e-6
+REFINE_PASSES = 3
+
 
 class TensionFieldBackend:
     """Collocation where it converges and is admissible, the element solver elsewhere."""
@@ -143,7 +149,45 @@ class TensionFieldBackend:
         sols = self.curve(deformations)
         ok = sorted((s for s in sols if s.converged and s.diagnostics.get("method")
                      == "collocation"), key=lambda s: s.deformation)
-        return sols + self._switch_states(ok) + self._topology_breaks(ok)
+        sols = sols + self._switch_states(ok) + self._topology_breaks(ok)
+        return sols + self._refinement(sols)
+
+    def _refinement(self, sols):
+        """
+        States added where the table does not resolve the force curve to REFINE_TOL (the
+        pieces between breaks interpolated on their own), each continued from its nearest
+        table state and kept if it has that state's region structure (a piece is one
+        structure).
+        """
+        from .master_curve import refinement_points
+
+        added = []
+        for _ in range(REFINE_PASSES):
+            ok = sorted((s for s in sols + added if s.converged and s.diagnostics.get(
+                "method") == "collocation"), key=lambda s: s.deformation)
+            if len(ok) < 6:
+                break
+            todo = refinement_points([s.deformation for s in ok], [s.force for s in ok],
+                                     [s.deformation for s in ok
+                                      if s.diagnostics.get("curve_break")], REFINE_TOL)
+            new = []
+            for x in todo:
+                # from the nearer end of its interval that is not a break (a break state
+                # has the structure of the piece on its other side)
+                i = int(np.searchsorted([s.deformation for s in ok], x))
+                ends = [s for s in ok[max(i - 1, 0): i + 1] if not s.diagnostics.get(
+                    "curve_break")]
+                if not ends:
+                    continue
+                start = min(ends, key=lambda s: abs(s.deformation - x))
+                sol = self.collocation.solve(x, initial=start)
+                if (sol.converged and sol.diagnostics.get("method") == "collocation"
+                        and sol.diagnostics.get("topology") == start.diagnostics["topology"]):
+                    new.append(sol)
+            if not new:
+                break
+            added += new
+        return added
 
     def _topology_breaks(self, ok):
         from .tension_field_collocation import to_solution

@@ -34,7 +34,7 @@ QUINTIC_MIN_KNOTS = 11
 
 
 def _spline(x, y, degree):
-    """Not-a-knot interpolating spline of degree 3 or 5 as (breakpoints, coefficients)."""
+    """Not-a-knot interpolating spline of degree 3, 5 or 7 as (breakpoints, coefficients)."""
     if degree == 3:
         sp = CubicSpline(x, y, bc_type="not-a-knot")
         return sp.x, sp.c
@@ -53,6 +53,45 @@ def _alternate_knot_error(x, y, degree):
     return float(np.max(np.abs(PPoly(c, bx)(x[~keep]) - y[~keep])))
 
 
+def _degree(x, y):
+    """Quintic where the spline through every other knot says it beats the cubic, else 3."""
+    if x.size >= QUINTIC_MIN_KNOTS and (_alternate_knot_error(x, y, 5)
+                                        < _alternate_knot_error(x, y, 3)):
+        return 5
+    return 3
+
+
+def refinement_points(delta, values, breaks=(), tol=1e-6):
+    """
+    Deformations where a table of ``values`` (> 0) against ``delta`` needs another state: the
+    log-midpoints of the intervals where the spline the curve uses on that piece (pieces
+    between ``breaks``; cubic or quintic, :func:`_degree`) and the spline of the next odd
+    degree through the same knots differ by more than ``tol`` in log value: the higher
+    degree is the better one where the curve is resolved, so their difference estimates the
+    used spline's error (pieces of fewer than six knots are left alone).
+    """
+    delta = np.asarray(delta, float)
+    values = np.asarray(values, float)
+    order = np.argsort(delta)
+    delta, values = delta[order], values[order]
+    inner = sorted(b for b in breaks if delta[0] < b < delta[-1])
+    edges = [delta[0]] + inner + [delta[-1]]
+    out = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        inside = (delta >= lo) & (delta <= hi)
+        x, y = np.log(delta[inside]), np.log(values[inside])
+        if x.size < 6:
+            continue
+        mid = 0.5 * (x[1:] + x[:-1])
+        degree = _degree(x, y)
+        if x.size < degree + 3:
+            continue
+        used, higher = (PPoly(c, bx)(mid) for bx, c in (_spline(x, y, degree),
+                                                         _spline(x, y, degree + 2)))
+        out += [float(math.exp(m)) for m, e in zip(mid, np.abs(used - higher)) if e > tol]
+    return out
+
+
 @dataclass(frozen=True)
 class _LogSpline:
     x: np.ndarray          # log delta breakpoints
@@ -64,11 +103,7 @@ class _LogSpline:
     def fit(cls, delta, values):
         x = np.log(np.asarray(delta, float))
         y = np.log(np.asarray(values, float))
-        degree = 3
-        if x.size >= QUINTIC_MIN_KNOTS and (_alternate_knot_error(x, y, 5)
-                                            < _alternate_knot_error(x, y, 3)):
-            degree = 5
-        bx, c = _spline(x, y, degree)
+        bx, c = _spline(x, y, _degree(x, y))
         slope0 = float((y[1] - y[0]) / (x[1] - x[0]))
         return cls(np.asarray(bx, float), np.ascontiguousarray(c), slope0, float(y[0]))
 

@@ -97,7 +97,7 @@ class CellModel:
         spec = {"tip_ratio": self.geometry.tip_ratio, "law": repr(self.law),
                 "formulation": self.formulation, "table": [float(x) for x in self.table],
                 "options": sorted((k, repr(v)) for k, v in self.solver_options.items()),
-                "version": 4}   # 4: split at every topology change; 3: face contact
+                "version": 5}   # 5: refined table; 4: split at every topology change
         return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:20]
 
     @property

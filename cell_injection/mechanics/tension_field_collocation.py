@@ -1257,10 +1257,10 @@ class CollocationSolver:
                 d_s = g.extra.get("stored_deformation")
                 if d_s is None or d_s == deformation or d_s in tried:
                     continue
-                tried.add(d_s)
                 anchor, _ = self.newton(replace(g, deformation=d_s, extra={}), d_s)
                 if anchor is None:
                     continue
+                tried.add(d_s)                # one continuation from each stored d/r0
                 anchor.extra["seed"] = name
                 self.states.append(anchor)
                 raw, _ = self.continue_to(deformation, anchor)

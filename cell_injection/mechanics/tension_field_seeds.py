@@ -30,7 +30,7 @@ from .tension_field_collocation import Layout, RawState, Topology, resample
 PATH = Path(__file__).resolve().parent / "data" / "tension_field_seeds.npz"
 ALPHAS = (0.0, 0.5, 1.0)
 TIP_RATIOS = (0.02, 0.05, 0.12, 0.3, 0.5)
-DEFORMATIONS = (0.06, 0.1, 0.17, 0.3, 0.5, 0.8)
+DEFORMATIONS = (0.012, 0.02, 0.034, 0.06, 0.1, 0.17, 0.3, 0.5, 0.8)
 #: stored on this resolution (the solver resamples to its own)
 STORED_RESOLUTION = 0.5
 #: how many of the nearest stored states a cold start tries
