@@ -113,3 +113,31 @@ def test_cold_start_continues_from_a_stored_state(below_and_above):
     assert cold.converged, cold.message
     assert "continued" in cold.diagnostics["seed"]
     assert abs(cold.force / high.solve(0.0475, initial=b).force - 1.0) < 1e-9
+
+
+def test_refinement_resolves_the_curve_between_the_contact_switch_and_the_band(monkeypatch):
+    """
+    A coarse table over the switch to face contact (0.0409) and the band's appearance
+    (0.0466): without refinement the cached force is off by 1e-5 to 1e-4 between them; the
+    refinement adds states there (continued, of the piece's own region structure) and brings
+    it below 1e-6, and no probe gets worse.
+    """
+    import numpy as np
+
+    from cell_injection.mechanics import formulations
+
+    table = np.geomspace(0.03, 0.08, 12)
+    probes = [0.0415, 0.043, 0.0455, 0.055, 0.062]
+    direct = tc.CollocationSolver(TIP, LAW)
+    ref = {x: direct.solve(x, fields=False).force for x in sorted(probes, reverse=True)}
+    err = {}
+    for passes in (0, formulations.REFINE_PASSES):
+        monkeypatch.setattr(formulations, "REFINE_PASSES", passes)
+        sols = TensionFieldBackend(TIP, LAW).master_states(table)
+        curve = MasterCurve.from_solutions(sols)
+        err[passes] = (np.array([abs(curve.force(x) / ref[x] - 1.0) for x in probes]),
+                       curve.delta.size)
+    (coarse, n0), (fine, n1) = err[0], err[formulations.REFINE_PASSES]
+    assert n1 > n0
+    assert np.max(coarse[1:3]) > 1e-5 and np.max(fine) < 1e-6, (coarse, fine)
+    assert np.all(fine <= coarse * 1.01 + 1e-9)
