@@ -86,8 +86,8 @@ def refinement_points(delta, values, breaks=(), tol=1e-6):
         degree = _degree(x, y)
         if x.size < degree + 3:
             continue
-        used, higher = (PPoly(c, bx)(mid) for bx, c in (_spline(x, y, degree),
-                                                         _spline(x, y, degree + 2)))
+        fits = (_spline(x, y, degree), _spline(x, y, degree + 2))
+        used, higher = (PPoly(c, bx)(mid) for bx, c in fits)
         out += [float(math.exp(m)) for m, e in zip(mid, np.abs(used - higher)) if e > tol]
     return out
 
