@@ -33,10 +33,12 @@ DEPTH_M = 250e-6          # inside every formulation's reach (the paper's starts
 #: 25 ms on a quiet machine): the p99 interval, and the median over the seconds of each
 #: second's largest gap (the largest gap of a whole window grows with its length and with a busy
 #: machine's rare stalls; a build that takes the stream's GIL stretches every second). Relative
-#: and absolute: on a machine loaded by other jobs the quiet p99 itself was 13 ms.
+#: and absolute: on a machine loaded by other jobs the quiet p99 itself was 13 ms. The seconds'
+#: largest gaps may grow by the issue's bound, 5 ms: on 2 cores the build process takes one of
+#: them, and on an idle machine they went from 2.3 to 5.3 ms while it built (largest gap 7.0 ms).
 RELATIVE_MARGIN = 1.25
 P99_MARGIN_S = 0.001
-SECOND_MAX_MARGIN_S = 0.002
+SECOND_MAX_MARGIN_S = 0.005
 
 
 class Listener(Node):
