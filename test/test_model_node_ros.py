@@ -32,6 +32,14 @@ from rosutil import wait_future, wait_until  # noqa: E402
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
+def predict(cli, timeout_s, resend_after_s=1.0, **fields):
+    """predict_state's answer to ``fields`` (sent again while unanswered); fails without one."""
+    answer = call_answered(cli, PredictState.Request(**fields), timeout_s=timeout_s,
+                           resend_after_s=resend_after_s)
+    assert answer is not None, f"no answer to predict_state in {timeout_s} s"
+    return answer
+
+
 @pytest.fixture
 def model_node(ros_context, spin):
     return spin(ModelNode(model_factory=fake_model_factory, context=ros_context))
@@ -44,9 +52,7 @@ def call(ros_context, spin):
 
     def do(timeout_s=5.0, **fields):
         assert cli.wait_for_service(timeout_sec=5.0), "predict_state not available"
-        answer = call_answered(cli, PredictState.Request(**fields), timeout_s=timeout_s)
-        assert answer is not None, f"no answer to predict_state in {timeout_s} s"
-        return answer
+        return predict(cli, timeout_s, **fields)
 
     return do
 
@@ -148,10 +154,7 @@ def test_cross_process_real_node_and_sigint_stop(node_process, ros_context, spin
     # nodes/service_call.py): queries are sent again while unanswered
 
     def ask(timeout_s=30.0, resend_after_s=2.0, **fields):
-        answer = call_answered(cli, PredictState.Request(**fields), timeout_s=timeout_s,
-                               resend_after_s=resend_after_s)
-        assert answer is not None, f"no answer to predict_state in {timeout_s} s"
-        return answer
+        return predict(cli, timeout_s, resend_after_s, **fields)
 
     slow = ask(deformation_m=100e-6, velocity_m_s=0.5e-3)
     fast = ask(deformation_m=100e-6, velocity_m_s=2e-3)

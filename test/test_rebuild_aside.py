@@ -150,12 +150,18 @@ def test_a_failed_child_build_is_handed_over_with_its_reason(no_disk_cache):
     builder.close()
 
 
-def test_close_ends_a_build_process_at_once_and_hands_nothing_over():
+def _slow_child_build(label):
+    """A builder running a 60 s build in its child process: (handed, builder, the child's pid)."""
     handed = Handed()
     builder = AsideBuilder(handed.on_ready, handed.on_failed, name="test_build")
-    builder.submit(lambda: builder.in_child(time.sleep, 60.0), "slow")
+    builder.submit(lambda: builder.in_child(time.sleep, 60.0), label)
     assert _wait(lambda: builder.child_pids, 30.0), "no build process started"
     pid, = builder.child_pids
+    return handed, builder, pid
+
+
+def test_close_ends_a_build_process_at_once_and_hands_nothing_over():
+    handed, builder, pid = _slow_child_build("slow")
     t0 = time.monotonic()
     builder.close()
     assert not _alive(pid) and time.monotonic() - t0 < 5.0
@@ -164,11 +170,7 @@ def test_close_ends_a_build_process_at_once_and_hands_nothing_over():
 
 
 def test_a_newer_request_ends_the_older_build_process():
-    handed = Handed()
-    builder = AsideBuilder(handed.on_ready, handed.on_failed, name="test_build")
-    builder.submit(lambda: builder.in_child(time.sleep, 60.0), "old")
-    assert _wait(lambda: builder.child_pids, 30.0), "no build process started"
-    old, = builder.child_pids
+    handed, builder, old = _slow_child_build("old")
     builder.submit(lambda: builder.in_child(os.getpid), "new")
     assert handed.event.wait(30.0)
     assert not _alive(old)
