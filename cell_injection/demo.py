@@ -96,7 +96,8 @@ def _scenario(args) -> dict:
     """Per-node ROS parameters of the run (``name:=value`` strings)."""
     timeout = positive("timeout_s", args.timeout_s, "s")
     sup = {"autostart": "true", "log_dir": str(Path(args.log_dir).expanduser().resolve()),
-           "log_name": datetime.now(timezone.utc).strftime("demo_%Y%m%dT%H%M%S_%fZ"),
+           # the process id too: two demos started together can read the same microsecond
+           "log_name": f"{datetime.now(timezone.utc):demo_%Y%m%dT%H%M%S_%fZ}_{os.getpid()}",
            "expected_cell_top_z_m": repr(CELL_TOP_Z_M),
            # the nodes share a desktop with everything else (Python timers at 1 kHz on a busy
            # machine can pause for tens of ms); a rig keeps the supervisor's 0.1 s default
